@@ -19,8 +19,7 @@ test: $(BIN)/.installed
 report: $(BIN)/.installed
 	$(BIN)/pemvbi modes --case paper --out $(OUT)
 	$(BIN)/pemvbi deterministic --case paper --out $(OUT)
-	$(BIN)/pemvbi pem --case paper --jobs 2 --out $(OUT)
-	$(BIN)/pemvbi mc --case paper --samples 100 --seed 1 --jobs 2 --out $(OUT)/mc
+	$(BIN)/pemvbi report --case paper --speeds 250 300 350 --samples 100 --seed 1 --jobs 2 --out $(OUT)
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_deterministic.py

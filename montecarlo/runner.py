@@ -74,6 +74,34 @@ class MCResult:
 
         return stats_dataframe(self.time, self.names, self.mean, self.std)
 
+    def to_dataset(self, case: dict | None = None):
+        """xarray Dataset: mean and std (output, time), per-sample extremes and histories."""
+        import xarray as xr
+
+        return xr.Dataset(
+            {
+                "mean": (("output", "time"), self.mean, {"long_name": "mean across samples"}),
+                "std": (("output", "time"), self.std,
+                        {"long_name": "standard deviation across samples (n - 1)"}),
+                "extremes": (("sample", "output", "extreme"), self.extremes,
+                             {"long_name": "maximum and minimum over time of each sample"}),
+                "history": (("sample", "history_output", "time"), self.histories,
+                            {"long_name": "time histories (float32)"}),
+            },
+            coords={
+                "time": ("time", self.time, {"units": "s"}),
+                "output": ("output", list(self.names)),
+                "output_units": ("output", list(self.units)),
+                "history_output": ("history_output", list(self.history_names)),
+                "sample": ("sample", np.arange(self.n_samples)),
+                "extreme": ("extreme", ["max", "min"]),
+            },
+            attrs={"title": "pemvbi Monte Carlo statistics", "seed": self.seed, "n_samples": self.n_samples,
+                   "case_toml": case_mod.render_case(case) if case else "",
+                   "case_hash": case_mod.case_hash(case) if case else "",
+                   "timings_s": str(self.timings)},
+        )
+
 
 def _combine(blocks):
     """Chan's combination of (n, mean, M2) blocks, in order."""

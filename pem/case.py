@@ -278,6 +278,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "outputs": {
         "span": Field("int", "-", "span whose mid-span is reported (1 = first); 0 = the middle span", lo=0),
+        "wheelset": Field("int", "-", "wheelset whose safety factors Table 6 and the envelopes show (1 = front)", lo=1),
     },
 }
 
@@ -550,6 +551,11 @@ def _check_consistency(c: dict) -> None:
         raise CaseError(
             f"outputs.span = {out['span']}: must be in [0, bridge.n_spans] = [0, {br['n_spans']}] "
             f"(1 = first span, 0 = the middle span)")
+
+    if out["wheelset"] > 4 * trn["n_cars"]:
+        raise CaseError(
+            f"outputs.wheelset = {out['wheelset']}: must be in [1, 4 * train.n_cars] = "
+            f"[1, {4 * trn['n_cars']}] (1 = the front wheelset)")
 
     v = an["speed_kmh"] / 3.6
     f_max = v / tr["wavelength_min"]

@@ -286,6 +286,45 @@ def _pem(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speeds", type=_positive_float, nargs="+", default=None, metavar="KMH",
+                   help="train speeds in km/h (default: the case's analysis.speed_kmh)")
+    p.add_argument("--samples", type=_positive_int, default=100, metavar="N",
+                   help="Monte Carlo samples per speed (default 100)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel workers (default 1)")
+    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the finished PEM runs and Monte Carlo batches in --out")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default reports/<case name>)")
+
+
+def _case_name(source: str) -> str:
+    return Path(source).stem if source.endswith(".toml") else source
+
+
+@command("report", help="PEM and Monte Carlo at several speeds: safety factors, Table 6, envelopes, HTML report",
+         parents=(CASE_OPTIONS,), configure=_report_options)
+def _report(args: argparse.Namespace) -> int:
+    case = _load(args.case, args.set)
+    name = _case_name(args.case)
+    out_dir = _ensure_out(args.out if args.out is not None else Path("reports") / name)
+    report = _lazy_module("reliability.report")
+    speeds = args.speeds or [case["analysis"]["speed_kmh"]]
+    if args.backend == "dask":
+        from pem.parallel import dask_client
+
+        with dask_client():
+            rep = report.run_report(case, speeds, out_dir, n_samples=args.samples, seed=args.seed,
+                                    n_jobs=args.jobs, backend="dask", resume=args.resume, case_name=name)
+    else:
+        rep = report.run_report(case, speeds, out_dir, n_samples=args.samples, seed=args.seed,
+                                n_jobs=args.jobs, resume=args.resume, case_name=name)
+    print(f"report: {out_dir / 'index.html'} ({rep.timings['total_s']:.1f} s)")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser and main
 
 

@@ -122,8 +122,6 @@ def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs
                    random_offsets: bool = False) -> None:
     """Monte Carlo: batch files and manifest, ``mc_stats.csv`` (``time``, ``<output>_mean``,
     ``<output>_std``) and ``mc.nc`` (statistics, per-sample extremes and histories)."""
-    import xarray as xr
-
     from montecarlo.runner import run_mc
 
     from .io import atomic_save_netcdf
@@ -140,25 +138,5 @@ def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs
         res = run_mc(case, n_samples, seed, **kw)
     df = res.to_dataframe()
     write_csv(out / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    ds = xr.Dataset(
-        {
-            "mean": (("output", "time"), res.mean, {"long_name": "mean across samples"}),
-            "std": (("output", "time"), res.std, {"long_name": "standard deviation across samples (n - 1)"}),
-            "extremes": (("sample", "output", "extreme"), res.extremes,
-                         {"long_name": "maximum and minimum over time of each sample"}),
-            "history": (("sample", "history_output", "time"), res.histories,
-                        {"long_name": "time histories (float32)"}),
-        },
-        coords={
-            "time": ("time", res.time, {"units": "s"}),
-            "output": ("output", list(res.names)),
-            "output_units": ("output", list(res.units)),
-            "history_output": ("history_output", list(res.history_names)),
-            "sample": ("sample", np.arange(res.n_samples)),
-            "extreme": ("extreme", ["max", "min"]),
-        },
-        attrs={"title": "pemvbi Monte Carlo statistics", "seed": res.seed, "n_samples": res.n_samples,
-               "case_toml": case_mod.render_case(case), "case_hash": case_mod.case_hash(case),
-               "timings_s": str(res.timings)},
-    )
+    ds = res.to_dataset(case)
     atomic_save_netcdf(out / "mc.nc", ds)

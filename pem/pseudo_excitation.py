@@ -204,6 +204,26 @@ class PEMResult:
         ds.attrs["output_units"] = str(units)
         return ds
 
+    @classmethod
+    def from_dataset(cls, ds) -> "PEMResult":
+        """The result back from :meth:`to_dataset` (e.g. ``xarray.open_dataset("pem.nc")``)."""
+        f = ds["spatial_frequency"].values
+        grid = FrequencyGrid(np.asarray(f, float), np.asarray(ds["spatial_frequency_weight"].values, float),
+                             str(ds.attrs.get("grid_spacing", "log")))
+        text = ds.attrs.get("case_toml", "")
+        case = case_mod.loads_case(text, name="pem.nc") if text else {}
+        arr = lambda k: np.asarray(ds[k].values)
+        return cls(
+            time=arr("time"), names=tuple(str(x) for x in ds["output"].values),
+            units=tuple(str(x) for x in ds["output_units"].values),
+            long_names=tuple(str(x) for x in ds["output_long_name"].values),
+            mean=arr("mean"), std=arr("std"), std_by_type=arr("std_by_type"), std_rate=arr("std_rate"),
+            cov_rate=arr("cov_rate"), mean_rate=arr("mean_rate"),
+            psd_names=tuple(str(x) for x in ds["psd_output"].values), psd=arr("psd"),
+            psd_time=arr("psd_time"), pq_cov=arr("pq_cov"), grid=grid, speed=float(ds.attrs["speed_m_s"]),
+            case=case, timings={"loaded": True},
+        )
+
 
 # --------------------------------------------------------------------------- chunk work
 def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,

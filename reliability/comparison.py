@@ -1,0 +1,182 @@
+"""PEM against Monte Carlo at one speed: agreement, safety-factor distributions, exceedance,
+Table 6 and the three-sigma envelopes (Zhang et al. (2021), Section 3).
+
+:func:`analyse_speed` takes a PEM result and a Monte Carlo result of the same case and returns a
+:class:`SpeedAnalysis`, whose tables are pandas DataFrames in SI units:
+
+* ``agreement``: per named output, over the steps where the PEM sigma exceeds 5 % of its maximum,
+  the largest relative difference |sigma_MC - sigma_PEM| / sigma_PEM, the mean ratio, and the
+  fraction of those steps where (n - 1) s^2 / sigma^2 lies inside the pointwise 95 % chi^2_{n-1}
+  band (0.95 expected when the PEM is right);
+* ``gates``: the accuracy gates of :mod:`montecarlo.gates` for the outputs with kept histories;
+* ``exceedance``: the largest pointwise probability over the analysis of each factor beyond its
+  limit, per wheelset and side and the largest over wheelsets (:mod:`reliability.factors`);
+* ``table6`` and ``envelopes`` for the reported wheelset (``outputs.wheelset``), over the steps
+  while it is on the bridge (every step after t = 0 on rigid track).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .envelopes import Envelope, three_sigma_envelope
+from .factors import FACTORS, car_acceleration_distributions, factor_distributions, sample_factors, static_loads
+from .table6 import table6 as _table6
+
+__all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "wheelset_window",
+           "history_outputs_for"]
+
+SIGNIFICANT = 0.05  # sigma above this fraction of its maximum counts as significant
+
+
+def history_outputs_for(case: dict, base=None) -> tuple[str, ...]:
+    """Monte Carlo history outputs needed by the report: ``base`` (default the runner's) plus the
+    forces of the reported wheelset."""
+    from montecarlo.runner import DEFAULT_HISTORY_OUTPUTS
+
+    w = int(case["outputs"]["wheelset"])
+    names = list(base or DEFAULT_HISTORY_OUTPUTS)
+    if case["bridge"]["rigid"]:
+        names = [n for n in names if not n.startswith("bridge_")]
+    for c in ("force_z_left", "force_z_right", "force_y"):
+        if f"ws{w}_{c}" not in names:
+            names.append(f"ws{w}_{c}")
+    return tuple(names)
+
+
+def wheelset_window(case: dict, time: np.ndarray, wheelset: int) -> np.ndarray:
+    """Steps while the wheelset is on the bridge (all steps after t = 0 on rigid track)."""
+    from pem import case as case_mod
+    from pem.model import build_model
+
+    if case["bridge"]["rigid"]:
+        return np.asarray(time) > 0
+    system = build_model(case).system
+    x = system.axle_positions0[wheelset - 1] + system.speed * np.asarray(time)
+    return (x >= 0.0) & (x <= case_mod.bridge_length(case))
+
+
+def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
+    """Per output: max relative sigma difference, mean sigma ratio and the fraction of significant
+    steps inside the pointwise 95 % chi^2 band (see the module docstring)."""
+    n = mc.n_samples
+    lo, hi = stats.chi2.ppf([0.025, 0.975], n - 1)
+    rows = []
+    for name in mc.names:
+        i, k = pem.index(name), mc.index(name)
+        s_pem, s_mc = pem.std[i], mc.std[k]
+        mask = s_pem > floor * s_pem.max() if s_pem.max() > 0 else np.zeros(len(s_pem), bool)
+        if not mask.any():
+            continue
+        r = s_mc[mask] / s_pem[mask]
+        X = (n - 1) * r**2
+        rows.append({"output": name, "units": mc.units[k], "n_samples": n, "n_steps": int(mask.sum()),
+                     "max_rel_std_diff": float(np.abs(r - 1).max()), "mean_std_ratio": float(r.mean()),
+                     "frac_in_chi2_band": float(np.mean((X >= lo) & (X <= hi))), "band_level": 0.95})
+    return pd.DataFrame(rows)
+
+
+def exceedance_table(dists: dict, time: np.ndarray) -> pd.DataFrame:
+    """Largest pointwise exceedance probability over the analysis, per wheelset (or car) and side,
+    then the largest over wheelsets (scope "max")."""
+    rows = []
+    for name, d in dists.items():
+        p = d.exceedance()  # (n_rows, n_sides, n_t)
+        is_car = name.startswith("car_body")
+        best = None
+        for j in range(p.shape[0]):
+            for s, side in enumerate(d.sides):
+                it = int(np.argmax(p[j, s]))
+                row = {"factor": name, "scope": "each", "wheelset": np.nan if is_car else j + 1,
+                       "car": j + 1 if is_car else np.nan, "side": side, "limit": d.limit,
+                       "probability": float(p[j, s, it]), "time": float(time[it])}
+                rows.append(row)
+                if best is None or row["probability"] > best["probability"]:
+                    best = row
+        rows.append(dict(best, scope="max"))
+    return pd.DataFrame(rows)
+
+
+@dataclass
+class SpeedAnalysis:
+    """Everything the report shows for one speed (SI units)."""
+
+    speed: float
+    case: dict
+    pem: object
+    mc: object
+    wheelset: int
+    window: np.ndarray
+    distributions: dict
+    car_distributions: dict
+    samples: dict
+    envelopes: dict
+    agreement: pd.DataFrame
+    gates: list
+    exceedance: pd.DataFrame
+    table6: pd.DataFrame
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def speed_kmh(self) -> float:
+        return float(self.case["analysis"]["speed_kmh"])
+
+
+def _series(wheelset: int):
+    for name, (_, _, sides, _, _) in FACTORS.items():
+        for s, side in enumerate(sides):
+            yield name, s, side
+
+
+def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnalysis:
+    """Compare a PEM and a Monte Carlo result of the same case (module docstring).
+
+    ``sigma_scale`` multiplies every PEM sigma of the factor distributions and the gates (1.1 for
+    a power check: Table 6 and the gates must then fail)."""
+    from montecarlo.gates import accuracy_gates
+
+    w = int(case["outputs"]["wheelset"])
+    need = [f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y"]
+    missing = [h for h in need if h not in mc.history_names]
+    if missing:
+        raise ValueError(f"Monte Carlo histories lack {missing}; run it with history_outputs "
+                         "= reliability.comparison.history_outputs_for(case)")
+    time = pem.time
+    window = wheelset_window(case, time, w)
+    dists = factor_distributions(pem, case)
+    if sigma_scale != 1.0:
+        dists = {k: _scaled(d, sigma_scale) for k, d in dists.items()}
+    P0, _ = static_loads(case)
+    h = [mc.history_names.index(x) for x in need]
+    samples = sample_factors(mc.histories[:, h[0]], mc.histories[:, h[1]], mc.histories[:, h[2]], P0[w - 1])
+    envelopes, series = {}, {}
+    for name, s, side in _series(w):
+        d = dists[name].select(w)
+        q = d.standard_quantiles(np.arange(-4, 5))[0, s]  # (9, n_t)
+        x = samples[name][:, s]  # (n, n_t)
+        series[(name, side)] = (x[:, window], q[:, window])
+        mean = d.point_value()[0, s]
+        envelopes[(name, side)] = three_sigma_envelope(time, mean, q[[1, 7]], x, window)
+    t6 = _table6(series)
+    return SpeedAnalysis(
+        speed=float(pem.speed), case=case, pem=pem, mc=mc, wheelset=w, window=window,
+        distributions=dists, car_distributions=car_acceleration_distributions(pem, case),
+        samples=samples, envelopes=envelopes, agreement=agreement_table(pem, mc),
+        gates=accuracy_gates(pem, mc, sigma_scale=sigma_scale),
+        exceedance=exceedance_table({**dists, **car_acceleration_distributions(pem, case)}, time),
+        table6=t6,
+    )
+
+
+def _scaled(d, k):
+    from .factors import FactorDistribution
+
+    p = dict(d.params)
+    for key in ("std", "std_num", "std_den"):
+        if key in p:
+            p[key] = p[key] * k
+    return FactorDistribution(d.name, d.kind, d.sides, d.two_sided, d.limit, p)

@@ -1,0 +1,216 @@
+"""Running-safety factors and their distributions at each time step.
+
+Zhang et al. (2021), Eqs. (22)-(27); limits of NOTES.md section 5. For wheel s (left, right) of
+wheelset j, with P_s the vertical and Q the lateral wheel-rail force (N; Q on one wheel, + to the
+left, :mod:`pem.outputs`) and P0 the static wheel load:
+
+    derailment coefficient      DR_s = Q / P_s                                  (22)
+    wheel unloading rate        OL_s = 1 - P_s / P0                             (23)
+    lateral wheel-axle force    FAY  = 2 Q          (one value per wheelset)    (24)
+
+P and Q are Gaussian (linear response to Gaussian irregularity), so
+
+    OL_s ~ N(1 - mu_P / P0, sigma_P / P0),   FAY ~ N(2 mu_Q, 2 sigma_Q),        (25)-(26)
+
+and DR_s has the ratio distribution of correlated normals (Hinkley 1969; Eq. (27) corrected,
+:mod:`reliability.distributions`) with rho = cov(P_s, Q) / (sigma_P sigma_Q) from the PEM's
+pseudo-responses. Car-body accelerations a_z, a_y are Gaussian too (comfort limits).
+
+One interface for the family: :class:`FactorDistribution` holds the distribution of one factor
+for every wheelset, side and time, and gives ``cdf``, ``sf``, ``ppf`` and ``exceedance`` whatever
+the kind (normal or ratio). Where the PEM sigma is zero (e.g. a wheel still at rest) the factor
+is a point mass at its mean.
+
+Exceedance of a limit L: P(DR > L or DR < -L) and P(FAY > L or FAY < -L) (both tails, the means
+are near zero), P(OL > L) (one tail: unloading), P(|a| > L) for car-body accelerations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from . import distributions as dist
+
+__all__ = ["FACTORS", "FactorDistribution", "factor_distributions", "car_acceleration_distributions",
+           "sample_factors", "static_loads", "factor_limits"]
+
+#: name -> (symbol, units, sides, two-sided exceedance, report label)
+FACTORS = {
+    "derailment_coefficient": ("DR", "-", ("left", "right"), True, "derailment coefficient Q/P"),
+    "wheel_unloading_rate": ("OL", "-", ("left", "right"), False, "wheel unloading rate 1 - P/P0"),
+    "lateral_axle_force": ("FAY", "N", ("axle",), True, "lateral wheel-axle force 2Q"),
+}
+
+
+@dataclass(frozen=True)
+class FactorDistribution:
+    """Distribution of one factor: parameter arrays of shape (n_wheelsets, n_sides, n_time).
+
+    ``kind`` "normal": parameters ``mean``, ``std``. ``kind`` "ratio": ``mean_num``, ``std_num``,
+    ``mean_den``, ``std_den``, ``rho`` (numerator Q, denominator P).
+    """
+
+    name: str
+    kind: str
+    sides: tuple[str, ...]
+    two_sided: bool
+    limit: float
+    params: dict
+
+    @property
+    def shape(self):
+        return next(iter(self.params.values())).shape
+
+    def _degenerate(self):
+        if self.kind == "normal":
+            return ~(self.params["std"] > 0)
+        return ~((self.params["std_num"] > 0) & (self.params["std_den"] > 0))
+
+    def _safe(self):
+        """Parameters with unit std where degenerate (results there are overwritten)."""
+        bad = self._degenerate()
+        p = dict(self.params)
+        for k in ("std", "std_num", "std_den"):
+            if k in p:
+                p[k] = np.where(bad, 1.0, p[k])
+        if "rho" in p:
+            p["rho"] = np.where(bad, 0.0, np.clip(p["rho"], -0.999999, 0.999999))
+        return p, bad
+
+    def point_value(self):
+        """The value of the point mass (mean, or mean ratio) where the distribution degenerates."""
+        if self.kind == "normal":
+            return self.params["mean"]
+        return self.params["mean_num"] / self.params["mean_den"]
+
+    def cdf(self, x):
+        x = np.asarray(x, float)
+        p, bad = self._safe()
+        if self.kind == "normal":
+            out = special.ndtr((x - p["mean"]) / p["std"])
+        else:
+            out = dist.ratio_normal_cdf(x, p["mean_num"], p["std_num"], p["mean_den"], p["std_den"], p["rho"])
+        return np.where(bad, (x >= self.point_value()).astype(float), out)
+
+    def sf(self, x):
+        x = np.asarray(x, float)
+        p, bad = self._safe()
+        if self.kind == "normal":
+            out = special.ndtr((p["mean"] - x) / p["std"])
+        else:
+            out = dist.ratio_normal_sf(x, p["mean_num"], p["std_num"], p["mean_den"], p["std_den"], p["rho"])
+        return np.where(bad, (x < self.point_value()).astype(float), out)
+
+    def ppf(self, q):
+        """Quantile at probability q (scalar or broadcastable to the parameters)."""
+        q = np.asarray(q, float)
+        p, bad = self._safe()
+        if self.kind == "normal":
+            out = p["mean"] + p["std"] * special.ndtri(q)
+        else:
+            out = dist.ratio_normal_ppf(q, p["mean_num"], p["std_num"], p["mean_den"], p["std_den"], p["rho"])
+        return np.where(bad, self.point_value(), out)
+
+    def standard_quantiles(self, k):
+        """Values at Phi(k) for each k (axis inserted before time): mu + k sigma for normal
+        factors, F^-1(Phi(k)) for the derailment coefficient (Zhang et al. (2021), Table 6)."""
+        k = np.asarray(k, float)
+        q = special.ndtr(k)[:, None]  # (n_k, 1) against (..., n_time)
+        return np.stack([self.ppf(qi) for qi in q], axis=-2)
+
+    def exceedance(self, limit=None):
+        """P(factor beyond its limit) at every wheelset, side and time (module docstring)."""
+        lim = self.limit if limit is None else float(limit)
+        up = self.sf(lim)
+        return up + self.cdf(-lim) if self.two_sided else up
+
+    def select(self, wheelset: int) -> "FactorDistribution":
+        """The distribution of one wheelset (1-based), shape (1, n_sides, n_time)."""
+        return FactorDistribution(self.name, self.kind, self.sides, self.two_sided, self.limit,
+                                  {k: v[wheelset - 1:wheelset] for k, v in self.params.items()})
+
+
+def static_loads(case: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Static wheel load P0 and static axle load P_st of every wheelset (N), from the car model."""
+    from pem import case as case_mod
+    from pem.vehicle import VehicleParameters, car_unit
+
+    unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
+                    gravity=float(case["analysis"]["gravity"]))
+    axle = np.tile(unit.static_reaction.reshape(-1, 3)[:, 0], int(case["train"]["n_cars"]))
+    return axle / 2.0, axle
+
+
+def factor_limits(case: dict) -> dict:
+    """Limits of the case's named set (NOTES.md section 5), SI: DR, OL dimensionless, FAY in N
+    (factor * (15 kN + P_st / 3) with P_st the static axle load), car-body accelerations m/s^2."""
+    lim = case["limits"]
+    _, p_st = static_loads(case)
+    return {
+        "derailment_coefficient": float(lim["derailment_coefficient"]),
+        "wheel_unloading_rate": float(lim["wheel_unloading_rate"]),
+        "lateral_axle_force": float(lim["lateral_axle_force_factor"]) * (15e3 + float(p_st.max()) / 3.0),
+        "car_body_acc_vertical": float(lim["car_body_acc_vertical"]),
+        "car_body_acc_lateral": float(lim["car_body_acc_lateral"]),
+    }
+
+
+def _wheel_arrays(pem, n_ws):
+    idx = {s: [pem.index(f"ws{j + 1}_force_z_{s}") for j in range(n_ws)] for s in ("left", "right")}
+    iq = [pem.index(f"ws{j + 1}_force_y") for j in range(n_ws)]
+    mP = np.stack([pem.mean[idx["left"]], pem.mean[idx["right"]]], axis=1)  # (n_ws, 2, n_t)
+    sP = np.stack([pem.std[idx["left"]], pem.std[idx["right"]]], axis=1)
+    return mP, sP, pem.mean[iq], pem.std[iq]
+
+
+def factor_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
+    """The three safety factors of every wheelset from a :class:`pem.pseudo_excitation.PEMResult`
+    (Zhang et al. (2021), Eqs. (25)-(27)), with the case's limits."""
+    P0, _ = static_loads(case)
+    n_ws = len(P0)
+    lim = factor_limits(case)
+    mP, sP, mQ, sQ = _wheel_arrays(pem, n_ws)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where((sP > 0) & (sQ[:, None] > 0), pem.pq_cov / (sP * sQ[:, None]), 0.0)
+    mOL, sOL = dist.unloading_rate_moments(mP, sP, P0[:, None, None])
+    mFAY, sFAY = dist.lateral_axle_force_moments(mQ[:, None], sQ[:, None])
+    mk = lambda name, kind, **p: FactorDistribution(name, kind, FACTORS[name][2], FACTORS[name][3],
+                                                    lim[name], p)
+    return {
+        "derailment_coefficient": mk("derailment_coefficient", "ratio",
+                                     mean_num=np.broadcast_to(mQ[:, None], mP.shape),
+                                     std_num=np.broadcast_to(sQ[:, None], mP.shape),
+                                     mean_den=mP, std_den=sP, rho=rho),
+        "wheel_unloading_rate": mk("wheel_unloading_rate", "normal", mean=mOL, std=sOL),
+        "lateral_axle_force": mk("lateral_axle_force", "normal", mean=mFAY, std=sFAY),
+    }
+
+
+def car_acceleration_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
+    """Vertical and lateral car-body accelerations (Gaussian, two-sided; one 'wheelset' row per
+    car) against the comfort limits of the case."""
+    lim = factor_limits(case)
+    n_cars = int(case["train"]["n_cars"])
+    out = {}
+    for name, comp in (("car_body_acc_vertical", "z"), ("car_body_acc_lateral", "y")):
+        idx = [pem.index(f"car{c + 1}_acc_{comp}") for c in range(n_cars)]
+        out[name] = FactorDistribution(name, "normal", ("body",), True, lim[name],
+                                       {"mean": pem.mean[idx][:, None], "std": pem.std[idx][:, None]})
+    return out
+
+
+def sample_factors(P_left, P_right, Q, static_wheel_load) -> dict[str, np.ndarray]:
+    """Safety factors of sampled force histories (Eqs. (22)-(24)), each (..., n_sides, n_time).
+
+    P_left, P_right, Q: arrays (..., n_time) of one wheelset (N); static_wheel_load: P0 (N).
+    """
+    P = np.stack([np.asarray(P_left, float), np.asarray(P_right, float)], axis=-2)
+    Q = np.asarray(Q, float)[..., None, :]
+    return {
+        "derailment_coefficient": Q / P,
+        "wheel_unloading_rate": 1.0 - P / float(static_wheel_load),
+        "lateral_axle_force": 2.0 * Q,
+    }

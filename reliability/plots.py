@@ -1,0 +1,164 @@
+"""Figures of the case study (Zhang et al. (2021), Figs. 4-23), from our own runs.
+
+Every function takes results and returns a :class:`matplotlib.figure.Figure` built without a
+display (Agg canvas, no pyplot state); the report (:mod:`reliability.report`) saves them. Data are
+SI inside; labels use engineering units (mm, kN, m/s^2, km/h).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = ["plot_statistics", "plot_psd", "plot_table6", "plot_envelopes", "plot_exceedance",
+           "label_of", "save_figure"]
+
+PEM_STYLE = dict(color="black", lw=1.0, label="PEM")
+MC_STYLE = dict(color="tab:red", lw=0.8, label="Monte Carlo")
+
+# display scale and unit label per SI unit
+_DISPLAY = {"m": (1e3, "mm"), "rad": (1e3, "mrad"), "m s-2": (1.0, "m/s²"), "rad s-2": (1.0, "rad/s²"),
+            "N": (1e-3, "kN"), "-": (1.0, "-")}
+
+
+def _figure(n_panels: int, width=10.0, height=2.3, sharex=True):
+    fig = Figure(figsize=(width, height * n_panels))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n_panels, 1, sharex=sharex, squeeze=False)[:, 0]
+    # fixed margins: constrained layout costs about as much as the drawing
+    top = 1 - 0.55 / (height * n_panels)
+    fig.subplots_adjust(left=0.11, right=0.95, bottom=0.45 / (height * n_panels) + 0.02, top=top,
+                        hspace=0.55)
+    return fig, axes
+
+
+def label_of(long_name: str, units: str) -> tuple[float, str]:
+    scale, unit = _DISPLAY.get(units, (1.0, units))
+    return scale, f"{long_name} [{unit}]"
+
+
+def plot_statistics(pem, mc, outputs, statistic: str = "mean", title: str = ""):
+    """PEM against Monte Carlo mean or standard deviation over time (Figs. 4-11)."""
+    fig, axes = _figure(len(outputs))
+    for ax, name in zip(axes, outputs):
+        i, k = pem.index(name), mc.index(name)
+        scale, lab = label_of(pem.long_names[i].split(" (span")[0], pem.units[i])
+        y_pem = (pem.mean if statistic == "mean" else pem.std)[i]
+        y_mc = (mc.mean if statistic == "mean" else mc.std)[k]
+        ax.plot(pem.time, y_pem * scale, **PEM_STYLE)
+        ax.plot(mc.time, y_mc * scale, **MC_STYLE)
+        ax.set_ylabel(("mean of\n" if statistic == "mean" else "std of\n") + lab, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_psd(pem, outputs, title: str = ""):
+    """Evolutionary PSD S(f, t) of named outputs as time-frequency maps (Figs. 12-15)."""
+    fig, axes = _figure(len(outputs), height=2.6)
+    f = pem.speed * pem.grid.n  # Hz
+    for ax, name in zip(axes, outputs):
+        j = pem.psd_names.index(name)
+        i = pem.index(name)
+        scale, lab = label_of(pem.long_names[i].split(" (span")[0], pem.units[i])
+        S = pem.psd[j].astype(float) * 2 * np.pi * scale**2  # per Hz, display units
+        with np.errstate(divide="ignore"):
+            L = np.log10(np.maximum(S, S.max() * 1e-8 if S.max() > 0 else 1e-300))
+        m = ax.pcolormesh(pem.psd_time, f, L, shading="nearest", cmap="viridis", rasterized=True)
+        ax.set_yscale("log")
+        ax.set_ylabel("f [Hz]")
+        ax.set_title(lab, fontsize=8)
+        fig.colorbar(m, ax=ax, label="log10 PSD [unit²/Hz]", pad=0.01)
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_table6(table, title: str = ""):
+    """Expected and observed counts of the ten bins per factor series (Figs. 16-18)."""
+    keys = list(dict.fromkeys(zip(table["factor"], table["side"])))
+    fig, axes = _figure(len(keys), height=2.0, sharex=False)
+    x = np.arange(1, 11)
+    for ax, (factor, side) in zip(axes, keys):
+        t = table[(table["factor"] == factor) & (table["side"] == side)]
+        ax.bar(x - 0.2, t["expected"], width=0.4, color="0.6", label="PEM (expected)")
+        ax.bar(x + 0.2, t["observed"], width=0.4, color="tab:red", label="Monte Carlo")
+        for xi, o in zip(x, t["observed"]):
+            ax.annotate(f"{int(o)}", (xi + 0.2, max(o, 1)), ha="center", va="bottom", fontsize=6)
+        ax.set_yscale("log")
+        ax.set_ylim(0.5, None)
+        verdict = "pass" if bool(t["passed"].iloc[0]) else "FAIL"
+        ax.set_title(f"{factor.replace('_', ' ')} ({side}): valid test {verdict}", fontsize=8)
+        ax.set_xticks(x)
+        ax.set_ylabel("count")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("bin (Table 6)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_envelopes(envelopes, speeds_kmh, factor_label: str, units: str = "-", title: str = ""):
+    """PEM three-sigma band against Monte Carlo min/max and mean +- 3 sigma, one panel per speed
+    (Figs. 19-23). ``envelopes``: list of :class:`reliability.envelopes.Envelope`."""
+    fig, axes = _figure(len(envelopes), height=2.4, sharex=False)
+    scale, lab = label_of(factor_label, units)
+    for ax, env, v in zip(axes, envelopes, speeds_kmh):
+        t = env.time
+        ax.plot(t, env.pem_mean * scale, color="black", lw=0.8, label="PEM mean")
+        ax.plot(t, env.pem_lower * scale, color="black", lw=0.8, ls="--", label="PEM 3σ band")
+        ax.plot(t, env.pem_upper * scale, color="black", lw=0.8, ls="--")
+        ax.plot(t, env.mc_max * scale, color="tab:blue", lw=0.6, label="MC max / min")
+        ax.plot(t, env.mc_min * scale, color="tab:blue", lw=0.6)
+        ax.plot(t, env.mc_mean * scale, color="tab:red", lw=0.6, label="MC mean ± 3σ")
+        ax.plot(t, (env.mc_mean + 3 * env.mc_std) * scale, color="tab:red", lw=0.5, ls=":")
+        ax.plot(t, (env.mc_mean - 3 * env.mc_std) * scale, color="tab:red", lw=0.5, ls=":")
+        w = np.nonzero(env.window)[0]
+        if w.size:
+            ax.set_xlim(t[w[0]], t[w[-1]])
+        ax.set_title(f"{v:g} km/h: {100 * env.outside_fraction:.3f} % of MC values outside the PEM band "
+                     f"(expected {100 * env.expected_outside:.2f} %)", fontsize=8)
+        ax.set_ylabel(lab, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_exceedance(analyses, title: str = ""):
+    """Pointwise exceedance probability over time, largest over wheelsets and sides, per factor
+    and speed (log scale)."""
+    names = list(analyses[0].distributions) + list(analyses[0].car_distributions)
+    fig, axes = _figure(len(names), height=2.0)
+    for ax, name in zip(axes, names):
+        for a in analyses:
+            d = {**a.distributions, **a.car_distributions}[name]
+            p = d.exceedance().max(axis=(0, 1))
+            ax.semilogy(a.pem.time, np.maximum(p, 1e-300), lw=0.8, label=f"{a.speed_kmh:g} km/h")
+        ax.set_ylim(1e-12, 1)
+        ax.set_ylabel("P(exceed)", fontsize=8)
+        ax.set_title(f"{name.replace('_', ' ')} (limit {d.limit:.4g})", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def save_figure(fig, path) -> None:
+    """Write a figure as PNG atomically."""
+    import io
+
+    from pem.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    atomic_write_bytes(path, buf.getvalue())

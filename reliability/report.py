@@ -1,0 +1,381 @@
+"""The comparison and reliability report: PEM and Monte Carlo at several speeds.
+
+:func:`run_report` runs, for each speed, the nonstationary PEM (:func:`pem.pseudo_excitation.run_pem`)
+and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
+(:func:`reliability.comparison.analyse_speed`) and writes into ``out_dir``:
+
+* ``index.html``: one self-contained page (no scripts, no network) with the figures of the
+  case study of Zhang et al. (2021) regenerated from these runs (Figs. 4-23), the tables of
+  exceedance probabilities, PEM-vs-MC agreement, gate verdicts, Table 6 (paper-style pooled
+  counts beside the valid test across histories) and a provenance block;
+* ``table6.csv`` (speed, factor, side, bin, lower, upper, expected, observed, ...),
+  ``exceedance.csv`` (speed, factor, scope, wheelset, car, side, limit, probability, time),
+  ``agreement.csv`` and ``gates.csv``, SI units (speed in m/s);
+* ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
+* ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
+  ``mc_stats.csv`` and the Monte Carlo batch folder ``v<kmh>/mc/``.
+
+With ``resume`` a speed whose ``pem.nc`` belongs to the same case is read back, and finished
+Monte Carlo batches are kept; every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import copy
+import html
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pem import case as case_mod
+
+from . import plots
+from .comparison import SpeedAnalysis, analyse_speed, history_outputs_for
+from .envelopes import THREE_SIGMA_OUTSIDE
+from .factors import FACTORS
+from .table6 import theoretical_counts
+
+__all__ = ["run_report", "Report", "case_at_speed", "speed_folder"]
+
+
+def case_at_speed(case: dict, speed_kmh: float) -> dict:
+    """A validated copy of ``case`` at another speed (the dt check applies)."""
+    c = copy.deepcopy(case)
+    c["analysis"]["speed_kmh"] = float(speed_kmh)
+    try:
+        return case_mod.validate_case(c)
+    except case_mod.CaseError as exc:
+        raise case_mod.CaseError(f"--speeds {speed_kmh:g}: {exc}") from None
+
+
+def speed_folder(speed_kmh: float) -> str:
+    return f"v{speed_kmh:g}".replace(".", "p")
+
+
+@dataclass
+class Report:
+    """The analyses of every speed, the tables as written, and the timings (s)."""
+
+    out_dir: Path
+    analyses: list
+    tables: dict
+    timings: dict = field(default_factory=dict)
+
+
+def _psd_outputs(case):
+    from pem.pseudo_excitation import DEFAULT_PSD_OUTPUTS
+
+    w = int(case["outputs"]["wheelset"])
+    c = (w - 1) // 4 + 1
+    names = list(DEFAULT_PSD_OUTPUTS)
+    if case["bridge"]["rigid"]:
+        names = [n for n in names if not n.startswith("bridge_")]
+    for n in (f"car{c}_acc_z", f"car{c}_acc_y", f"car{c}_acc_rx",
+              f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y"):
+        if n not in names:
+            names.append(n)
+    return names
+
+
+def _pem_for(case, folder: Path, n_jobs, backend, resume, progress):
+    import xarray as xr
+
+    from pem.io import atomic_save_netcdf, write_csv
+    from pem.pseudo_excitation import PEMResult, run_pem
+
+    path = folder / "pem.nc"
+    if resume and path.exists():
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            if ds.attrs.get("case_hash") == case_mod.case_hash(case):
+                return PEMResult.from_dataset(ds.load()), True
+    res = run_pem(case, n_jobs=n_jobs, backend=backend, psd_outputs=_psd_outputs(case), progress=progress)
+    df = res.to_dataframe()
+    write_csv(folder / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
+    atomic_save_netcdf(path, res.to_dataset())
+    return res, False
+
+
+def _mc_for(case, folder: Path, n_samples, seed, n_jobs, backend, resume, progress):
+    from montecarlo.runner import run_mc
+    from pem.io import atomic_save_netcdf, write_csv
+
+    res = run_mc(case, n_samples, seed, n_jobs=n_jobs, backend=backend, out_dir=folder / "mc",
+                 resume=resume, history_outputs=history_outputs_for(case), progress=progress)
+    df = res.to_dataframe()
+    write_csv(folder / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
+    atomic_save_netcdf(folder / "mc.nc", res.to_dataset(case))
+    return res
+
+
+def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: int = 0, n_jobs: int = 1,
+               backend: str = "loky", resume: bool = False, progress: bool = True,
+               case_name: str = "") -> Report:
+    """Run PEM and Monte Carlo at each speed (km/h) and write the report (module docstring)."""
+    from pem.io import ensure_dir
+
+    speeds_kmh = [float(v) for v in speeds_kmh]
+    if not speeds_kmh:
+        raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
+    if len(set(speeds_kmh)) != len(speeds_kmh):
+        raise case_mod.CaseError(f"--speeds {' '.join(f'{v:g}' for v in speeds_kmh)}: speeds must be distinct")
+    if n_samples < 2:
+        raise case_mod.CaseError(f"--samples {n_samples}: must be >= 2 (standard deviations across samples)")
+    cases = [case_at_speed(case, v) for v in speeds_kmh]
+    out = Path(ensure_dir(out_dir))
+    fig_dir = Path(ensure_dir(out / "figures"))
+    t_start = time.perf_counter()
+    analyses, timings = [], {}
+    for v, cv in zip(speeds_kmh, cases):
+        folder = Path(ensure_dir(out / speed_folder(v)))
+        t0 = time.perf_counter()
+        pem, loaded = _pem_for(cv, folder, n_jobs, backend, resume, progress)
+        t1 = time.perf_counter()
+        mc = _mc_for(cv, folder, n_samples, seed, n_jobs, backend, resume, progress)
+        t2 = time.perf_counter()
+        a = analyse_speed(cv, pem, mc)
+        t3 = time.perf_counter()
+        a.timings = {"pem_s": round(t1 - t0, 2), "pem_loaded": loaded, "mc_s": round(t2 - t1, 2),
+                     "mc_batches_computed": mc.timings.get("computed"), "analysis_s": round(t3 - t2, 2)}
+        timings[f"{v:g} km/h"] = a.timings
+        analyses.append(a)
+    t_fig = time.perf_counter()
+    figures = _write_figures(analyses, case, fig_dir)
+    timings["figures_s"] = round(time.perf_counter() - t_fig, 2)
+    tables = _write_tables(analyses, out)
+    timings["total_s"] = round(time.perf_counter() - t_start, 2)
+    rep = Report(out, analyses, tables, timings)
+    _write_html(rep, figures, case, case_name, n_samples, seed, n_jobs)
+    _write_provenance(rep, case, case_name, n_samples, seed, n_jobs)
+    return rep
+
+
+def _write_provenance(rep: Report, case, case_name, n_samples, seed, n_jobs) -> None:
+    """``provenance.json``: what was run, with which code and settings, and how long it took."""
+    from pem import __version__
+    from pem.io import atomic_write_text
+    from pem.spectra import frequency_grid
+
+    grid = frequency_grid(case)
+    info = {
+        "pemvbi_version": __version__, "case": case_name, "case_hash": case_mod.case_hash(case),
+        "speeds_m_s": [a.speed for a in rep.analyses],
+        "case_hash_per_speed": [case_mod.case_hash(a.case) for a in rep.analyses],
+        "n_samples": n_samples, "seed": seed, "n_jobs": n_jobs,
+        "grid": {"n_points": len(grid), "spacing": grid.spacing}, "dt_s": case["analysis"]["dt"],
+        "limits": case["limits"], "wheelset": rep.analyses[0].wheelset, "timings_s": rep.timings,
+    }
+    atomic_write_text(rep.out_dir / "provenance.json", json.dumps(info, indent=2, default=float) + "\n")
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def _with_speed(df: pd.DataFrame, a: SpeedAnalysis) -> pd.DataFrame:
+    df = df.copy()
+    df.insert(0, "speed", a.speed)
+    return df
+
+
+def _write_tables(analyses, out: Path) -> dict:
+    from pem.io import atomic_write_text
+
+    tables = {
+        "table6": pd.concat([_with_speed(a.table6, a) for a in analyses], ignore_index=True),
+        "exceedance": pd.concat([_with_speed(a.exceedance, a) for a in analyses], ignore_index=True),
+        "agreement": pd.concat([_with_speed(a.agreement, a) for a in analyses], ignore_index=True),
+        "gates": pd.concat([_with_speed(pd.DataFrame([g.as_dict() for g in a.gates]), a) for a in analyses],
+                           ignore_index=True),
+        "envelopes": pd.DataFrame([
+            {"speed": a.speed, "factor": f, "side": s, "outside_fraction": e.outside_fraction,
+             "outside_stderr": e.outside_stderr, "expected": THREE_SIGMA_OUTSIDE}
+            for a in analyses for (f, s), e in a.envelopes.items()]),
+    }
+    for name, df in tables.items():
+        atomic_write_text(out / f"{name}.csv", df.to_csv(index=False))
+    return tables
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _reference(analyses, case):
+    v = float(case["analysis"]["speed_kmh"])
+    for a in analyses:
+        if a.speed_kmh == v:
+            return a
+    return max(analyses, key=lambda a: a.speed)
+
+
+def _write_figures(analyses, case, fig_dir: Path) -> list[tuple[str, str]]:
+    """Save every figure; returns (file name, caption) in page order."""
+    ref = _reference(analyses, case)
+    w = ref.wheelset
+    c = (w - 1) // 4 + 1
+    v = f"{ref.speed_kmh:g} km/h"
+    groups = []
+    if "bridge_disp_z" in ref.pem.names:
+        groups += [("bridge_disp", ["bridge_disp_z", "bridge_disp_y", "bridge_rot_x"], "mid-span displacements", 4),
+                   ("bridge_acc", ["bridge_acc_z", "bridge_acc_y", "bridge_acc_rx"], "mid-span accelerations", 6)]
+    groups += [("car_acc", [f"car{c}_acc_z", f"car{c}_acc_y", f"car{c}_acc_rx"], f"car-body accelerations (car {c})", 8),
+               ("wheel_force", [f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y"],
+                f"wheel-rail forces (wheelset {w})", 10)]
+    figs = []
+
+    def save(fig, name, caption):
+        plots.save_figure(fig, fig_dir / name)
+        figs.append((f"figures/{name}", caption))
+
+    for key, outs, what, num in groups:
+        for k, stat in enumerate(("mean", "std")):
+            label = "Mean values" if stat == "mean" else "Standard deviations"
+            cap = f"Fig. {num + k}: {label} of the {what}, {v} (black: PEM; red: Monte Carlo)"
+            save(plots.plot_statistics(ref.pem, ref.mc, outs, stat, cap), f"fig{num + k:02d}_{key}_{stat}.png", cap)
+    psd_num = {"bridge_disp": 12, "bridge_acc": 13, "car_acc": 14, "wheel_force": 15}
+    for key, outs, what, _ in groups:
+        outs = [o for o in outs if o in ref.pem.psd_names]
+        if outs:
+            cap = f"Fig. {psd_num[key]}: evolutionary PSD of the {what}, {v}"
+            save(plots.plot_psd(ref.pem, outs, cap), f"fig{psd_num[key]}_{key}_psd.png", cap)
+    for a in analyses:  # the paper's Figs. 16-18 are one figure per speed
+        cap = (f"Figs. 16-18: distributions of the safety factors (Table 6 bins), {a.speed_kmh:g} km/h, "
+               f"wheelset {a.wheelset}, {a.mc.n_samples} samples x {int(a.window.sum())} steps")
+        save(plots.plot_table6(a.table6, cap), f"fig16_table6_{speed_folder(a.speed_kmh)}.png", cap)
+    speeds = [a.speed_kmh for a in analyses]
+    num = 19
+    for name, (sym, units, sides, _, label) in FACTORS.items():
+        for side in sides:
+            cap = (f"Fig. {num}: three-sigma limits of the {label}" + (f", {side} wheel" if side != "axle" else "")
+                   + f" of wheelset {ref.wheelset} (black: PEM; blue: MC max/min; red: MC mean ± 3σ)")
+            env = [a.envelopes[(name, side)] for a in analyses]
+            save(plots.plot_envelopes(env, speeds, f"{sym}", units, cap),
+                 f"fig{num:02d}_envelope_{sym}_{side}.png", cap)
+            num += 1
+    cap = "Pointwise probability of exceeding the limits, largest over wheelsets (cars) and sides"
+    save(plots.plot_exceedance(analyses, cap), "exceedance.png", cap)
+    return figs
+
+
+# --------------------------------------------------------------------------- HTML
+
+_CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}
+table{border-collapse:collapse;font-size:12px;margin:0.5em 0 1.5em}
+td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}th{background:#eee}
+.fail{color:#b00;font-weight:bold}.pass{color:#070}img{max-width:100%;border:1px solid #ddd}
+figure{margin:1em 0}figcaption{font-size:13px;color:#444}code{background:#f4f4f4}"""
+
+
+def _html_table(df: pd.DataFrame, floatfmt="{:.4g}") -> str:
+    return df.to_html(index=False, float_format=lambda x: floatfmt.format(x), border=0, na_rep="")
+
+
+def _gate_summary(a: SpeedAnalysis) -> pd.DataFrame:
+    rows = []
+    for g in a.gates:
+        rows.append({"output": g.output, "steps": g.n_steps, "mean |z| max": g.mean_z_max,
+                     "z limit": g.mean_z_limit, "chi2 min": g.var_chi2_range[0], "chi2 max": g.var_chi2_range[1],
+                     "band lo": g.var_chi2_band[0], "band hi": g.var_chi2_band[1],
+                     "history z_q": g.history_q_z, "history z_d": g.history_d_z,
+                     "verdict": "pass" if g.passed else "FAIL"})
+    return pd.DataFrame(rows)
+
+
+def _table6_side_by_side(a: SpeedAnalysis) -> pd.DataFrame:
+    t = a.table6
+    rows = []
+    for (factor, side), g in t.groupby(["factor", "side"], sort=False):
+        row = {"factor": f"{FACTORS[factor][0]} {side}"}
+        for _, r in g.iterrows():
+            row[f"bin {int(r['bin'])}"] = f"{int(r['observed'])} / {r['expected']:.0f}"
+        row["pooled chi2 p (invalid)"] = f"{g['pooled_chi2_p'].iloc[0]:.2g}"
+        tested = g[g["tested"]]
+        row["valid test: max |z| / limit"] = (f"{np.nanmax(np.abs(tested['z'])):.2f} / {g['z_limit'].iloc[0]:.2f}"
+                                              if len(tested) else "n/a")
+        row["bins tested"] = int(g["tested"].sum())
+        row["verdict"] = "pass" if bool(g["passed"].iloc[0]) else "FAIL"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) -> None:
+    from pem import __version__
+    from pem.io import atomic_write_text
+    from pem.spectra import frequency_grid
+
+    an = rep.analyses
+    grid = frequency_grid(case)
+    tr = case["track"]
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>pemvbi report: {html.escape(case_name)}</title>"
+             f"<style>{_CSS}</style></head><body>",
+             f"<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
+             "<p>Method: Zhang, Zhou, Wu (2021), <i>Railway Engineering Science</i> 30(1):41-56, with the "
+             "corrections of NOTES.md. Every figure and table is computed from the runs of this report.</p>"]
+    # provenance
+    prov = {
+        "pemvbi version": __version__, "case": case_name, "case hash (at the case speed)": case_mod.case_hash(case),
+        "speeds [km/h]": ", ".join(f"{a.speed_kmh:g}" for a in an),
+        "Monte Carlo": f"{n_samples} samples per speed, seed {seed}, harmonic superposition on the PEM grid",
+        "frequency grid": f"{len(grid)} points, {grid.spacing} spacing, wavelengths {tr['wavelength_min']:g}-{tr['wavelength_max']:g} m",
+        "time step": f"{case['analysis']['dt']:g} s",
+        "limits": f"{case['limits']['name']}",
+        "reported wheelset (Table 6, envelopes)": str(an[0].wheelset),
+        "jobs": str(n_jobs),
+        "timings [s]": html.escape(json.dumps(rep.timings)),
+    }
+    parts.append("<h2>Provenance</h2><table>" + "".join(
+        f"<tr><th style='text-align:left'>{html.escape(k)}</th><td style='text-align:left'>{v}</td></tr>"
+        for k, v in prov.items()) + "</table>")
+    # exceedance
+    ex = rep.tables["exceedance"]
+    mx = ex[ex["scope"] == "max"].copy()
+    mx["speed [km/h]"] = mx["speed"] * 3.6
+    parts.append("<h2>Probability of exceeding the limits</h2><p>Largest pointwise probability over the "
+                 "analysis, largest over wheelsets (cars) and sides; per wheelset in <code>exceedance.csv</code>. "
+                 "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
+    parts.append(_html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "probability", "time"]]))
+    # agreement
+    parts.append("<h2>PEM against Monte Carlo</h2><p>Over the steps where the PEM σ exceeds 5 % of its maximum: "
+                 "largest relative σ difference, mean σ ratio, fraction of steps inside the pointwise 95 % χ² band "
+                 "(0.95 expected). All outputs in <code>agreement.csv</code>.</p>")
+    ag = rep.tables["agreement"]
+    keep = set(an[0].mc.history_names)
+    sel = ag[ag["output"].isin(keep)].copy()
+    sel["speed [km/h]"] = sel["speed"] * 3.6
+    parts.append(_html_table(sel[["speed [km/h]", "output", "n_steps", "max_rel_std_diff", "mean_std_ratio",
+                                  "frac_in_chi2_band"]]))
+    parts.append("<h3>Accuracy gates</h3><p>Pointwise mean (z) and variance (χ²) tests, Bonferroni over the "
+                 "significant steps, and history tests across independent samples (<code>montecarlo.gates</code>).</p>")
+    for a in an:
+        gs = _gate_summary(a)
+        n_pass = int((gs["verdict"] == "pass").sum())
+        parts.append(f"<p><b>{a.speed_kmh:g} km/h</b>: {n_pass} of {len(gs)} outputs pass.</p>")
+        parts.append(_html_table(gs).replace(">FAIL<", " class='fail'>FAIL<"))
+    # table 6
+    parts.append("<h2>Table 6: distributions of the safety factors</h2>"
+                 f"<p>Each cell: Monte Carlo count / PEM expected count over the steps while wheelset {an[0].wheelset} "
+                 "is on the bridge. The paper's pooled comparison treats autocorrelated steps as independent (its χ² "
+                 "p-value is shown, but it is not a valid test); the valid test compares per-history counts across "
+                 "independent histories (Bonferroni over the bins with enough data; <code>reliability.table6</code>). "
+                 f"Paper's theoretical counts for 300,000 values: "
+                 + ", ".join(f"{x:.0f}" for x in theoretical_counts(300_000)[:5]) + ", ... (symmetric).</p>")
+    for a in an:
+        parts.append(f"<h3>{a.speed_kmh:g} km/h</h3>" + _html_table(_table6_side_by_side(a)))
+    env = rep.tables["envelopes"].copy()
+    env["speed [km/h]"] = env["speed"] * 3.6
+    parts.append("<h2>Three-sigma envelopes</h2><p>Fraction of Monte Carlo values outside the PEM band "
+                 f"(expected {100 * THREE_SIGMA_OUTSIDE:.2f} %), with its standard error across histories.</p>")
+    parts.append(_html_table(env[["speed [km/h]", "factor", "side", "outside_fraction", "outside_stderr", "expected"]]))
+    parts.append("<h2>Figures</h2>")
+    for src, cap in figures:
+        parts.append(f"<figure><img src='{html.escape(src)}' alt='{html.escape(cap)}'>"
+                     f"<figcaption>{html.escape(cap)}</figcaption></figure>")
+    parts.append("<h2>Data</h2><ul>" + "".join(
+        f"<li><a href='{n}'>{n}</a></li>" for n in ("table6.csv", "exceedance.csv", "agreement.csv", "gates.csv",
+                                                    "envelopes.csv"))
+                 + "".join(f"<li><a href='{speed_folder(a.speed_kmh)}/pem.nc'>{speed_folder(a.speed_kmh)}/pem.nc</a>, "
+                           f"<a href='{speed_folder(a.speed_kmh)}/mc.nc'>mc.nc</a></li>" for a in an) + "</ul>")
+    parts.append("</body></html>\n")
+    atomic_write_text(rep.out_dir / "index.html", "\n".join(parts))

@@ -1,0 +1,117 @@
+"""The report command on a small case: every file, figures with data, links that resolve."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from montecarlo.runner import run_mc
+from pem.case import load_case
+from pem.pseudo_excitation import run_pem
+from reliability import plots
+from reliability.comparison import analyse_speed, history_outputs_for
+
+SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=60"]
+SETS = [x for s in SMALL for x in ("--set", s)]
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    cmd = [sys.executable, "-m", "pem.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
+           "--seed", "4", "--jobs", "2", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_report_writes_every_file(report_dir):
+    for name in ("index.html", "provenance.json", "table6.csv", "exceedance.csv", "agreement.csv", "gates.csv", "envelopes.csv"):
+        assert (report_dir / name).stat().st_size > 0, name
+    for v in ("v250", "v350"):
+        for name in ("pem.nc", "pem_stats.csv", "mc.nc", "mc_stats.csv", "mc/manifest.json"):
+            assert (report_dir / v / name).is_file(), (v, name)
+    t6 = pd.read_csv(report_dir / "table6.csv")
+    assert {"speed", "factor", "bin", "lower", "upper", "expected", "observed"} <= set(t6.columns)
+    assert sorted(set(np.round(t6["speed"] * 3.6, 6))) == [250.0, 350.0]
+    assert len(t6) == 2 * 5 * 10
+    ex = pd.read_csv(report_dir / "exceedance.csv")
+    assert {"speed", "factor", "wheelset", "limit", "probability"} <= set(ex.columns)
+    assert ((ex["probability"] >= 0) & (ex["probability"] <= 1)).all()
+    ag = pd.read_csv(report_dir / "agreement.csv")
+    assert {"speed", "output", "max_rel_std_diff", "frac_in_chi2_band"} <= set(ag.columns)
+    # figures: 4-11 (8), 12-15 (4), Table 6 per speed (2), envelopes (5), exceedance (1)
+    pngs = sorted((report_dir / "figures").glob("*.png"))
+    assert len(pngs) == 20, [p.name for p in pngs]
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000, p.name
+
+
+def test_html_references_only_existing_files(report_dir):
+    text = (report_dir / "index.html").read_text()
+    refs = re.findall(r"(?:src|href)='([^']+)'", text)
+    assert len(refs) >= 20
+    for ref in refs:
+        assert not ref.startswith(("http:", "https:", "//")), ref  # opens offline
+        assert (report_dir / ref).is_file(), ref
+    assert "<script" not in text
+    for needle in ("Provenance", "Table 6", "Three-sigma", "Accuracy gates", "TB 10621-2014"):
+        assert needle in text
+
+
+def test_resume_reuses_finished_runs(report_dir):
+    cmd = [sys.executable, "-m", "pem.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
+           "--seed", "4", "--jobs", "2", "--out", str(report_dir), "--resume"]
+    before = (report_dir / "table6.csv").read_text()
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (report_dir / "table6.csv").read_text() == before
+    prov = json.loads((report_dir / "provenance.json").read_text())
+    for v in ("250 km/h", "350 km/h"):
+        assert prov["timings_s"][v]["pem_loaded"] is True
+        assert prov["timings_s"][v]["mc_batches_computed"] == 0
+
+
+def test_every_figure_has_data():
+    case = load_case("paper", SMALL)
+    pem = run_pem(case)
+    mc = run_mc(case, 16, seed=1, history_outputs=history_outputs_for(case))
+    a = analyse_speed(case, pem, mc)
+    figs = [
+        plots.plot_statistics(pem, mc, ["bridge_disp_z", "car1_acc_z", "ws1_force_y"], "std"),
+        plots.plot_psd(pem, ["bridge_acc_z", "ws1_force_z_left"]),
+        plots.plot_table6(a.table6),
+        plots.plot_envelopes([a.envelopes[("derailment_coefficient", "left")]], [350], "DR"),
+    ]
+    for fig in figs + [plots.plot_exceedance([a])]:
+        for ax in fig.axes:
+            if ax.get_label() == "<colorbar>":
+                continue
+            data = [np.asarray(ln.get_ydata(), float) for ln in ax.lines]
+            data += [np.ravel(c.get_array()).astype(float) for c in ax.collections if c.get_array() is not None]
+            data += [np.array([p.get_height() for p in ax.patches], float)] if ax.patches else []
+            assert data and all(d.size > 1 and np.isfinite(d).all() for d in data), ax.get_title()
+            if fig not in figs:
+                continue  # exceedance probabilities may be ~0 throughout (flat at the floor)
+            assert any(np.ptp(d) > 0 for d in data), ax.get_title()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--speeds", "0"], "must be a finite number > 0"),
+    (["--speeds", "5000"], "analysis.dt"),
+    (["--samples", "1"], "--samples 1"),
+    (["--speeds", "300", "300"], "distinct"),
+])
+def test_report_bad_input(tmp_path, args, needle):
+    r = subprocess.run([sys.executable, "-m", "pem.cli", "report", *SETS, *args, "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert needle in lines[-1] and "Traceback" not in r.stderr
+    assert sum("error:" in ln for ln in lines) == 1  # one error line (after argparse's usage, if any)
+    assert not (tmp_path / "x" / "index.html").exists()
