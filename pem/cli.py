@@ -298,6 +298,8 @@ def _report_options(p: argparse.ArgumentParser) -> None:
                    help="reuse the finished PEM runs and Monte Carlo batches in --out")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default reports/<case name>)")
+    p.add_argument("--sweep", nargs="+", default=None, metavar="KMH",
+                   help="also run a PEM speed sweep (START:STOP:STEP or speeds) into DIR/sweep, linked from the page")
 
 
 def _case_name(source: str) -> str:
@@ -312,16 +314,61 @@ def _report(args: argparse.Namespace) -> int:
     out_dir = _ensure_out(args.out if args.out is not None else Path("reports") / name)
     report = _lazy_module("reliability.report")
     speeds = args.speeds or [case["analysis"]["speed_kmh"]]
+    sweep = _speed_list(args.sweep) if args.sweep else None
+    kw = dict(n_samples=args.samples, seed=args.seed, n_jobs=args.jobs, resume=args.resume, case_name=name,
+              sweep_speeds=sweep)
     if args.backend == "dask":
         from pem.parallel import dask_client
 
         with dask_client():
-            rep = report.run_report(case, speeds, out_dir, n_samples=args.samples, seed=args.seed,
-                                    n_jobs=args.jobs, backend="dask", resume=args.resume, case_name=name)
+            rep = report.run_report(case, speeds, out_dir, backend="dask", **kw)
     else:
-        rep = report.run_report(case, speeds, out_dir, n_samples=args.samples, seed=args.seed,
-                                n_jobs=args.jobs, resume=args.resume, case_name=name)
+        rep = report.run_report(case, speeds, out_dir, **kw)
     print(f"report: {out_dir / 'index.html'} ({rep.timings['total_s']:.1f} s)")
+    return 0
+
+
+def _sweep_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speeds", nargs="+", required=True, metavar="KMH",
+                   help="START:STOP:STEP in km/h (stop included), e.g. 200:400:10, or a list of speeds")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J",
+                   help="speeds run in parallel (default 1)")
+    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend")
+    p.add_argument("--resume", action="store_true", help="keep the finished speeds in --out")
+
+
+def _speed_list(items):
+    from reliability.sweep import parse_speeds
+
+    if len(items) == 1 and ":" in items[0]:
+        return parse_speeds(items[0])
+    speeds = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            raise CaseError(f"--speeds {item!r}: must be a number in km/h or START:STOP:STEP") from None
+        if not 0 < value < float("inf"):
+            raise CaseError(f"--speeds {item!r}: must be a finite number > 0 (km/h)")
+        speeds.append(value)
+    return speeds
+
+
+@command("sweep", help="PEM at many speeds: exceedance, first-passage probability and extreme values against speed",
+         parents=(CASE_OPTIONS, OUT_OPTIONS), configure=_sweep_options)
+def _sweep(args: argparse.Namespace) -> int:
+    case = _load(args.case, args.set)
+    speeds = _speed_list(args.speeds)
+    sweep = _lazy_module("reliability.sweep")
+    out_dir = _ensure_out(args.out)
+    if args.backend == "dask":
+        from pem.parallel import dask_client
+
+        with dask_client():
+            sweep.run_sweep(case, speeds, out_dir, n_jobs=args.jobs, backend="dask", resume=args.resume)
+    else:
+        sweep.run_sweep(case, speeds, out_dir, n_jobs=args.jobs, resume=args.resume)
+    print(f"sweep: {out_dir / 'index.html'}")
     return 0
 
 

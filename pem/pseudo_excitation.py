@@ -120,7 +120,9 @@ class PEMResult:
     Arrays: ``mean``, ``std``, ``std_rate`` (sigma of dy/dt), ``cov_rate`` (cov(y, dy/dt)),
     ``mean_rate`` (d mu/dt) of shape (n_outputs, n_time); ``std_by_type`` (n_outputs, 3, n_time);
     ``psd`` (n_psd, n_frequencies, n_time_psd) float32, S(omega, t) per rad/s; ``pq_cov``
-    (n_wheelsets, 2, n_time): cov(P_left, Q), cov(P_right, Q).
+    (n_wheelsets, 2, n_time): cov(P_left, Q), cov(P_right, Q); ``pq_rate_cov``
+    (n_wheelsets, 2, 3, n_time): cov(P, dQ/dt), cov(dP/dt, Q), cov(dP/dt, dQ/dt) of each wheel
+    (the crossing rate of the derailment coefficient Q/P).
     """
 
     time: np.ndarray
@@ -137,6 +139,7 @@ class PEMResult:
     psd: np.ndarray
     psd_time: np.ndarray
     pq_cov: np.ndarray
+    pq_rate_cov: np.ndarray
     grid: FrequencyGrid
     speed: float
     case: dict = field(repr=False, default_factory=dict)
@@ -174,6 +177,9 @@ class PEMResult:
                 "pq_cov": (("wheelset", "side", "time"), self.pq_cov,
                            {"long_name": "covariance of the vertical force P and lateral force Q of a wheel",
                             "units": "N2"}),
+                "pq_rate_cov": (("wheelset", "side", "rate_pair", "time"), self.pq_rate_cov,
+                                {"long_name": "covariances of P, Q and their time derivatives of a wheel",
+                                 "units": "N2 s-1 (first two), N2 s-2 (third)"}),
             },
             coords={
                 "time": ("time", self.time, {"units": "s", "long_name": "time"}),
@@ -188,6 +194,7 @@ class PEMResult:
                 "irregularity": ("irregularity", list(IRREGULARITY_TYPES)),
                 "wheelset": ("wheelset", np.arange(1, n_ws + 1)),
                 "side": ("side", ["left", "right"]),
+                "rate_pair": ("rate_pair", ["P,dQ/dt", "dP/dt,Q", "dP/dt,dQ/dt"]),
             },
             attrs={
                 "title": "pemvbi nonstationary PEM statistics",
@@ -220,7 +227,8 @@ class PEMResult:
             mean=arr("mean"), std=arr("std"), std_by_type=arr("std_by_type"), std_rate=arr("std_rate"),
             cov_rate=arr("cov_rate"), mean_rate=arr("mean_rate"),
             psd_names=tuple(str(x) for x in ds["psd_output"].values), psd=arr("psd"),
-            psd_time=arr("psd_time"), pq_cov=arr("pq_cov"), grid=grid, speed=float(ds.attrs["speed_m_s"]),
+            psd_time=arr("psd_time"), pq_cov=arr("pq_cov"), pq_rate_cov=arr("pq_rate_cov"), grid=grid,
+            speed=float(ds.attrs["speed_m_s"]),
             case=case, timings={"loaded": True},
         )
 
@@ -255,6 +263,7 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         "mean": np.zeros((n_out, n_t)), "var_type": np.zeros((n_out, 3, n_t)),
         "var_rate": np.zeros((n_out, n_t)), "cov_rate": np.zeros((n_out, n_t)),
         "mean_rate": np.zeros((n_out, n_t)), "pq_cov": np.zeros((sys_.n_axles, 2, n_t)),
+        "pq_rate_cov": np.zeros((sys_.n_axles, 2, 3, n_t)),
         "psd": np.zeros((len(psd_idx), np_pts, (n_t - 1) // psd_every + 1), dtype=np.float32),
     }
     dw = 2 * np.pi * sys_.speed * grid.dn[points]
@@ -278,6 +287,11 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         P, D = pseudo(Y), pseudo(dY)
         res["var_rate"][:, i] = np.einsum("otkc,otkc->o", D, D)
         res["cov_rate"][:, i] = np.einsum("otkc,otkc->o", P, D)
+        PP = pseudo(Y[ws_P.ravel()]).reshape(sys_.n_axles, 2, 3, np_pts, 2)
+        PD = pseudo(dY[ws_P.ravel()]).reshape(sys_.n_axles, 2, 3, np_pts, 2)
+        QQ, QD = pseudo(Y[ws_Q]), pseudo(dY[ws_Q])
+        for m, (a, b) in enumerate(((PP, QD), (PD, QQ), (PD, QD))):
+            res["pq_rate_cov"][:, :, m, i] = np.einsum("jstkc,jtkc->js", a, b)
         if deterministic:
             res["mean_rate"][:, i] = dY[:, 0]
 
@@ -356,9 +370,10 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
                 results = tqdm(results, total=len(tasks), desc="PEM chunks", unit="chunk", delay=2.0)
             parts = list(results)
     # add partial sums in chunk order (independent of n_jobs)
-    tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov")}
+    tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov",
+                                            "pq_rate_cov")}
     for p in parts[1:]:
-        for k in ("var_type", "var_rate", "cov_rate", "pq_cov"):
+        for k in ("var_type", "var_rate", "cov_rate", "pq_cov", "pq_rate_cov"):
             tot[k] += p[k]
     psd = np.concatenate([p["psd"] for p in parts], axis=1)
     var = tot["var_type"].sum(axis=1)
@@ -369,7 +384,8 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
         mean=tot["mean"], std=std, std_by_type=np.sqrt(tot["var_type"]), std_rate=std_rate,
         cov_rate=tot["cov_rate"], mean_rate=tot["mean_rate"], psd_names=tuple(psd_outputs), psd=psd,
-        psd_time=times[::psd_every], pq_cov=tot["pq_cov"], grid=grid, speed=model.system.speed,
+        psd_time=times[::psd_every], pq_cov=tot["pq_cov"], pq_rate_cov=tot["pq_rate_cov"], grid=grid,
+        speed=model.system.speed,
         case=case,
         timings={"wall_s": round(time.perf_counter() - t0, 3),
                  "integration_s": [round(p["wall_s"], 3) for p in parts],

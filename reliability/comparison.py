@@ -12,7 +12,10 @@ Table 6 and the three-sigma envelopes (Zhang et al. (2021), Section 3).
 * ``exceedance``: the largest pointwise probability over the analysis of each factor beyond its
   limit, per wheelset and side and the largest over wheelsets (:mod:`reliability.factors`);
 * ``table6`` and ``envelopes`` for the reported wheelset (``outputs.wheelset``), over the steps
-  while it is on the bridge (every step after t = 0 on rigid track).
+  while it is on the bridge (every step after t = 0 on rigid track);
+* ``first_passage``: per factor and wheelset, the probability of exceeding the limit at some time
+  of the crossing and the 99.85 % extreme value (:mod:`reliability.crossings`), and ``maxima``:
+  the distribution of the maximum over the crossing, PEM against the MC per-sample maxima.
 """
 
 from __future__ import annotations
@@ -23,8 +26,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .envelopes import Envelope, three_sigma_envelope
+from .envelopes import three_sigma_envelope
 from .factors import FACTORS, car_acceleration_distributions, factor_distributions, sample_factors, static_loads
+from .crossings import first_passage_table, maximum_comparison
 from .table6 import table6 as _table6
 
 __all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "wheelset_window",
@@ -119,6 +123,8 @@ class SpeedAnalysis:
     gates: list
     exceedance: pd.DataFrame
     table6: pd.DataFrame
+    first_passage: pd.DataFrame
+    maxima: dict
     timings: dict = field(default_factory=dict)
 
     @property
@@ -168,7 +174,8 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
         samples=samples, envelopes=envelopes, agreement=agreement_table(pem, mc),
         gates=accuracy_gates(pem, mc, sigma_scale=sigma_scale),
         exceedance=exceedance_table({**dists, **car_acceleration_distributions(pem, case)}, time),
-        table6=t6,
+        table6=t6, first_passage=first_passage_table(pem, case),
+        maxima=maximum_comparison(pem, case, samples, w),
     )
 
 

@@ -122,8 +122,9 @@ class FactorDistribution:
         return np.stack([self.ppf(qi) for qi in q], axis=-2)
 
     def exceedance(self, limit=None):
-        """P(factor beyond its limit) at every wheelset, side and time (module docstring)."""
-        lim = self.limit if limit is None else float(limit)
+        """P(factor beyond its limit) at every wheelset, side and time (module docstring); ``limit``
+        (default the case's) may be an array broadcasting against the parameters."""
+        lim = self.limit if limit is None else np.asarray(limit, float)
         up = self.sf(lim)
         return up + self.cdf(-lim) if self.two_sided else up
 

@@ -12,7 +12,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = ["plot_statistics", "plot_psd", "plot_table6", "plot_envelopes", "plot_exceedance",
-           "label_of", "save_figure"]
+           "plot_sweep", "plot_maxima", "label_of", "save_figure"]
 
 PEM_STYLE = dict(color="black", lw=1.0, label="PEM")
 MC_STYLE = dict(color="tab:red", lw=0.8, label="Monte Carlo")
@@ -148,6 +148,62 @@ def plot_exceedance(analyses, title: str = ""):
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_sweep(summary, resonances=(), title: str = ""):
+    """Against speed, per factor: pointwise and first-passage exceedance probabilities (left) and
+    the extreme value with the limit (right); resonance speeds dashed."""
+    factors = list(dict.fromkeys(summary["factor"]))
+    fig = Figure(figsize=(11, 2.3 * len(factors)))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(factors), 2, squeeze=False, sharex=True)
+    fig.subplots_adjust(left=0.08, right=0.97, top=1 - 0.5 / (2.3 * len(factors)), bottom=0.06, hspace=0.5,
+                        wspace=0.25)
+    for row, name in zip(axes, factors):
+        t = summary[summary["factor"] == name].sort_values("speed")
+        v = t["speed"].to_numpy() * 3.6
+        row[0].semilogy(v, np.maximum(t["pointwise_max"], 1e-300), "o-", ms=3, label="pointwise (max over t)")
+        row[0].semilogy(v, np.maximum(t["first_passage"], 1e-300), "s-", ms=3, label="first passage (crossing)")
+        row[0].set_ylim(1e-12, 1)
+        row[0].set_ylabel("P(exceed)", fontsize=8)
+        scale, lab = (1e-3, "kN") if name == "lateral_axle_force" else (1.0, "")
+        row[1].plot(v, t["extreme_value"] * scale, "o-", ms=3, color="tab:green",
+                    label=f"{100 * t['extreme_probability'].iloc[0]:.2f} % extreme value")
+        row[1].axhline(t["limit"].iloc[0] * scale, color="tab:red", lw=0.8, label="limit")
+        row[1].set_ylabel(lab, fontsize=8)
+        for ax in row:
+            ax.set_title(name.replace("_", " "), fontsize=8)
+            ax.grid(alpha=0.3)
+            for i, vr in resonances:
+                ax.axvline(vr, color="0.5", ls="--", lw=0.7)
+    axes[0, 0].legend(fontsize=7)
+    axes[0, 1].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("speed [km/h]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_maxima(comparisons, title: str = ""):
+    """Distribution of the maximum over the crossing per factor series: PEM (Rice/Poisson) against
+    the empirical distribution of the Monte Carlo maxima with its 95 % Clopper-Pearson band."""
+    keys = list(comparisons)
+    fig, axes = _figure(len(keys), height=2.0, sharex=False)
+    for ax, key in zip(axes, keys):
+        c = comparisons[key]
+        scale, unit = (1e-3, "kN") if key[0] == "lateral_axle_force" else (1.0, "-")
+        ax.fill_between(c.levels * scale, c.mc_lower, c.mc_upper, color="tab:red", alpha=0.2, step="post",
+                        label="MC 95 % band")
+        ax.step(c.levels * scale, c.mc_cdf, where="post", color="tab:red", lw=0.8, label="MC maxima")
+        ax.plot(c.levels * scale, c.pem_cdf, color="black", lw=1.0, label="PEM (Rice, Poisson)")
+        ax.set_ylabel("P(max ≤ y)", fontsize=8)
+        ax.set_title(f"{key[0].replace('_', ' ')} ({key[1]}) [{unit}]", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
     return fig

@@ -10,6 +10,7 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
   counts beside the valid test across histories) and a provenance block;
 * ``table6.csv`` (speed, factor, side, bin, lower, upper, expected, observed, ...),
   ``exceedance.csv`` (speed, factor, scope, wheelset, car, side, limit, probability, time),
+  ``first_passage.csv`` (first passage over the crossing and 99.85 % extreme values),
   ``agreement.csv`` and ``gates.csv``, SI units (speed in m/s);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
 * ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
@@ -64,6 +65,7 @@ class Report:
     analyses: list
     tables: dict
     timings: dict = field(default_factory=dict)
+    sweep_dir: str | None = None
 
 
 def _psd_outputs(case):
@@ -113,8 +115,10 @@ def _mc_for(case, folder: Path, n_samples, seed, n_jobs, backend, resume, progre
 
 def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: int = 0, n_jobs: int = 1,
                backend: str = "loky", resume: bool = False, progress: bool = True,
-               case_name: str = "") -> Report:
-    """Run PEM and Monte Carlo at each speed (km/h) and write the report (module docstring)."""
+               case_name: str = "", sweep_speeds=None) -> Report:
+    """Run PEM and Monte Carlo at each speed (km/h) and write the report (module docstring);
+    with ``sweep_speeds`` also the speed sweep (:mod:`reliability.sweep`) into ``out_dir/sweep``,
+    linked from the page."""
     from pem.io import ensure_dir
 
     speeds_kmh = [float(v) for v in speeds_kmh]
@@ -146,8 +150,17 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     figures = _write_figures(analyses, case, fig_dir)
     timings["figures_s"] = round(time.perf_counter() - t_fig, 2)
     tables = _write_tables(analyses, out)
+    sweep_dir = None
+    if sweep_speeds is not None:
+        from .sweep import run_sweep
+
+        t_sw = time.perf_counter()
+        run_sweep(case, sweep_speeds, out / "sweep", n_jobs=n_jobs, backend=backend, resume=resume,
+                  progress=progress)
+        timings["sweep_s"] = round(time.perf_counter() - t_sw, 2)
+        sweep_dir = "sweep"
     timings["total_s"] = round(time.perf_counter() - t_start, 2)
-    rep = Report(out, analyses, tables, timings)
+    rep = Report(out, analyses, tables, timings, sweep_dir)
     _write_html(rep, figures, case, case_name, n_samples, seed, n_jobs)
     _write_provenance(rep, case, case_name, n_samples, seed, n_jobs)
     return rep
@@ -189,6 +202,7 @@ def _write_tables(analyses, out: Path) -> dict:
         "agreement": pd.concat([_with_speed(a.agreement, a) for a in analyses], ignore_index=True),
         "gates": pd.concat([_with_speed(pd.DataFrame([g.as_dict() for g in a.gates]), a) for a in analyses],
                            ignore_index=True),
+        "first_passage": pd.concat([_with_speed(a.first_passage, a) for a in analyses], ignore_index=True),
         "envelopes": pd.DataFrame([
             {"speed": a.speed, "factor": f, "side": s, "outside_fraction": e.outside_fraction,
              "outside_stderr": e.outside_stderr, "expected": THREE_SIGMA_OUTSIDE}
@@ -254,6 +268,10 @@ def _write_figures(analyses, case, fig_dir: Path) -> list[tuple[str, str]]:
             save(plots.plot_envelopes(env, speeds, f"{sym}", units, cap),
                  f"fig{num:02d}_envelope_{sym}_{side}.png", cap)
             num += 1
+    for a in analyses:
+        cap = (f"Distribution of the maximum over the crossing, wheelset {a.wheelset}, {a.speed_kmh:g} km/h: "
+               f"PEM (Rice, Poisson) against {a.mc.n_samples} MC maxima")
+        save(plots.plot_maxima(a.maxima, cap), f"maxima_{speed_folder(a.speed_kmh)}.png", cap)
     cap = "Pointwise probability of exceeding the limits, largest over wheelsets (cars) and sides"
     save(plots.plot_exceedance(analyses, cap), "exceedance.png", cap)
     return figs
@@ -310,7 +328,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     tr = case["track"]
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>pemvbi report: {html.escape(case_name)}</title>"
              f"<style>{_CSS}</style></head><body>",
-             f"<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
+             "<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
              "<p>Method: Zhang, Zhou, Wu (2021), <i>Railway Engineering Science</i> 30(1):41-56, with the "
              "corrections of NOTES.md. Every figure and table is computed from the runs of this report.</p>"]
     # provenance
@@ -336,6 +354,19 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                  "analysis, largest over wheelsets (cars) and sides; per wheelset in <code>exceedance.csv</code>. "
                  "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
     parts.append(_html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "probability", "time"]]))
+    fpt = rep.tables["first_passage"]
+    fpm = fpt[fpt["scope"] == "max"].copy()
+    fpm["speed [km/h]"] = fpm["speed"] * 3.6
+    parts.append("<h2>First passage over the crossing and extreme values</h2><p>Probability that the factor "
+                 "exceeds its limit at some time while the wheelset (car) is on the bridge, from Rice's crossing "
+                 "rate of the PEM statistics (Poisson), beside the largest pointwise probability; and the 99.85 % "
+                 "value of the maximum over the crossing. Largest over wheelsets; all in "
+                 "<code>first_passage.csv</code>.</p>")
+    parts.append(_html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "pointwise_max",
+                                  "first_passage", "extreme_value"]]))
+    if rep.sweep_dir is not None:
+        parts.append(f"<p>Speed sweep: <a href='{rep.sweep_dir}/index.html'>{rep.sweep_dir}/index.html</a> "
+                     f"(<a href='{rep.sweep_dir}/sweep.csv'>sweep.csv</a>).</p>")
     # agreement
     parts.append("<h2>PEM against Monte Carlo</h2><p>Over the steps where the PEM σ exceeds 5 % of its maximum: "
                  "largest relative σ difference, mean σ ratio, fraction of steps inside the pointwise 95 % χ² band "
@@ -373,8 +404,9 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
         parts.append(f"<figure><img src='{html.escape(src)}' alt='{html.escape(cap)}'>"
                      f"<figcaption>{html.escape(cap)}</figcaption></figure>")
     parts.append("<h2>Data</h2><ul>" + "".join(
-        f"<li><a href='{n}'>{n}</a></li>" for n in ("table6.csv", "exceedance.csv", "agreement.csv", "gates.csv",
-                                                    "envelopes.csv"))
+        f"<li><a href='{n}'>{n}</a></li>" for n in ("table6.csv", "exceedance.csv", "first_passage.csv",
+                                                    "agreement.csv", "gates.csv", "envelopes.csv",
+                                                    "provenance.json"))
                  + "".join(f"<li><a href='{speed_folder(a.speed_kmh)}/pem.nc'>{speed_folder(a.speed_kmh)}/pem.nc</a>, "
                            f"<a href='{speed_folder(a.speed_kmh)}/mc.nc'>mc.nc</a></li>" for a in an) + "</ul>")
     parts.append("</body></html>\n")

@@ -133,12 +133,41 @@ def test_variance_is_sum_of_types_and_psd_integrates_to_variance():
     assert np.all(np.abs(rho) <= 1 + 1e-9)
 
 
+def test_wheel_force_rate_covariances():
+    """cov(P, Q'), cov(P', Q), cov(P', Q') (for the crossing rate of Q/P): the product rule
+    d cov(P, Q)/dt = cov(P', Q) + cov(P, Q') holds to the O(dt^2) of the central differences, and
+    the covariance matrix of [P, Q, P', Q'] is positive semi-definite at every step."""
+    case = load_case("paper", SMALL + ["track.eccentricity=0.0"])
+    res = run_pem(case)
+    dt = case["analysis"]["dt"]
+    for j in (0, 3):
+        for s, side in enumerate(("left", "right")):
+            iP, iQ = res.index(f"ws{j + 1}_force_z_{side}"), res.index(f"ws{j + 1}_force_y")
+            c = res.pq_rate_cov[j, s]
+            lhs = (res.pq_cov[j, s, 2:] - res.pq_cov[j, s, :-2]) / (2 * dt)
+            rhs = c[1, 1:-1] + c[0, 1:-1]
+            scale = np.abs(rhs).max() + 1e-300
+            assert np.abs(lhs - rhs).max() < 0.02 * scale + 1e-12, (j, side)
+            V = np.zeros((res.time.size, 4, 4))
+            V[:, 0, 0], V[:, 1, 1] = res.std[iP] ** 2, res.std[iQ] ** 2
+            V[:, 2, 2], V[:, 3, 3] = res.std_rate[iP] ** 2, res.std_rate[iQ] ** 2
+            V[:, 0, 1] = V[:, 1, 0] = res.pq_cov[j, s]
+            V[:, 0, 2] = V[:, 2, 0] = res.cov_rate[iP]
+            V[:, 1, 3] = V[:, 3, 1] = res.cov_rate[iQ]
+            V[:, 0, 3] = V[:, 3, 0] = c[0]
+            V[:, 1, 2] = V[:, 2, 1] = c[1]
+            V[:, 2, 3] = V[:, 3, 2] = c[2]
+            d = np.sqrt(np.maximum(np.einsum("tii->ti", V), 1e-300))
+            R = V / d[:, :, None] / d[:, None, :]
+            assert np.linalg.eigvalsh(R).min() > -1e-8
+
+
 def test_chunked_and_parallel_runs_equal_one_pass():
     case = load_case("paper", SMALL)
     one = run_pem(case)
     chunked = run_pem(case, chunk_size=5)
     parallel = run_pem(case, chunk_size=5, n_jobs=2)
-    for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov"):
+    for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "pq_rate_cov"):
         x, y = getattr(one, a), getattr(chunked, a)
         np.testing.assert_allclose(y, x, rtol=1e-11, atol=1e-13 * np.abs(x).max())
         assert np.array_equal(getattr(parallel, a), y)  # n_jobs changes nothing at all

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from scipy import special, stats
 
 from montecarlo.runner import run_mc
 from pem.case import load_case

@@ -4,7 +4,6 @@ import json
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -31,7 +30,8 @@ def report_dir(tmp_path_factory):
 
 
 def test_report_writes_every_file(report_dir):
-    for name in ("index.html", "provenance.json", "table6.csv", "exceedance.csv", "agreement.csv", "gates.csv", "envelopes.csv"):
+    for name in ("index.html", "provenance.json", "table6.csv", "exceedance.csv", "first_passage.csv",
+                 "agreement.csv", "gates.csv", "envelopes.csv"):
         assert (report_dir / name).stat().st_size > 0, name
     for v in ("v250", "v350"):
         for name in ("pem.nc", "pem_stats.csv", "mc.nc", "mc_stats.csv", "mc/manifest.json"):
@@ -45,9 +45,10 @@ def test_report_writes_every_file(report_dir):
     assert ((ex["probability"] >= 0) & (ex["probability"] <= 1)).all()
     ag = pd.read_csv(report_dir / "agreement.csv")
     assert {"speed", "output", "max_rel_std_diff", "frac_in_chi2_band"} <= set(ag.columns)
-    # figures: 4-11 (8), 12-15 (4), Table 6 per speed (2), envelopes (5), exceedance (1)
+    # figures: 4-11 (8), 12-15 (4), Table 6 per speed (2), envelopes (5), maxima per speed (2),
+    # exceedance (1)
     pngs = sorted((report_dir / "figures").glob("*.png"))
-    assert len(pngs) == 20, [p.name for p in pngs]
+    assert len(pngs) == 22, [p.name for p in pngs]
     for p in pngs:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000, p.name
 

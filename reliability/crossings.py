@@ -1,0 +1,282 @@
+"""First passage of the safety factors over the crossing, and their extreme values.
+
+Zhang et al. (2021), end of Section 3: the probability of a factor exceeding its limit at *some*
+time grows with the duration, which the pointwise probabilities of :mod:`reliability.factors` do
+not answer. Here the PEM's mean mu(t), its rate, sigma(t), sigma of the time derivative and
+cov(X, X') (:class:`pem.pseudo_excitation.PEMResult`) feed Rice's crossing rate and the Poisson
+(or Vanmarcke) first-passage estimate of :mod:`reliability.first_passage` (NOTES.md section 7).
+
+Gaussian factors are affine in one output, X = a + b Y, so their statistics follow from those of
+Y: mu_X = a + b mu_Y, sigma_X = |b| sigma_Y, mu_X' = b mu_Y', sigma_X' = |b| sigma_Y',
+cov(X, X') = b^2 cov(Y, Y'). OL = 1 - P/P0 (b = -1/P0), FAY = 2Q (b = 2), car-body
+accelerations (b = 1).
+
+Derailment coefficient. With P > 0 (the wheel is loaded: P/sigma_P ~ 10-20 here), DR = Q/P
+crosses a level L upwards exactly when the margin W_L = Q - L P crosses 0 upwards, and crosses
+-L downwards when W_-L = Q + L P crosses 0 downwards. W is Gaussian with
+
+    mu_W = mu_Q - L mu_P,    sigma_W^2 = sigma_Q^2 - 2 L c_PQ + L^2 sigma_P^2,
+    mu_W' = mu_Q' - L mu_P',  sigma_W'^2 = sigma_Q'^2 - 2 L c_P'Q' + L^2 sigma_P'^2,
+    cov(W, W') = c_QQ' - L (c_QP' + c_PQ') + L^2 c_PP',
+
+all from the PEM (``pq_cov``, ``pq_rate_cov``, ``cov_rate``, ``std_rate``); the two streams of
+crossings are combined as independent Poisson streams, P_f = 1 - (1 - P_f+)(1 - P_f-), bounded
+below by the largest pointwise exceedance of |DR| (exact ratio distribution).
+
+Windows: a wheelset's factors count while it is on the bridge, a car body while any of its
+wheelsets is (every step after t = 0 on rigid track).
+
+Extreme values: P(max_t X <= y) = 1 - P_f(y); its quantile (for example 99.85 %, the level of
+EN 14363-style assessments) by bisection on y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from . import first_passage as fp
+from .factors import factor_distributions, car_acceleration_distributions, factor_limits, static_loads
+
+__all__ = ["ProcessStats", "output_process", "factor_processes", "derailment_margin",
+           "derailment_first_passage", "derailment_maximum_quantile", "crossing_windows",
+           "first_passage_table", "maximum_comparison", "MaximumComparison", "EXTREME_PROBABILITY"]
+
+#: Non-exceedance probability of the reported extreme value (EN 14363-style 99.85 %).
+EXTREME_PROBABILITY = 0.9985
+
+
+@dataclass(frozen=True)
+class ProcessStats:
+    """Gaussian process statistics, arrays (..., n_time) in the unit of X (rates per s)."""
+
+    time: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    mean_rate: np.ndarray
+    std_rate: np.ndarray
+    cov_rate: np.ndarray
+
+    @property
+    def corr_rate(self) -> np.ndarray:
+        return fp.rate_correlation(self.cov_rate, self.std, self.std_rate)
+
+    def affine(self, a, b) -> "ProcessStats":
+        """Statistics of a + b X (a, b broadcast against the leading axes)."""
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        return ProcessStats(self.time, a + b * self.mean, np.abs(b) * self.std, b * self.mean_rate,
+                            np.abs(b) * self.std_rate, b * b * self.cov_rate)
+
+    def window(self, mask) -> "ProcessStats":
+        """The statistics over the contiguous span of steps where ``mask`` is true."""
+        idx = np.nonzero(mask)[0]
+        sl = slice(idx[0], idx[-1] + 1)
+        return ProcessStats(self.time[sl], *(getattr(self, k)[..., sl] for k in
+                                             ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+
+    def _args(self):
+        return self.time, self.mean, self.std, self.mean_rate, self.std_rate, self.corr_rate
+
+    def first_passage(self, barrier, two_sided=False, **kw) -> np.ndarray:
+        """P(X beyond the barrier at some time), :func:`reliability.first_passage.first_passage_probability`."""
+        return fp.first_passage_probability(barrier, *self._args(), two_sided=two_sided, **kw)
+
+    def maximum_quantile(self, probability=EXTREME_PROBABILITY, two_sided=False, **kw) -> np.ndarray:
+        """Level not exceeded by max_t X (|X| if two-sided) with the given probability."""
+        return fp.maximum_quantile(probability, *self._args(), two_sided=two_sided, **kw)
+
+
+def output_process(pem, names) -> ProcessStats:
+    """Statistics of named outputs, stacked in the order given (leading axis of ``names``' shape)."""
+    names = np.asarray(names)
+    idx = np.vectorize(pem.index, otypes=[int])(names)
+    return ProcessStats(pem.time, pem.mean[idx], pem.std[idx], pem.mean_rate[idx], pem.std_rate[idx],
+                        pem.cov_rate[idx])
+
+
+def _wheel_names(n_ws):
+    P = np.array([[f"ws{j + 1}_force_z_left", f"ws{j + 1}_force_z_right"] for j in range(n_ws)])
+    Q = np.array([[f"ws{j + 1}_force_y"] for j in range(n_ws)])
+    return P, Q
+
+
+def factor_processes(pem, case) -> dict[str, ProcessStats]:
+    """Wheel unloading rate (n_ws, 2, n_t), lateral wheel-axle force (n_ws, 1, n_t) and car-body
+    accelerations (n_cars, 1, n_t), as affine maps of the PEM outputs (module docstring)."""
+    P0, _ = static_loads(case)
+    P, Q = _wheel_names(len(P0))
+    n_cars = int(case["train"]["n_cars"])
+    return {
+        "wheel_unloading_rate": output_process(pem, P).affine(1.0, -1.0 / P0[:, None, None]),
+        "lateral_axle_force": output_process(pem, Q).affine(0.0, 2.0),
+        "car_body_acc_vertical": output_process(pem, [[f"car{c + 1}_acc_z"] for c in range(n_cars)]),
+        "car_body_acc_lateral": output_process(pem, [[f"car{c + 1}_acc_y"] for c in range(n_cars)]),
+    }
+
+
+def derailment_margin(pem, level, wheelset: int) -> ProcessStats:
+    """Statistics of W = Q - level P of both wheels of a wheelset (1-based): arrays (..., 2, n_t),
+    ``level`` broadcastable to (..., 2)."""
+    j = wheelset - 1
+    Pp = output_process(pem, [f"ws{wheelset}_force_z_left", f"ws{wheelset}_force_z_right"])
+    Qp = output_process(pem, [f"ws{wheelset}_force_y"])
+    L = np.asarray(level, float)[..., None]
+    c_pq = pem.pq_cov[j]
+    c_pdq, c_pqd, c_pdqd = (pem.pq_rate_cov[j, :, m] for m in range(3))  # (P,Q'), (P',Q), (P',Q')
+    var = Qp.std**2 - 2 * L * c_pq + L**2 * Pp.std**2
+    var_rate = Qp.std_rate**2 - 2 * L * c_pdqd + L**2 * Pp.std_rate**2
+    cov = Qp.cov_rate - L * (c_pqd + c_pdq) + L**2 * Pp.cov_rate
+    shape = np.broadcast_shapes(var.shape, Pp.mean.shape)
+
+    def b(x):
+        return np.broadcast_to(x, shape)
+
+    return ProcessStats(pem.time, b(Qp.mean - L * Pp.mean), b(np.sqrt(np.maximum(var, 0.0))),
+                        b(Qp.mean_rate - L * Pp.mean_rate), b(np.sqrt(np.maximum(var_rate, 0.0))), b(cov))
+
+
+def derailment_first_passage(pem, case, level, window=None, method: str = "poisson",
+                             wheelsets=None) -> np.ndarray:
+    """P(|DR| > level at some time in the window) for every wheel, shape (..., n_ws, 2).
+
+    ``level`` broadcastable to (..., n_ws, 2); ``window`` (n_ws, n_t) bool per wheelset (default
+    :func:`crossing_windows`); ``wheelsets`` (1-based) restricts the result to those wheelsets."""
+    win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
+    dist = factor_distributions(pem, case)["derailment_coefficient"]
+    sel = list(range(1, dist.shape[0] + 1)) if wheelsets is None else [int(w) for w in wheelsets]
+    level = np.asarray(level, float)
+    lv = np.broadcast_to(level, np.broadcast_shapes(level.shape, (len(sel), 2)))
+    out = np.zeros(lv.shape)
+    for m, w in enumerate(sel):
+        j = w - 1
+        L = lv[..., m, :]
+        up = derailment_margin(pem, L, j + 1).window(win[j])
+        dn = derailment_margin(pem, -L, j + 1).window(win[j])
+        p_up = fp.first_passage_probability(None, *up._args(), lower=-np.inf, upper=0.0, method=method)
+        p_dn = fp.first_passage_probability(None, *dn._args(), lower=0.0, upper=np.inf, method=method)
+        pointwise = dist.select(j + 1).exceedance(L[..., None])[..., 0, :, :][..., win[j]].max(axis=-1)
+        out[..., m, :] = np.maximum(1.0 - (1.0 - p_up) * (1.0 - p_dn), pointwise)
+    return out
+
+
+def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, window=None,
+                                rtol: float = 1e-6) -> np.ndarray:
+    """Level y of every wheel with P(max_t |DR| <= y) = probability (bisection), (n_ws, 2)."""
+    win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
+    dist = factor_distributions(pem, case)["derailment_coefficient"]
+    # the quantile of the maximum is at least the largest pointwise quantile of |DR|
+    q = np.maximum(dist.ppf(0.5 + 0.5 * probability), -dist.ppf(0.5 - 0.5 * probability))
+    lo = np.where(win[:, None], q, 0.0).max(axis=-1)
+    hi = 2.0 * lo + 1e-9
+    for _ in range(60):
+        short = 1.0 - derailment_first_passage(pem, case, hi, win) < probability
+        if not short.any():
+            break
+        hi = np.where(short, 2.0 * hi, hi)
+    for _ in range(100):
+        if np.all(hi - lo <= rtol * hi):
+            break
+        mid = 0.5 * (lo + hi)
+        below = 1.0 - derailment_first_passage(pem, case, mid, win) < probability
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return hi
+
+
+def crossing_windows(case, time) -> dict[str, np.ndarray]:
+    """Bool masks (n, n_t): ``"wheelset"`` while each wheelset is on the bridge, ``"car"`` while any
+    wheelset of each car is (every step after t = 0 on rigid track)."""
+    from .comparison import wheelset_window
+
+    n_ws = 4 * int(case["train"]["n_cars"])
+    ws = np.stack([wheelset_window(case, time, j + 1) for j in range(n_ws)])
+    car = ws.reshape(-1, 4, len(time)).any(axis=1)
+    return {"wheelset": ws, "car": car}
+
+
+def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> pd.DataFrame:
+    """Per factor, wheelset (or car) and side: the limit, the largest pointwise exceedance
+    probability, the first-passage probability over the crossing (Poisson) and the extreme value
+    not exceeded with ``probability``; then the largest over wheelsets (scope "max")."""
+    lim = factor_limits(case)
+    win = crossing_windows(case, pem.time)
+    dists = {**factor_distributions(pem, case), **car_acceleration_distributions(pem, case)}
+    procs = factor_processes(pem, case)
+    rows = []
+    for name, d in dists.items():
+        is_car = name.startswith("car_body")
+        w = win["car" if is_car else "wheelset"]
+        pointwise = np.where(w[:, None], d.exceedance(), 0.0).max(axis=-1)
+        if name == "derailment_coefficient":
+            pf = derailment_first_passage(pem, case, lim[name], win["wheelset"])
+            ev = derailment_maximum_quantile(pem, case, probability, win["wheelset"])
+        else:
+            pf = np.zeros(pointwise.shape)
+            ev = np.zeros(pointwise.shape)
+            for j in range(w.shape[0]):
+                pr = procs[name].window(w[j])
+                sub = ProcessStats(pr.time, *(getattr(pr, k)[j] for k in
+                                              ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+                pf[j] = sub.first_passage(lim[name], two_sided=d.two_sided)
+                ev[j] = sub.maximum_quantile(probability, two_sided=d.two_sided)
+        best = None
+        for j in range(pf.shape[0]):
+            for s, side in enumerate(d.sides):
+                row = {"factor": name, "scope": "each", "wheelset": np.nan if is_car else j + 1,
+                       "car": j + 1 if is_car else np.nan, "side": side, "limit": lim[name],
+                       "pointwise_max": float(pointwise[j, s]), "first_passage": float(pf[j, s]),
+                       "extreme_value": float(ev[j, s]), "extreme_probability": probability}
+                rows.append(row)
+                if best is None or row["first_passage"] > best["first_passage"]:
+                    best = row
+        rows.append(dict(best, scope="max", extreme_value=max(r["extreme_value"] for r in rows
+                                                              if r["factor"] == name and r["scope"] == "each")))
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class MaximumComparison:
+    """Distribution of the maximum over the crossing of one factor series: PEM (Poisson) against
+    the Monte Carlo per-sample maxima (Clopper-Pearson band)."""
+
+    levels: np.ndarray
+    pem_cdf: np.ndarray
+    mc_maxima: np.ndarray
+    mc_cdf: np.ndarray
+    mc_lower: np.ndarray
+    mc_upper: np.ndarray
+
+    def to_dataframe(self):
+        return pd.DataFrame({"level": self.levels, "pem_cdf": self.pem_cdf, "mc_cdf": self.mc_cdf,
+                             "mc_lower": self.mc_lower, "mc_upper": self.mc_upper})
+
+
+def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 40) -> dict:
+    """For the reported wheelset: P(max over its crossing of |DR|, OL, |FAY| <= y), PEM against the
+    Monte Carlo maxima of ``samples`` (:func:`reliability.factors.sample_factors`)."""
+    from .factors import FACTORS
+
+    w = crossing_windows(case, pem.time)["wheelset"]
+    win = w[wheelset - 1]
+    procs = factor_processes(pem, case)
+    out = {}
+    for name, (_, _, sides, two_sided, _) in FACTORS.items():
+        for s, side in enumerate(sides):
+            x = samples[name][:, s][:, win]
+            m = (np.abs(x) if two_sided else x).max(axis=1)
+            span = m.max() - m.min()
+            levels = np.linspace(m.min() - 0.1 * span, m.max() + 0.1 * span, n_levels)
+            if two_sided:
+                levels = np.maximum(levels, 0.0)
+            if name == "derailment_coefficient":
+                L = np.repeat(levels[:, None, None], 2, axis=2)
+                cdf = 1.0 - derailment_first_passage(pem, case, L, w, wheelsets=[wheelset])[:, 0, s]
+            else:
+                pr = procs[name].window(win)
+                sub = ProcessStats(pr.time, *(getattr(pr, k)[wheelset - 1, s] for k in
+                                              ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+                cdf = 1.0 - sub.first_passage(levels, two_sided=two_sided)
+            emp = fp.empirical_maximum_cdf(m, levels)
+            out[(name, side)] = MaximumComparison(levels, cdf, m, emp.cdf, emp.lower, emp.upper)
+    return out

@@ -1,0 +1,151 @@
+"""Speed sweep: the PEM at many speeds, and the running-safety answers against speed.
+
+For each speed the nonstationary PEM runs (:func:`pem.pseudo_excitation.run_pem`) and is reduced
+to, per factor (:mod:`reliability.crossings`): the largest pointwise probability of exceeding the
+limit, the first-passage probability over the crossing (Poisson; Rice's rate) and the extreme
+value not exceeded with probability 99.85 %, each the largest over wheelsets (or cars).
+
+Speeds run in parallel as joblib tasks (loky or dask), one PEM per task; each finished speed is
+written atomically to ``DIR/v<kmh>/pem.nc`` and ``first_passage.csv``, and ``resume`` keeps the
+speeds whose ``pem.nc`` belongs to the same case. ``DIR/sweep.csv`` (speed in m/s, factor,
+wheelset, car, side, limit, pointwise_max, first_passage, extreme_value, extreme_probability),
+``DIR/sweep.png`` and ``DIR/index.html`` summarise; resonance speeds v = f d / i of the first
+vertical span frequency f and the car length d (i = 1, 2, ...) are marked.
+"""
+
+from __future__ import annotations
+
+import html
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pem import case as case_mod
+
+__all__ = ["parse_speeds", "resonance_speeds", "run_sweep", "sweep_speed"]
+
+
+def parse_speeds(spec) -> list[float]:
+    """Speeds in km/h from ``"200:400:10"`` (start:stop:step, stop included) or numbers."""
+    if isinstance(spec, str):
+        parts = spec.split(":")
+        try:
+            nums = [float(p) for p in parts]
+        except ValueError:
+            raise case_mod.CaseError(f"--speeds {spec!r}: must be START:STOP:STEP in km/h, or numbers") from None
+        if len(nums) != 3:
+            raise case_mod.CaseError(f"--speeds {spec!r}: must be START:STOP:STEP in km/h, or numbers")
+        a, b, s = nums
+        if not (a > 0 and b >= a and s > 0):
+            raise case_mod.CaseError(f"--speeds {spec!r}: need 0 < START <= STOP and STEP > 0 (km/h)")
+        n = int(np.floor((b - a) / s + 1e-9)) + 1
+        return [round(a + i * s, 9) for i in range(n)]
+    return [float(v) for v in spec]
+
+
+def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float]]:
+    """(i, v in km/h) with v = f d / i inside the range of ``speeds_kmh`` (f: first vertical span
+    frequency, d: car length)."""
+    if case["bridge"]["rigid"]:
+        return []
+    f, d = float(case["bridge"]["vertical_frequency"]), float(case["train"]["car_length"])
+    lo, hi = min(speeds_kmh), max(speeds_kmh)
+    out = []
+    for i in range(1, 100):
+        v = 3.6 * f * d / i
+        if v < lo:
+            break
+        if v <= hi:
+            out.append((i, v))
+    return out
+
+
+def sweep_speed(case: dict, folder, resume: bool = False) -> pd.DataFrame:
+    """PEM at the case's speed, written to ``folder/pem.nc``; returns its first-passage table."""
+    import xarray as xr
+
+    from pem.io import atomic_save_netcdf, atomic_write_text, ensure_dir
+    from pem.pseudo_excitation import PEMResult, run_pem
+
+    from .crossings import first_passage_table
+
+    folder = Path(ensure_dir(folder))
+    path = folder / "pem.nc"
+    pem = None
+    if resume and path.exists():
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            if ds.attrs.get("case_hash") == case_mod.case_hash(case):
+                pem = PEMResult.from_dataset(ds.load())
+    if pem is None:
+        pem = run_pem(case, psd_outputs=[])
+        atomic_save_netcdf(path, pem.to_dataset())
+    table = first_passage_table(pem, case)
+    table.insert(0, "speed", pem.speed)
+    atomic_write_text(folder / "first_passage.csv", table.to_csv(index=False))
+    return table
+
+
+def run_sweep(case: dict, speeds_kmh, out_dir, *, n_jobs: int = 1, backend: str = "loky",
+              resume: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Run the sweep (module docstring); returns the summary table (scope "max" rows)."""
+    from pem.io import atomic_write_text, ensure_dir
+
+    from .report import case_at_speed, speed_folder
+
+    speeds_kmh = parse_speeds(speeds_kmh)
+    if not speeds_kmh:
+        raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
+    cases = [case_at_speed(case, v) for v in speeds_kmh]
+    out = Path(ensure_dir(out_dir))
+    t0 = time.perf_counter()
+    tasks = [(c, out / speed_folder(v), resume) for v, c in zip(speeds_kmh, cases)]
+    def finished():
+        if n_jobs <= 1 and backend == "loky":
+            yield from (sweep_speed(*t) for t in tasks)
+            return
+        from joblib import Parallel, delayed, parallel_config
+
+        with parallel_config(backend=backend, n_jobs=n_jobs):
+            yield from Parallel(return_as="generator")(delayed(sweep_speed)(*t) for t in tasks)
+
+    results = finished()
+    if progress:
+        from tqdm.auto import tqdm
+
+        results = tqdm(results, total=len(tasks), desc="sweep speeds", unit="speed")
+    tables = list(results)
+    full = pd.concat(tables, ignore_index=True)
+    summary = full[full["scope"] == "max"].drop(columns="scope").reset_index(drop=True)
+    atomic_write_text(out / "sweep.csv", summary.to_csv(index=False))
+    atomic_write_text(out / "sweep_all.csv", full.to_csv(index=False))
+    wall = time.perf_counter() - t0
+    from . import plots
+
+    res = resonance_speeds(case, speeds_kmh)
+    plots.save_figure(plots.plot_sweep(summary, res), out / "sweep.png")
+    _write_html(out, summary, res, case, speeds_kmh, wall)
+    return summary
+
+
+def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -> None:
+    from pem.io import atomic_write_text
+
+    from .report import _CSS, _html_table
+
+    df = summary.copy()
+    df.insert(1, "speed [km/h]", df["speed"] * 3.6)
+    res_txt = ", ".join(f"{v:.1f} km/h (i = {i})" for i, v in res) or "none in the range"
+    text = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>pemvbi speed sweep</title>"
+            f"<style>{_CSS}</style></head><body><h1>Speed sweep</h1>"
+            f"<p>{len(speeds_kmh)} speeds, {min(speeds_kmh):g}-{max(speeds_kmh):g} km/h, case hash "
+            f"{case_mod.case_hash(case)}, limits {html.escape(case['limits']['name'])}, "
+            f"{wall:.1f} s. Resonance speeds v = f d / i (f = {case['bridge']['vertical_frequency']:g} Hz, "
+            f"d = {case['train']['car_length']:g} m): {res_txt}.</p>"
+            "<p>Per factor, the largest over wheelsets (cars): pointwise exceedance probability, first-passage "
+            "probability over the crossing (Rice, Poisson) and the 99.85 % extreme value; all rows in "
+            "<a href='sweep_all.csv'>sweep_all.csv</a>, this table in <a href='sweep.csv'>sweep.csv</a>.</p>"
+            "<figure><img src='sweep.png' alt='sweep'></figure>"
+            + _html_table(df.drop(columns=["speed"])) + "</body></html>\n")
+    atomic_write_text(out / "index.html", text)

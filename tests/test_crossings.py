@@ -1,0 +1,216 @@
+"""First passage over the crossing and extreme values from the PEM, against Monte Carlo maxima;
+the speed sweep against direct PEM runs."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from montecarlo.runner import run_mc
+from pem.case import load_case
+from pem.pseudo_excitation import run_pem
+from reliability import first_passage as fp
+from reliability.crossings import (ProcessStats, crossing_windows, derailment_first_passage, derailment_margin,
+                                   derailment_maximum_quantile, factor_processes, first_passage_table)
+from reliability.factors import sample_factors, static_loads
+
+SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=200"]
+HISTORIES = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y")
+N = 2000
+LEVELS = (0.8, 0.95, 0.99)  # MC quantiles of the maxima: first-passage probabilities 20 %, 5 %, 1 %
+
+
+def _runs(overrides):
+    case = load_case("paper", overrides)
+    pem = run_pem(case, n_jobs=2)
+    mc = run_mc(case, N, seed=21, n_jobs=2, history_outputs=HISTORIES)
+    return case, pem, mc
+
+
+@pytest.fixture(scope="module")
+def small():
+    return _runs(SMALL)
+
+
+def _sub(proc, row, side, window):
+    pr = proc.window(window)
+    return ProcessStats(pr.time, *(getattr(pr, k)[row, side] for k in
+                                   ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+
+
+def _maxima(case, pem, mc):
+    """MC maxima over the crossing windows and the PEM first-passage function of each series."""
+    P0, _ = static_loads(case)
+    win = crossing_windows(case, pem.time)
+    w, wc = win["wheelset"][0], win["car"][0]
+    H = mc.histories.astype(float)
+    f = sample_factors(H[:, 0], H[:, 1], H[:, 2], P0[0])
+    procs = factor_processes(pem, case)
+    out = {}
+    for s, side in enumerate(("left", "right")):
+        out[f"DR {side}"] = (np.abs(f["derailment_coefficient"][:, s][:, w]).max(axis=1),
+                             lambda L, s=s, k=1.0: derailment_first_passage(
+                                 pem, case, L, wheelsets=[1])[0, s])
+        sub = _sub(procs["wheel_unloading_rate"], 0, s, w)
+        out[f"OL {side}"] = (f["wheel_unloading_rate"][:, s][:, w].max(axis=1),
+                             lambda L, sub=sub: float(sub.first_passage(L)))
+    sub = _sub(procs["lateral_axle_force"], 0, 0, w)
+    out["FAY"] = (np.abs(f["lateral_axle_force"][:, 0][:, w]).max(axis=1),
+                  lambda L, sub=sub: float(sub.first_passage(L, two_sided=True)))
+    for k, key in ((3, "car_body_acc_vertical"), (4, "car_body_acc_lateral")):
+        sub = _sub(procs[key], 0, 0, wc)
+        out[key] = (np.abs(H[:, k][:, wc]).max(axis=1), lambda L, sub=sub: float(sub.first_passage(L, two_sided=True)))
+    return out
+
+
+def _check_first_passage(case, pem, mc, conservatism=0.0):
+    """Wheel factors (wide band): the Poisson estimate within 4 binomial standard errors of the MC
+    fraction of maxima above the level, plus ``conservatism`` (relative). Car-body accelerations
+    (narrow band, the car's ~1 Hz modes): Poisson is conservative (independent crossings
+    over-count clumps), never below the MC band. Returns {series: [(level, MC, PEM), ...]}."""
+    seen = {}
+    for name, (m, pf) in _maxima(case, pem, mc).items():
+        rows = []
+        for q in LEVELS:
+            L = float(np.quantile(m, q))
+            p_mc = float(np.mean(m > L))
+            se = np.sqrt(p_mc * (1 - p_mc) / len(m))
+            p = float(pf(L))
+            rows.append((L, p_mc, p))
+            assert p > p_mc - 4 * se, (name, q, p, p_mc)  # never unconservative
+            if not name.startswith("car_body"):
+                assert p < p_mc * (1 + conservatism) + 4 * se, (name, q, p, p_mc)
+        seen[name] = rows
+    return seen
+
+
+def test_first_passage_against_mc_maxima(small):
+    seen = _check_first_passage(*small)
+    car = seen["car_body_acc_vertical"]
+    assert car[0][2] > car[0][1]  # the stated conservatism of Poisson for the narrow-band car body
+
+
+def test_first_passage_gate_has_power(small):
+    """The same comparison with every PEM sigma 10 % too large fails."""
+    case, pem, mc = small
+    import dataclasses
+
+    wrong = dataclasses.replace(pem, std=pem.std * 1.1, std_rate=pem.std_rate * 1.1,
+                                cov_rate=pem.cov_rate * 1.21, pq_cov=pem.pq_cov * 1.21,
+                                pq_rate_cov=pem.pq_rate_cov * 1.21)
+    with pytest.raises(AssertionError):
+        _check_first_passage(case, wrong, mc)
+
+
+def _margin_z(case, pem, mc):
+    """Largest |z| of the MC estimates of sigma(W), sigma(dW/dt) and cov(W, W') against the PEM, for
+    W = Q - L P (L = +-0.5) at steps across the crossing (dW/dt by central differences of the
+    float32 histories)."""
+    H = mc.histories.astype(float)
+    win = crossing_windows(case, pem.time)["wheelset"][0]
+    dt = case["analysis"]["dt"]
+    steps = np.nonzero(win)[0][5:-5:60]
+    z = []
+    for L in (0.5, -0.5):
+        W = H[:, 2] - L * H[:, 0]
+        dW = (W[:, 2:] - W[:, :-2]) / (2 * dt)
+        st = derailment_margin(pem, [L, L], 1)
+        for i in steps:
+            w, d = W[:, i], dW[:, i - 1]
+            for est, ref in ((w.std(ddof=1), st.std[0, i]), (d.std(ddof=1), st.std_rate[0, i])):
+                z.append((est / ref - 1) / np.sqrt(1 / (2 * (N - 1))))  # se of a sample std
+            c = np.mean((w - w.mean()) * (d - d.mean()))
+            ref = st.cov_rate[0, i]
+            z.append((c - ref) / np.sqrt((st.std[0, i] ** 2 * st.std_rate[0, i] ** 2 + ref**2) / N))
+    return np.abs(z).max(), len(z)
+
+
+def test_derailment_margin_statistics_against_mc(small):
+    """sigma of W = Q - L P, of dW/dt and cov(W, W') from the PEM (pq_cov, pq_rate_cov) equal the
+    MC estimates across 2000 histories within a Bonferroni band; a PEM sigma of the force rates
+    10 % too large fails (power)."""
+    import dataclasses
+
+    from scipy import stats
+
+    case, pem, mc = small
+    zmax, m = _margin_z(case, pem, mc)
+    limit = stats.norm.ppf(1 - 1e-3 / (2 * m))
+    assert zmax < limit, (zmax, limit)
+    wrong = dataclasses.replace(pem, std_rate=pem.std_rate * 1.1, cov_rate=pem.cov_rate * 1.1,
+                                pq_rate_cov=pem.pq_rate_cov * np.array([1.1, 1.1, 1.21])[:, None])
+    assert _margin_z(case, wrong, mc)[0] > limit
+
+
+def test_extreme_values_invert_and_match_mc(small):
+    case, pem, mc = small
+    q = derailment_maximum_quantile(pem, case, 0.9)
+    pf = derailment_first_passage(pem, case, q)
+    assert np.allclose(1 - pf, 0.9, atol=1e-5)
+    m = _maxima(case, pem, mc)
+    for s, side in enumerate(("left", "right")):
+        # the 90 % value of the maximum: never below the MC order-statistic interval (99 %), and
+        # above it by no more than the Poisson estimate's conservatism (measured: ~1-2 %)
+        ci = fp.empirical_quantile_ci(m[f"DR {side}"][0], 0.9, confidence=0.99)
+        assert ci.lower <= q[0, s] <= ci.upper * 1.03, (side, q[0, s], ci)
+    wrong = derailment_maximum_quantile(
+        __import__("dataclasses").replace(pem, std=pem.std * 1.1, std_rate=pem.std_rate * 1.1,
+                                          cov_rate=pem.cov_rate * 1.21, pq_cov=pem.pq_cov * 1.21,
+                                          pq_rate_cov=pem.pq_rate_cov * 1.21), case, 0.9)
+    assert np.all(wrong[0] > fp.empirical_quantile_ci(m["DR left"][0], 0.9, confidence=0.99).upper * 1.03)
+    tab = first_passage_table(pem, case)
+    ev = tab[(tab["factor"] == "derailment_coefficient") & (tab["scope"] == "each")]
+    assert np.all(ev["extreme_value"] >= 0) and np.all(ev["first_passage"] >= ev["pointwise_max"])
+    assert set(tab["factor"]) == {"derailment_coefficient", "wheel_unloading_rate", "lateral_axle_force",
+                                  "car_body_acc_vertical", "car_body_acc_lateral"}
+
+
+@pytest.mark.slow
+def test_first_passage_paper_case_against_2000_samples():
+    """The paper case at 350 km/h with its default grid (8 cars, 5 spans): first-passage
+    probabilities of lowered barriers (MC 20 %, 5 %, 1 %) against 2000 MC maxima. Measured
+    (benchmarks/study_first_passage.py): Poisson/MC = 0.95-1.25 for DR and OL, up to 1.9 for FAY
+    at 1 % (the lateral force's 10-20 Hz peak makes its crossings clump), never unconservative;
+    the band allows +100 %. (On a 100-point grid the HSM samples are visibly lighter-tailed than
+    Gaussian -- a wheel force then has only ~20 effective harmonics -- and MC falls below the PEM
+    by up to a factor 3 at 1 %: a property of the samples, not of the estimate.)"""
+    seen = _check_first_passage(*_runs([]), conservatism=1.0)
+    assert len(seen) == 7
+
+
+def test_sweep_pem_equals_direct_pem_run(tmp_path):
+    sets = [x for s in SMALL[:3] + ["track.n_frequencies=30"] for x in ("--set", s)]
+    r = subprocess.run([sys.executable, "-m", "pem.cli", "sweep", *sets, "--speeds", "250:300:50", "--jobs", "2",
+                        "--out", str(tmp_path / "sw")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "pem.cli", "pem", *sets, "--speed", "300", "--out",
+                        str(tmp_path / "direct")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    with xr.open_dataset(tmp_path / "sw" / "v300" / "pem.nc") as a, \
+            xr.open_dataset(tmp_path / "direct" / "pem.nc") as b:
+        for k in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "pq_rate_cov"):
+            assert np.array_equal(a[k].values, b[k].values), k
+        assert a.attrs["case_hash"] == b.attrs["case_hash"]
+    import pandas as pd
+
+    sw = pd.read_csv(tmp_path / "sw" / "sweep.csv")
+    assert sorted(set(np.round(sw["speed"] * 3.6, 6))) == [250.0, 300.0]
+    assert {"factor", "pointwise_max", "first_passage", "extreme_value"} <= set(sw.columns)
+    assert (sw["first_passage"] >= sw["pointwise_max"]).all()
+    for name in ("index.html", "sweep.png", "sweep_all.csv"):
+        assert (tmp_path / "sw" / name).stat().st_size > 0
+    # resume keeps the finished speeds
+    r = subprocess.run([sys.executable, "-m", "pem.cli", "sweep", *sets, "--speeds", "250", "300", "--out",
+                        str(tmp_path / "sw"), "--resume"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert pd.read_csv(tmp_path / "sw" / "sweep.csv").equals(sw)
+
+
+@pytest.mark.parametrize("spec, needle", [("400:200:10", "START <= STOP"), ("a:b:c", "START:STOP:STEP"),
+                                          ("0:100:10", "0 < START")])
+def test_sweep_bad_speeds(tmp_path, spec, needle):
+    r = subprocess.run([sys.executable, "-m", "pem.cli", "sweep", "--speeds", spec, "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
