@@ -19,8 +19,7 @@ from _results import save
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
-from reliability.crossings import ProcessStats, crossing_windows, derailment_first_passage, factor_processes
-from reliability.factors import sample_factors, static_loads
+from reliability.crossings import first_passage_series
 
 HIST = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y")
 
@@ -36,31 +35,7 @@ def main():
     t1 = time.perf_counter()
     mc = run_mc(case, args.samples, seed=21, n_jobs=2, history_outputs=HIST, progress=True)
     t2 = time.perf_counter()
-    P0, _ = static_loads(case)
-    win = crossing_windows(case, pem.time)
-    w, wc = win["wheelset"][0], win["car"][0]
-    H = mc.histories.astype(float)
-    f = sample_factors(H[:, 0], H[:, 1], H[:, 2], P0[0])
-    procs = factor_processes(pem, case)
-
-    def sub(name, row, side, mask):
-        pr = procs[name].window(mask)
-        return ProcessStats(pr.time, *(getattr(pr, k)[row, side] for k in
-                                       ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
-
-    series = {}
-    for s, side in enumerate(("left", "right")):
-        series[f"DR {side}"] = (np.abs(f["derailment_coefficient"][:, s][:, w]).max(axis=1),
-                                lambda L, s=s: float(derailment_first_passage(pem, case, L, wheelsets=[1])[0, s]))
-        so = sub("wheel_unloading_rate", 0, s, w)
-        series[f"OL {side}"] = (f["wheel_unloading_rate"][:, s][:, w].max(axis=1),
-                                lambda L, so=so: float(so.first_passage(L)))
-    sf = sub("lateral_axle_force", 0, 0, w)
-    series["FAY"] = (np.abs(f["lateral_axle_force"][:, 0][:, w]).max(axis=1),
-                     lambda L: float(sf.first_passage(L, two_sided=True)))
-    for k, key in ((3, "car_body_acc_vertical"), (4, "car_body_acc_lateral")):
-        sc = sub(key, 0, 0, wc)
-        series[key] = (np.abs(H[:, k][:, wc]).max(axis=1), lambda L, sc=sc: float(sc.first_passage(L, two_sided=True)))
+    series = first_passage_series(pem, case, mc)
     rows = []
     for name, (m, pf) in series.items():
         for q in (0.5, 0.8, 0.95, 0.99):

@@ -38,11 +38,13 @@ import numpy as np
 import pandas as pd
 
 from . import first_passage as fp
-from .factors import factor_distributions, car_acceleration_distributions, factor_limits, static_loads
+from .factors import (car_acceleration_distributions, factor_distributions, factor_limits, sample_factors,
+                      static_loads)
 
 __all__ = ["ProcessStats", "output_process", "factor_processes", "derailment_margin",
            "derailment_first_passage", "derailment_maximum_quantile", "crossing_windows",
-           "first_passage_table", "maximum_comparison", "MaximumComparison", "EXTREME_PROBABILITY"]
+           "first_passage_table", "maximum_comparison", "MaximumComparison", "first_passage_series",
+           "EXTREME_PROBABILITY"]
 
 #: Non-exceedance probability of the reported extreme value (EN 14363-style 99.85 %).
 EXTREME_PROBABILITY = 0.9985
@@ -279,4 +281,40 @@ def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 
                 cdf = 1.0 - sub.first_passage(levels, two_sided=two_sided)
             emp = fp.empirical_maximum_cdf(m, levels)
             out[(name, side)] = MaximumComparison(levels, cdf, m, emp.cdf, emp.lower, emp.upper)
+    return out
+
+
+def _wheel_series(procs, name, row, side, mask):
+    pr = procs[name].window(mask)
+    return ProcessStats(pr.time, *(getattr(pr, k)[row, side] for k in
+                                   ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+
+
+def first_passage_series(pem, case, mc, wheelset: int = 1) -> dict:
+    """Monte Carlo maxima over the crossing and the PEM first-passage function of each factor of a
+    wheelset (DR and OL per wheel, FAY) and of its car body (vertical, lateral acceleration).
+
+    ``mc`` must keep the histories of ``ws<w>_force_z_left``, ``_right``, ``_y`` and
+    ``car<c>_acc_z``, ``_y``. Returns {series: (maxima (n_samples,), P_f(level) -> float)}."""
+    w, c = int(wheelset), (int(wheelset) - 1) // 4 + 1
+    names = [f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y", f"car{c}_acc_z", f"car{c}_acc_y"]
+    H = [mc.histories[:, mc.history_names.index(n)].astype(float) for n in names]
+    P0, _ = static_loads(case)
+    win = crossing_windows(case, pem.time)
+    ww, wc = win["wheelset"][w - 1], win["car"][c - 1]
+    f = sample_factors(H[0], H[1], H[2], P0[w - 1])
+    procs = factor_processes(pem, case)
+    out = {}
+    for s, side in enumerate(("left", "right")):
+        out[f"DR {side}"] = (np.abs(f["derailment_coefficient"][:, s][:, ww]).max(axis=1),
+                             lambda L, s=s: float(derailment_first_passage(pem, case, L, wheelsets=[w])[0, s]))
+        so = _wheel_series(procs, "wheel_unloading_rate", w - 1, s, ww)
+        out[f"OL {side}"] = (f["wheel_unloading_rate"][:, s][:, ww].max(axis=1),
+                             lambda L, so=so: float(so.first_passage(L)))
+    sf = _wheel_series(procs, "lateral_axle_force", w - 1, 0, ww)
+    out["FAY"] = (np.abs(f["lateral_axle_force"][:, 0][:, ww]).max(axis=1),
+                  lambda L: float(sf.first_passage(L, two_sided=True)))
+    for k, key in ((3, "car_body_acc_vertical"), (4, "car_body_acc_lateral")):
+        sc = _wheel_series(procs, key, c - 1, 0, wc)
+        out[key] = (np.abs(H[k][:, wc]).max(axis=1), lambda L, sc=sc: float(sc.first_passage(L, two_sided=True)))
     return out

@@ -12,9 +12,8 @@ from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
 from reliability import first_passage as fp
-from reliability.crossings import (ProcessStats, crossing_windows, derailment_first_passage, derailment_margin,
-                                   derailment_maximum_quantile, factor_processes, first_passage_table)
-from reliability.factors import sample_factors, static_loads
+from reliability.crossings import (crossing_windows, derailment_first_passage, derailment_margin,
+                                   derailment_maximum_quantile, first_passage_series, first_passage_table)
 
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=200"]
 HISTORIES = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y")
@@ -34,44 +33,13 @@ def small():
     return _runs(SMALL)
 
 
-def _sub(proc, row, side, window):
-    pr = proc.window(window)
-    return ProcessStats(pr.time, *(getattr(pr, k)[row, side] for k in
-                                   ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
-
-
-def _maxima(case, pem, mc):
-    """MC maxima over the crossing windows and the PEM first-passage function of each series."""
-    P0, _ = static_loads(case)
-    win = crossing_windows(case, pem.time)
-    w, wc = win["wheelset"][0], win["car"][0]
-    H = mc.histories.astype(float)
-    f = sample_factors(H[:, 0], H[:, 1], H[:, 2], P0[0])
-    procs = factor_processes(pem, case)
-    out = {}
-    for s, side in enumerate(("left", "right")):
-        out[f"DR {side}"] = (np.abs(f["derailment_coefficient"][:, s][:, w]).max(axis=1),
-                             lambda L, s=s, k=1.0: derailment_first_passage(
-                                 pem, case, L, wheelsets=[1])[0, s])
-        sub = _sub(procs["wheel_unloading_rate"], 0, s, w)
-        out[f"OL {side}"] = (f["wheel_unloading_rate"][:, s][:, w].max(axis=1),
-                             lambda L, sub=sub: float(sub.first_passage(L)))
-    sub = _sub(procs["lateral_axle_force"], 0, 0, w)
-    out["FAY"] = (np.abs(f["lateral_axle_force"][:, 0][:, w]).max(axis=1),
-                  lambda L, sub=sub: float(sub.first_passage(L, two_sided=True)))
-    for k, key in ((3, "car_body_acc_vertical"), (4, "car_body_acc_lateral")):
-        sub = _sub(procs[key], 0, 0, wc)
-        out[key] = (np.abs(H[:, k][:, wc]).max(axis=1), lambda L, sub=sub: float(sub.first_passage(L, two_sided=True)))
-    return out
-
-
 def _check_first_passage(case, pem, mc, conservatism=0.0):
     """Wheel factors (wide band): the Poisson estimate within 4 binomial standard errors of the MC
     fraction of maxima above the level, plus ``conservatism`` (relative). Car-body accelerations
     (narrow band, the car's ~1 Hz modes): Poisson is conservative (independent crossings
     over-count clumps), never below the MC band. Returns {series: [(level, MC, PEM), ...]}."""
     seen = {}
-    for name, (m, pf) in _maxima(case, pem, mc).items():
+    for name, (m, pf) in first_passage_series(pem, case, mc).items():
         rows = []
         for q in LEVELS:
             L = float(np.quantile(m, q))
@@ -149,7 +117,7 @@ def test_extreme_values_invert_and_match_mc(small):
     q = derailment_maximum_quantile(pem, case, 0.9)
     pf = derailment_first_passage(pem, case, q)
     assert np.allclose(1 - pf, 0.9, atol=1e-5)
-    m = _maxima(case, pem, mc)
+    m = first_passage_series(pem, case, mc)
     for s, side in enumerate(("left", "right")):
         # the 90 % value of the maximum: never below the MC order-statistic interval (99 %), and
         # above it by no more than the Poisson estimate's conservatism (measured: ~1-2 %)
