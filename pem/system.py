@@ -50,6 +50,21 @@ eliminating x_f leaves the bridge Schur complement
 whose inner matrix is constant per unit; only S (n_modes square) is factorised (Cholesky) at
 each step. Per column and step the work is a few products with Gamma and with the units'
 small constant matrices.
+
+Organisation of a step (all columns at once; the loop is bound by memory traffic, so passes
+over the (rows, n_units, n_columns) arrays are few and most work is matrix products):
+
+* the state is stored stacked, vehicle rows [v_f; a_f; x_f] and bridge rows [v_q; a_q; x_q],
+  so that the predictors [u; w] of (S.3) and the updates [v; a] = [a1 x - w; a0 x - u] are
+  each one tiny product (2 x 3) that streams the arrays once;
+* the vehicle work rows z = [u_f; w_f; W_p; s'; U_p; s''; s; g] (W_p = Gamma w_q,
+  U_p = Gamma u_q for the wheels on the bridge, in one product with Gamma; g the gravity
+  weight) give the right-hand side and the elimination of x_f in one product,
+  [R_p; y_f] = L z, with R_p the prescribed rows' residual and y_f = K^_ff^-1 (...) ;
+* the bridge solve is x_q = S^-1 (u_q + diag(c) w_q) + (S^-1 Gamma^T) R_p, one product;
+* with X_q = Gamma x_q, one product [Shat; -W] X_q gives x_f = y_f - W X_q and the contact
+  forces lambda = Shat X_q - R_p (Eq. (V.3) with the Newmark relations substituted; Shat is
+  the unit's inner matrix of (S.4)).
 """
 
 from __future__ import annotations
@@ -198,7 +213,7 @@ class TrainBridgeSystem:
         nf, npu = u.n_free, u.n_prescribed
         dt = self.dt
         self._a = (4.0 / dt**2, 2.0 / dt, 4.0 / dt)
-        a0, a1, _ = self._a
+        a0, a1, a2 = self._a
         Kh = u.K + a1 * u.C + a0 * u.M
         Khff, Khfp, Khpf, Khpp = Kh[:nf, :nf], Kh[:nf, nf:], Kh[nf:, :nf], Kh[nf:, nf:]
         self._Kff_inv = np.linalg.inv(Khff) if nf else np.zeros((0, 0))
@@ -215,6 +230,38 @@ class TrainBridgeSystem:
         self._Cp_rows = u.C[nf:]
         self._Kp_rows = u.K[nf:]
         self._Db = self._omega2 + a1 * self._cb + a0
+        # One product per block for the vehicle side of a step. With the work rows
+        # z = [w_f; W_p; s'; u_f; U_p; s''; s; g] (per unit and column; W_p, U_p the rail's
+        # Gamma w_q, Gamma u_q, g the gravity weight), the right-hand side of the extended
+        # coordinates is h = A z = C [w_f; W_p - s'] + M [u_f; U_p - s''] - K_:p s (- lambda_0
+        # on the prescribed rows), and eliminating x_f: y_f = K^_ff^-1 h_f, R_p = h_p - K^_pf y_f.
+        # L stacks [R_p; y_f] = L z. B = [Shat; -W] maps X_q = Gamma x_q to the contact forces
+        # lambda = Shat X_q - R_p (Eq. V.3 with the Newmark relations) and to x_f = y_f - W X_q.
+        sizes = (("E1f", nf), ("E2f", nf), ("W", npu), ("sd", npu), ("U", npu), ("sdd", npu),
+                 ("s", npu), ("g", 1))
+        lay, pos = {}, 0
+        for key, size in sizes:
+            lay[key] = slice(pos, pos + size)
+            pos += size
+        lay["n"] = pos
+        Md = np.diag(self._m)
+        A = np.zeros((nf + npu, pos))
+        A[:, lay["E2f"]] = u.C[:, :nf]
+        A[:, lay["W"]] = u.C[:, nf:]
+        A[:, lay["sd"]] = -u.C[:, nf:]
+        A[:, lay["E1f"]] = Md[:, :nf]
+        A[:, lay["U"]] = Md[:, nf:]
+        A[:, lay["sdd"]] = -Md[:, nf:]
+        A[:, lay["s"]] = -u.K[:, nf:]
+        A[nf:, lay["g"]] = -np.asarray(u.static_reaction, dtype=float)[:, None]
+        Yf = self._Kff_inv @ A[:nf]
+        self._z = lay
+        self._L = np.ascontiguousarray(np.vstack([A[nf:] - Khpf @ Yf, Yf]))
+        self._B = np.ascontiguousarray(np.vstack([Shat, -self._W]))
+        # Newmark (Eq. S.3) on stacked rows [v; a; x; u; w]: [u; w] = N0 [v; a; x] and
+        # [v; a] = N1 [x; u; w] (tiny products that stream the state once)
+        self._newmark = (np.array([[a2, 1.0, a0], [1.0, 0.0, a1]]),
+                         np.array([[a1, 0.0, -1.0], [a0, -1.0, 0.0]]))
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
@@ -360,81 +407,90 @@ class TrainBridgeSystem:
             from tqdm.auto import tqdm
 
             steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
-        Up = np.zeros((npu, U, C))
-        Wp = np.zeros((npu, U, C))
-        Xq = np.zeros((npu, U, C))
-        E1 = np.empty((ne, U, C))
-        E2 = np.empty((ne, U, C))
-        T1 = np.empty((ne, U, C))
-        E1f, E1p, E2f, E2p = E1[:nf], E1[nf:], E2[:nf], E2[nf:]
-        uq = np.empty_like(xq)
-        wq = np.empty_like(xq)
+        # ---- time stepping (see _prepare for the work arrays' layout)
+        lay, L, B, N2 = self._z, self._L, self._B, self._newmark
+        cb = self._cb[:, None]
+        Db = self._Db[:, None]
+        n_rail = npu * U  # prescribed rows of the train (component-major)
+        # vehicle work rows: [v_f; a_f; x_f | u_f; w_f; W_p; s'; U_p; s''; s; g] (rows, U, C)
+        Zall = np.zeros((3 * nf + lay["n"], U, C))
+        Zall[:nf], Zall[nf:2 * nf], Zall[2 * nf:3 * nf] = vf, af, xf
+        Z = Zall[3 * nf:]
+        Z[lay["g"]] = gw[None, None, :]
+        vf, af, xf = Zall[:nf], Zall[nf:2 * nf], Zall[2 * nf:3 * nf]
+        Zs = Zall[: 5 * nf].reshape(5, nf * UC)  # [v_f; a_f; x_f; u_f; w_f] as 5 rows
+        Z2 = Z.reshape(lay["n"], UC)
+        Zu, Zw = Z[lay["U"]].reshape(n_rail, C), Z[lay["W"]].reshape(n_rail, C)
+        # bridge work rows [v_q; a_q; x_q; u_q; w_q]
+        Q = np.empty((5, nm, C))
+        Q[0], Q[1], Q[2] = vq, aq, xq
+        vq, aq, xq, uq, wq = Q
+        Qs = Q.reshape(5, nm * C)
+        O = np.empty((ne, U, C))  # [R_p; y_f]
+        Rp = O[:npu].reshape(n_rail, C)
+        T = np.empty((ne, U, C))  # [Shat X_q; -W X_q]
+        RQ = np.empty((nm + n_rail, C))
+        P2 = np.empty((2, n_rail, C))
+        Xq = np.zeros((n_rail, C))
+        lam_axles = np.empty((self.n_axles, 3, C))  # contact forces of the yielded states
+        lam_cm = lam_axles.reshape(U, npu, C).transpose(1, 0, 2)
+        on_prev = None
         for n in steps:
             t = n * dt
-            # Newmark predictors (Eq. S.3): u = a0 x + a2 v + a, w = a1 x + v
-            np.multiply(xf, a0, out=E1f)
-            E1f += a2 * vf
-            E1f += af
-            np.multiply(xf, a1, out=E2f)
-            E2f += vf
-            np.multiply(xq, a0, out=uq)
-            uq += a2 * vq
-            uq += aq
-            np.multiply(xq, a1, out=wq)
-            wq += vq
             G, rows = self.rail_map(t)
-            jr, ur = self._p_row[rows], self._p_unit[rows]
-            Up.fill(0.0)
-            Wp.fill(0.0)
-            if rows.size:
-                Up[jr, ur] = G @ uq
-                Wp[jr, ur] = G @ wq
-            s, sd, sdd = excite(t)
-            # right-hand side on the units' extended coordinates (Eqs. S.2-S.3):
-            # M [u_f; U_p - s''] + C [w_f; W_p - s'] - K_:p s
-            np.subtract(Up, sdd, out=E1p)
-            np.subtract(Wp, sd, out=E2p)
-            out = (self._Ce @ E2.reshape(ne, UC)).reshape(ne, U, C)
-            out -= (self._Kp @ s.reshape(npu, UC)).reshape(ne, U, C)
-            np.multiply(E1, self._m[:, None, None], out=T1)
-            out += T1
-            yf = (self._Kff_inv @ out[:nf].reshape(nf, UC)).reshape(nf, U, C)
-            Rp = out[nf:]
-            Rp -= lam0
-            Rp -= (self._Khpf @ yf.reshape(nf, UC)).reshape(npu, U, C)
-            Xq.fill(0.0)
-            if nm:
-                rq = uq + self._cb[:, None] * wq
-                if rows.size:
-                    rq += G.T @ Rp[jr, ur]
-                    S = G.T @ self._Shat[np.ix_(rows, rows)] @ G
-                    S[np.diag_indices(nm)] += self._Db
-                    xq_new = _spd_inverse(S) @ rq
-                    Xq[jr, ur] = G @ xq_new
+            r = rows.size
+            if r:
+                # the wheels' rows in the component-major order of the unit arrays
+                cm = self._p_row[rows] * U + self._p_unit[rows]
+                order = np.argsort(cm, kind="stable")
+                idx = cm[order]
+                Gc = np.ascontiguousarray(G[order])
+                S = G.T @ self._Shat[np.ix_(rows, rows)] @ G
+                S[np.diag_indices(nm)] += self._Db
+                Si = _spd_inverse(S)
+                SG = np.empty((nm, nm + r))  # [S^-1 | S^-1 Gamma^T]
+                SG[:, :nm] = Si
+                np.matmul(Si, Gc.T, out=SG[:, nm:])
+            else:
+                idx = np.zeros(0, dtype=int)
+            if on_prev is None or not np.array_equal(on_prev, idx):
+                Zu.fill(0.0)  # rows of wheels off the bridge stay zero
+                Zw.fill(0.0)
+                Xq.fill(0.0)
+                on_prev = idx
+            # Newmark predictors (Eq. S.3): u = a0 x + a2 v + a, w = a1 x + v, one product each
+            np.matmul(N2[0], Zs[:3], out=Zs[3:])
+            np.matmul(N2[0], Qs[:3], out=Qs[3:])
+            if r:  # rail under the wheels: Gamma u_q, Gamma w_q
+                Pr = P2[:, :r]
+                np.matmul(Gc, Q[3:], out=Pr)
+                Zu[idx] = Pr[0]
+                Zw[idx] = Pr[1]
+            if excitation is not None:
+                for key, a in zip(("s", "sd", "sdd"), excitation(t, self.axle_positions(t))):
+                    np.copyto(Z[lay[key]], a.reshape(U, npu, C).transpose(1, 0, 2))
+            # vehicle elimination: [R_p; y_f] = L z, one product (see _prepare)
+            np.matmul(L, Z2, out=O.reshape(ne, UC))
+            if nm:  # bridge: x_q = S^-1 (u_q + c w_q) + S^-1 Gamma^T R_p
+                rq = RQ[:nm]
+                np.multiply(wq, cb, out=rq)
+                rq += uq
+                if r:
+                    np.take(Rp, idx, axis=0, out=RQ[nm:nm + r])
+                    np.matmul(SG, RQ[:nm + r], out=xq)
+                    Xr = P2[0, :r]
+                    np.matmul(Gc, xq, out=Xr)
+                    Xq[idx] = Xr
                 else:
-                    xq_new = rq / self._Db[:, None]
-                # a = a0 x_new - u, v = a1 x_new - w
-                np.multiply(xq_new, a0, out=aq)
-                aq -= uq
-                np.multiply(xq_new, a1, out=vq)
-                vq -= wq
-                xq = xq_new
-            # vehicle: x_f = y_f - W X_q; a_f = a0 x_f - u_f; v_f = a1 x_f - w_f
-            xf = yf
-            xf -= (self._W @ Xq.reshape(npu, UC)).reshape(nf, U, C)
-            np.multiply(xf, a0, out=af)
-            af -= E1f
-            np.multiply(xf, a1, out=vf)
-            vf -= E2f
-            # rail motion under the wheels at t_{n+1}: X = Gamma x_q, V = a1 X - W_p, A = a0 X - U_p
-            np.add(Xq, s, out=Xp)
-            np.multiply(Xq, a1, out=Vp)
-            Vp -= Wp
-            Vp += sd
-            np.multiply(Xq, a0, out=Ap)
-            Ap -= Up
-            Ap += sdd
-            yield self._state(n, t, xf, vf, af, xq, vq, aq, Xp, Vp, Ap, lam0, E, lam)
+                    np.divide(rq, Db, out=xq)
+                # v = a1 x_new - w, a = a0 x_new - u
+                np.matmul(N2[1], Qs[2:], out=Qs[:2])
+            # [Shat X_q; -W X_q]: lambda = Shat X_q - R_p, x_f = y_f - W X_q
+            np.matmul(B, Xq.reshape(npu, UC), out=T.reshape(ne, UC))
+            np.subtract(T[:npu], O[:npu], out=lam_cm)
+            np.add(O[npu:], T[npu:], out=xf)
+            np.matmul(N2[1], Zs[2:], out=Zs[:2])
+            yield StepState(n, t, xf, vf, af, xq, vq, aq, lam_axles)
 
     def _state(self, n, t, xf, vf, af, xq, vq, aq, Xp, Vp, Ap, lam0, E, lam):
         """StepState with the contact forces of Eq. (V.3):
