@@ -57,21 +57,31 @@ class OutputSet:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
-    def evaluate(self, st: StepState) -> np.ndarray:
-        """Outputs of every column, shape (n_outputs, n_columns)."""
-        parts = []
+    def evaluate(self, st: StepState, out: np.ndarray | None = None) -> np.ndarray:
+        """Outputs of every column, shape (n_outputs, n_columns) (written into ``out`` if given)."""
+        C = st.lam.shape[-1]
+        if out is None:
+            out = np.empty((len(self.names), C))
+        i = 0
         if self.bridge_shapes is not None:
-            parts.append(self.bridge_shapes @ st.xq)
-            parts.append(self.bridge_shapes @ st.aq)
+            np.matmul(self.bridge_shapes, st.xq, out=out[0:3])
+            np.matmul(self.bridge_shapes, st.aq, out=out[3:6])
+            i = 6
         if self.car_dofs.size:
-            a = st.af[self.car_dofs]  # (3, n_units, C)
-            parts.append(a.transpose(1, 0, 2).reshape(-1, a.shape[-1]))
-        lam = st.lam
-        half_z = 0.5 * lam[:, 0]
-        dz = lam[:, 1] / self.contact_spacing
-        forces = np.stack([half_z + dz, half_z - dz, 0.5 * lam[:, 2]], axis=1)
-        parts.append(forces.reshape(-1, forces.shape[-1]))
-        return np.concatenate(parts, axis=0)
+            n_u = st.af.shape[1]
+            cars = out[i:i + 3 * n_u].reshape(n_u, 3, C)
+            for d, dof in enumerate(self.car_dofs):
+                cars[:, d] = st.af[dof]
+            i += 3 * n_u
+        # [P_L, P_R, Q] = F lambda per wheelset (Eqs. (19)-(21))
+        n_ax = st.lam.shape[0]
+        np.matmul(self._force_map, st.lam, out=out[i:i + 3 * n_ax].reshape(n_ax, 3, C))
+        return out
+
+    @property
+    def _force_map(self) -> np.ndarray:
+        g = 1.0 / self.contact_spacing
+        return np.array([[0.5, g, 0.0], [0.5, -g, 0.0], [0.0, 0.0, 0.5]])
 
 
 def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:

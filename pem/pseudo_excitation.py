@@ -239,43 +239,52 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
     }
     dw = 2 * np.pi * sys_.speed * grid.dn[points]
 
-    def pseudo(Y):  # (n_out, 3, n_points, 2)
-        return Y[:, off:].reshape(Y.shape[0], 3, np_pts, 2)
+    n_ax = sys_.n_axles
+    n_pk = 3 * np_pts * 2  # pseudo columns
+    # wheel forces of one wheelset are consecutive outputs [P_L, P_R, Q] (pem.outputs): a view
+    f0 = int(ws_P[0, 0]) if n_ax else 0
+    forces_view = n_ax > 0 and np.array_equal(
+        np.stack([ws_P[:, 0], ws_P[:, 1], ws_Q], axis=1), f0 + np.arange(3 * n_ax).reshape(n_ax, 3))
 
     def reduce_value(i, Y):
-        P = pseudo(Y)
-        pw = np.einsum("otkc,otkc->otk", P, P)
-        res["var_type"][:, :, i] = pw.sum(axis=2)
+        Yp = Y[:, off:]  # (n_out, n_pk), rows contiguous
+        P3 = Yp.reshape(n_out, 3, 2 * np_pts)
+        res["var_type"][:, :, i] = np.einsum("otk,otk->ot", P3, P3)
         if i % psd_every == 0:
-            res["psd"][:, :, i // psd_every] = pw[psd_idx].sum(axis=1) / dw
-        PP, QQ = pseudo(Y[ws_P.ravel()]), pseudo(Y[ws_Q])
-        PP = PP.reshape(sys_.n_axles, 2, 3, np_pts, 2)
-        res["pq_cov"][:, :, i] = np.einsum("jstkc,jtkc->js", PP, QQ)
+            Ps = Yp[psd_idx].reshape(len(psd_idx), 3, np_pts, 2)
+            res["psd"][:, :, i // psd_every] = np.einsum("otkc,otkc->ok", Ps, Ps) / dw
+        if forces_view:
+            F = Yp[f0:f0 + 3 * n_ax].reshape(n_ax, 3, n_pk)
+            res["pq_cov"][:, :, i] = np.einsum("jsk,jk->js", F[:, :2], F[:, 2])
+        else:
+            res["pq_cov"][:, :, i] = np.einsum("jsk,jk->js", Yp[ws_P], Yp[ws_Q])
         if deterministic:
             res["mean"][:, i] = Y[:, 0]
 
-    def reduce_rate(i, Y, dY):
-        P, D = pseudo(Y), pseudo(dY)
-        res["var_rate"][:, i] = np.einsum("otkc,otkc->o", D, D)
-        res["cov_rate"][:, i] = np.einsum("otkc,otkc->o", P, D)
+    def reduce_rate(i, Y, d, h):
+        """Rates from the difference d = Y(t + ..) - Y(t - ..) over the time h."""
+        P, D = Y[:, off:], d[:, off:]
+        res["var_rate"][:, i] = np.einsum("ok,ok->o", D, D) / h**2
+        res["cov_rate"][:, i] = np.einsum("ok,ok->o", P, D) / h
         if deterministic:
-            res["mean_rate"][:, i] = dY[:, 0]
+            res["mean_rate"][:, i] = d[:, 0] / h
 
-    hist = []  # the last outputs, for central differences of the pseudo-responses
+    # the last three outputs, for central differences of the pseudo-responses (ring of buffers)
+    ring = [np.empty((n_out, C)) for _ in range(3)]
+    diff = np.empty((n_out, C))
     t0 = time.perf_counter()
     for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw,
                              progress=progress):
-        Y = outs.evaluate(st)
         i = st.step
+        Y = outs.evaluate(st, out=ring[i % 3])
         reduce_value(i, Y)
-        hist.append(Y)
         if i == 1:
-            reduce_rate(0, hist[0], (hist[1] - hist[0]) / dt)
+            reduce_rate(0, ring[0], np.subtract(ring[1], ring[0], out=diff), dt)
         elif i >= 2:
-            reduce_rate(i - 1, hist[1], (hist[2] - hist[0]) / (2 * dt))
-            hist.pop(0)
-    if len(hist) >= 2:
-        reduce_rate(model.n_steps, hist[-1], (hist[-1] - hist[-2]) / dt)
+            reduce_rate(i - 1, ring[(i - 1) % 3], np.subtract(Y, ring[(i - 2) % 3], out=diff), 2 * dt)
+    i = model.n_steps
+    if i >= 1:
+        reduce_rate(i, ring[i % 3], np.subtract(ring[i % 3], ring[(i - 1) % 3], out=diff), dt)
     res["wall_s"] = time.perf_counter() - t0
     res["n_columns"] = C
     return res
