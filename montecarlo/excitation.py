@@ -10,7 +10,8 @@ so a step's values, velocities and accelerations of all wheelsets and samples ar
 matrix product [a cos theta | a sin theta] (n_axles C, 2N) @ [[cos, -w sin, -w^2 cos],
 [-sin, -w cos, w^2 sin]](omega t) (2N, 3) per irregularity type. Done step by step this is a
 matrix-vector product bound by memory; given the time step, the values of ``block`` steps are
-computed at once, (n_axles C, 2N) @ (2N, 3 block), a matrix product that reuses B from cache.
+computed at once, (3 block, 2N) @ (2N, n_axles C) (the transposed product, so that each step's
+values are contiguous), a matrix product that reuses B from cache.
 Samples with random frequency offsets (each its own frequencies) are evaluated term by term
 instead (slower).
 """
@@ -68,18 +69,21 @@ class SampleColumns:
                 B.append(full.reshape(n_ax * self.C, -1))
             self.B = B
         self.dt, self.block = dt, int(block)
-        self._cached = None  # (block index, [(n_ax, C, 3, block) per type])
+        self._cached = None  # (block index, [(block, 3, n_ax, C) per type])
         self._buf = None
 
     def _values(self, t):
-        """Values, velocities, accelerations at the times t, per type: (n_ax, C, 3, len(t))."""
+        """Values, velocities, accelerations at the times t, per type: (len(t), 3, n_ax, C).
+
+        Computed as T^T B^T so that one step's (n_ax, C) block is contiguous."""
         vals = []
         for r in range(3):
             w = self.omega[r][:, None]
             c, s = np.cos(w * t), np.sin(w * t)  # (N, len(t))
             T = np.concatenate([np.concatenate([c, -w * s, -(w**2) * c], axis=1),
                                 np.concatenate([-s, -w * c, (w**2) * s], axis=1)])
-            vals.append((self.B[r] @ T).reshape(len(self.x0), self.C, 3, len(t)))
+            Tt = T.reshape(T.shape[0], 3, len(t)).transpose(2, 1, 0).reshape(3 * len(t), -1)
+            vals.append((Tt @ self.B[r].T).reshape(len(t), 3, len(self.x0), self.C))
         return vals
 
     def __call__(self, t, x):
@@ -101,7 +105,7 @@ class SampleColumns:
             for r in range(3):
                 k = self.comp[r]
                 for d in range(3):
-                    out[d][:, k, :] = vals[r][:, :, d, i]
+                    out[d][:, k, :] = vals[r][i, d]
             return out
         for c, smp in enumerate(self.samples):  # per-sample frequencies (random offsets)
             for d in range(3):

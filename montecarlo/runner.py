@@ -109,11 +109,21 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     hi = np.full((count, n_out), -np.inf)
     lo = np.full((count, n_out), np.inf)
     hist = np.zeros((count, len(hist_idx), n_t), dtype=np.float32)
+    full = count // BLOCK  # complete blocks, reduced together (each block on its own)
+    Yall = np.empty((n_out, C))
+    dev = np.empty((n_out, full, BLOCK))
     t0 = time.perf_counter()
     for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw):
-        Y = outs.evaluate(st)[:, :count]  # (n_out, count)
+        Y = outs.evaluate(st, out=Yall)[:, :count]  # (n_out, count)
         i = st.step
-        for b in range(n_blocks):
+        if full:
+            y = Yall[:, :full * BLOCK].reshape(n_out, full, BLOCK)
+            m = y.mean(axis=2)
+            block_mean[:full, :, i] = m.T
+            np.subtract(y, m[:, :, None], out=dev)
+            np.square(dev, out=dev)
+            block_m2[:full, :, i] = dev.sum(axis=2).T
+        for b in range(full, n_blocks):  # the last, partial block
             y = Y[:, b * BLOCK:(b + 1) * BLOCK]
             m = y.mean(axis=1)
             block_mean[b, :, i] = m

@@ -69,6 +69,7 @@ over the (rows, n_units, n_columns) arrays are few and most work is matrix produ
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Iterator, Protocol
 
@@ -87,13 +88,21 @@ def _spd_inverse(S: np.ndarray) -> np.ndarray:
     For many right-hand sides one explicit inverse and a matrix product is several times faster
     than triangular solves; S here is well conditioned (its diagonal carries 4/dt^2).
     """
-    c, info = sla.lapack.dpotrf(S, lower=False, overwrite_a=True)
+    # S is symmetric: its transpose is the Fortran-ordered array LAPACK works on in place
+    c, info = sla.lapack.dpotrf(S.T, lower=False, overwrite_a=True)
     if info:
         raise np.linalg.LinAlgError(f"Schur complement not positive definite (potrf info {info})")
     inv, info = sla.lapack.dpotri(c, lower=False, overwrite_c=True)
     if info:
         raise np.linalg.LinAlgError(f"Schur complement singular (potri info {info})")
-    return np.triu(inv) + np.triu(inv, 1).T
+    lower = _strict_lower(inv.shape[0])
+    inv[lower] = inv.T[lower]  # potri leaves the upper triangle: mirror it
+    return inv
+
+
+@functools.lru_cache(maxsize=8)
+def _strict_lower(n: int):
+    return np.tril_indices(n, -1)
 
 
 class Excitation(Protocol):
