@@ -239,8 +239,8 @@ class TrainBridgeSystem:
         self._Cp_rows = u.C[nf:]
         self._Kp_rows = u.K[nf:]
         self._Db = self._omega2 + a1 * self._cb + a0
-        # One product per block for the vehicle side of a step. With the work rows
-        # z = [w_f; W_p; s'; u_f; U_p; s''; s; g] (per unit and column; W_p, U_p the rail's
+        # One product for the vehicle side of a step. With the work rows
+        # z = [u_f; w_f; W_p; s'; U_p; s''; s; g] (per unit and column; W_p, U_p the rail's
         # Gamma w_q, Gamma u_q, g the gravity weight), the right-hand side of the extended
         # coordinates is h = A z = C [w_f; W_p - s'] + M [u_f; U_p - s''] - K_:p s (- lambda_0
         # on the prescribed rows), and eliminating x_f: y_f = K^_ff^-1 h_f, R_p = h_p - K^_pf y_f.
