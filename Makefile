@@ -25,6 +25,7 @@ bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_deterministic.py
 	$(BIN)/python benchmarks/bench_pem.py
 	$(BIN)/python benchmarks/bench_mc.py
+	$(BIN)/python benchmarks/bench_report.py
 
 clean-venv:
 	rm -rf $(VENV)

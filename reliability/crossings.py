@@ -20,8 +20,9 @@ crosses a level L upwards exactly when the margin W_L = Q - L P crosses 0 upward
     cov(W, W') = c_QQ' - L (c_QP' + c_PQ') + L^2 c_PP',
 
 all from the PEM (``pq_cov``, ``pq_rate_cov``, ``cov_rate``, ``std_rate``); the two streams of
-crossings are combined as independent Poisson streams, P_f = 1 - (1 - P_f+)(1 - P_f-), bounded
-below by the largest pointwise exceedance of |DR| (exact ratio distribution).
+crossings are combined as independent Poisson streams, P_f = 1 - (1 - P_f+)(1 - P_f-). Each is
+bounded below by its largest pointwise probability P(W_L(t) > 0) = Phi(mu_W / sigma_W), which is
+the exact ratio probability P(DR(t) > L) up to Phi(-mu_P / sigma_P) (a wheel lifting off).
 
 Windows: a wheelset's factors count while it is on the bridge, a car body while any of its
 wheelsets is (every step after t = 0 on rigid track).
@@ -146,8 +147,7 @@ def derailment_first_passage(pem, case, level, window=None, method: str = "poiss
     ``level`` broadcastable to (..., n_ws, 2); ``window`` (n_ws, n_t) bool per wheelset (default
     :func:`crossing_windows`); ``wheelsets`` (1-based) restricts the result to those wheelsets."""
     win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
-    dist = factor_distributions(pem, case)["derailment_coefficient"]
-    sel = list(range(1, dist.shape[0] + 1)) if wheelsets is None else [int(w) for w in wheelsets]
+    sel = list(range(1, pem.pq_cov.shape[0] + 1)) if wheelsets is None else [int(w) for w in wheelsets]
     level = np.asarray(level, float)
     lv = np.broadcast_to(level, np.broadcast_shapes(level.shape, (len(sel), 2)))
     out = np.zeros(lv.shape)
@@ -158,8 +158,7 @@ def derailment_first_passage(pem, case, level, window=None, method: str = "poiss
         dn = derailment_margin(pem, -L, j + 1).window(win[j])
         p_up = fp.first_passage_probability(None, *up._args(), lower=-np.inf, upper=0.0, method=method)
         p_dn = fp.first_passage_probability(None, *dn._args(), lower=0.0, upper=np.inf, method=method)
-        pointwise = dist.select(j + 1).exceedance(L[..., None])[..., 0, :, :][..., win[j]].max(axis=-1)
-        out[..., m, :] = np.maximum(1.0 - (1.0 - p_up) * (1.0 - p_dn), pointwise)
+        out[..., m, :] = p_up + p_dn - p_up * p_dn  # 1 - (1 - p+)(1 - p-), exact for tiny values
     return out
 
 
@@ -177,7 +176,7 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
         if not short.any():
             break
         hi = np.where(short, 2.0 * hi, hi)
-    for _ in range(100):
+    for _ in range(60):
         if np.all(hi - lo <= rtol * hi):
             break
         mid = 0.5 * (lo + hi)
@@ -211,7 +210,8 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
         w = win["car" if is_car else "wheelset"]
         pointwise = np.where(w[:, None], d.exceedance(), 0.0).max(axis=-1)
         if name == "derailment_coefficient":
-            pf = derailment_first_passage(pem, case, lim[name], win["wheelset"])
+            # never below the exact pointwise ratio probability (it equals the margin's to ~Phi(-mu_P/sigma_P))
+            pf = np.maximum(derailment_first_passage(pem, case, lim[name], win["wheelset"]), pointwise)
             ev = derailment_maximum_quantile(pem, case, probability, win["wheelset"])
         else:
             pf = np.zeros(pointwise.shape)
@@ -221,7 +221,7 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
                 sub = ProcessStats(pr.time, *(getattr(pr, k)[j] for k in
                                               ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
                 pf[j] = sub.first_passage(lim[name], two_sided=d.two_sided)
-                ev[j] = sub.maximum_quantile(probability, two_sided=d.two_sided)
+                ev[j] = sub.maximum_quantile(probability, two_sided=d.two_sided, rtol=1e-6)
         best = None
         for j in range(pf.shape[0]):
             for s, side in enumerate(d.sides):

@@ -508,7 +508,8 @@ def first_passage_probability(barrier, time, mean, std, mean_rate, std_rate, cor
     u_up, u_lo = np.broadcast_to(u_up, lead), np.broadcast_to(u_lo, lead)
     outside = special.ndtr(-u_up) + special.ndtr(-u_lo)   # P(X(t) outside the band)
     if method == "poisson":
-        start_inside = 1.0 - outside[..., 0]
+        with np.errstate(divide="ignore"):
+            log_start = np.log1p(-np.minimum(outside[..., 0], 1.0))  # log(1 - P0), exact for tiny P0
         exponent = _trapezoid(nu, t)
     else:
         if bandwidth is None:
@@ -527,10 +528,13 @@ def first_passage_probability(barrier, time, mean, std, mean_rate, std_rate, cor
             hazard = np.where(nu > 0, nu * _vanmarcke_factor(u_up, u_lo, q_e), 0.0)  # 0·inf -> 0
         u_e0 = np.minimum(u_up, u_lo)[..., 0]
         start_inside = np.where(u_e0 > 0, -np.expm1(-0.5 * np.where(u_e0 > 0, u_e0, 0.0) ** 2), 0.0)
+        with np.errstate(divide="ignore"):
+            log_start = np.log(start_inside)
         with np.errstate(invalid="ignore"):
             exponent = _trapezoid(hazard, t)
-    with np.errstate(over="ignore"):
-        p_f = 1.0 - start_inside * np.exp(-exponent)
+    with np.errstate(over="ignore", invalid="ignore"):
+        # 1 - (start inside) exp(-integral), with expm1 so that probabilities below 1e-16 survive
+        p_f = -np.expm1(log_start - exponent)
     return np.clip(np.maximum(p_f, outside.max(axis=-1)), 0.0, 1.0)
 
 

@@ -66,9 +66,15 @@ def plot_psd(pem, outputs, title: str = ""):
         i = pem.index(name)
         scale, lab = label_of(pem.long_names[i].split(" (span")[0], pem.units[i])
         S = pem.psd[j].astype(float) * 2 * np.pi * scale**2  # per Hz, display units
+        t = pem.psd_time
+        step = max(1, len(t) // 600)  # average over blocks of steps: ~600 columns are plenty to see
+        n = len(t) // step * step
+        if step > 1:
+            S = S[:, :n].reshape(len(f), -1, step).mean(axis=2)
+            t = t[:n].reshape(-1, step).mean(axis=1)
         with np.errstate(divide="ignore"):
             L = np.log10(np.maximum(S, S.max() * 1e-8 if S.max() > 0 else 1e-300))
-        m = ax.pcolormesh(pem.psd_time, f, L, shading="nearest", cmap="viridis", rasterized=True)
+        m = ax.pcolormesh(t, f, L, shading="nearest", cmap="viridis", rasterized=True)
         ax.set_yscale("log")
         ax.set_ylabel("f [Hz]")
         ax.set_title(lab, fontsize=8)
