@@ -9,8 +9,9 @@ Table 6 and the three-sigma envelopes (Zhang et al. (2021), Section 3).
   fraction of those steps where (n - 1) s^2 / sigma^2 lies inside the pointwise 95 % chi^2_{n-1}
   band (0.95 expected when the PEM is right);
 * ``gates``: the accuracy gates of :mod:`montecarlo.gates` for the outputs with kept histories;
-* ``exceedance``: the largest pointwise probability over the analysis of each factor beyond its
-  limit, per wheelset and side and the largest over wheelsets (:mod:`reliability.factors`);
+* ``exceedance``: the largest pointwise probability over the crossing (while the wheelset or car
+  is on the bridge) of each factor beyond its limit, per wheelset and side and the largest over
+  wheelsets (:mod:`reliability.factors`);
 * ``table6`` and ``envelopes`` for the reported wheelset (``outputs.wheelset``), over the steps
   while it is on the bridge (every step after t = 0 on rigid track);
 * ``first_passage``: per factor and wheelset, the probability of exceeding the limit at some time
@@ -28,7 +29,7 @@ from scipy import stats
 
 from .envelopes import three_sigma_envelope
 from .factors import FACTORS, car_acceleration_distributions, factor_distributions, sample_factors, static_loads
-from .crossings import first_passage_table, maximum_comparison
+from .crossings import crossing_windows, first_passage_table, maximum_comparison
 from .table6 import table6 as _table6
 
 __all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "wheelset_window",
@@ -84,13 +85,17 @@ def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def exceedance_table(dists: dict, time: np.ndarray) -> pd.DataFrame:
-    """Largest pointwise exceedance probability over the analysis, per wheelset (or car) and side,
-    then the largest over wheelsets (scope "max")."""
+def exceedance_table(dists: dict, time: np.ndarray, windows: dict | None = None) -> pd.DataFrame:
+    """Largest pointwise exceedance probability over the crossing, per wheelset (or car) and side,
+    then the largest over wheelsets (scope "max"). ``windows`` ("wheelset", "car": bool (n, n_t),
+    :func:`reliability.crossings.crossing_windows`) limits each row to the steps while its
+    wheelset (car) is on the bridge; default every step."""
     rows = []
     for name, d in dists.items():
-        p = d.exceedance()  # (n_rows, n_sides, n_t)
         is_car = name.startswith("car_body")
+        p = d.exceedance()  # (n_rows, n_sides, n_t)
+        if windows is not None:
+            p = np.where(windows["car" if is_car else "wheelset"][:, None, :], p, 0.0)
         best = None
         for j in range(p.shape[0]):
             for s, side in enumerate(d.sides):
@@ -173,7 +178,8 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
         distributions=dists, car_distributions=car_acceleration_distributions(pem, case),
         samples=samples, envelopes=envelopes, agreement=agreement_table(pem, mc),
         gates=accuracy_gates(pem, mc, sigma_scale=sigma_scale),
-        exceedance=exceedance_table({**dists, **car_acceleration_distributions(pem, case)}, time),
+        exceedance=exceedance_table({**dists, **car_acceleration_distributions(pem, case)}, time,
+                                    crossing_windows(case, time)),
         table6=t6, first_passage=first_passage_table(pem, case),
         maxima=maximum_comparison(pem, case, samples, w),
     )

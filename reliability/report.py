@@ -350,8 +350,8 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     ex = rep.tables["exceedance"]
     mx = ex[ex["scope"] == "max"].copy()
     mx["speed [km/h]"] = mx["speed"] * 3.6
-    parts.append("<h2>Probability of exceeding the limits</h2><p>Largest pointwise probability over the "
-                 "analysis, largest over wheelsets (cars) and sides; per wheelset in <code>exceedance.csv</code>. "
+    parts.append("<h2>Probability of exceeding the limits</h2><p>Largest pointwise probability while the "
+                 "wheelset (car) is on the bridge, largest over wheelsets (cars) and sides; per wheelset in <code>exceedance.csv</code>. "
                  "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
     parts.append(_html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "probability", "time"]]))
     fpt = rep.tables["first_passage"]
