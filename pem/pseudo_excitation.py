@@ -122,7 +122,9 @@ class PEMResult:
     ``psd`` (n_psd, n_frequencies, n_time_psd) float32, S(omega, t) per rad/s; ``pq_cov``
     (n_wheelsets, 2, n_time): cov(P_left, Q), cov(P_right, Q); ``pq_rate_cov``
     (n_wheelsets, 2, 3, n_time): cov(P, dQ/dt), cov(dP/dt, Q), cov(dP/dt, dQ/dt) of each wheel
-    (the crossing rate of the derailment coefficient Q/P).
+    (the crossing rate of the derailment coefficient Q/P); ``spectral_moments`` (n_outputs, 2,
+    n_time): lambda_1, lambda_2 = sum_k omega_k^m |y~_k|^2 (rad/s per unit, m = 1, 2), the
+    evolutionary spectral moments for Vanmarcke's bandwidth q = sqrt(1 - lambda_1^2/(lambda_0 lambda_2)).
     """
 
     time: np.ndarray
@@ -140,6 +142,7 @@ class PEMResult:
     psd_time: np.ndarray
     pq_cov: np.ndarray
     pq_rate_cov: np.ndarray
+    spectral_moments: np.ndarray
     grid: FrequencyGrid
     speed: float
     case: dict = field(repr=False, default_factory=dict)
@@ -177,6 +180,8 @@ class PEMResult:
                 "pq_cov": (("wheelset", "side", "time"), self.pq_cov,
                            {"long_name": "covariance of the vertical force P and lateral force Q of a wheel",
                             "units": "N2"}),
+                "spectral_moments": (("output", "moment", "time"), self.spectral_moments,
+                                     {"long_name": "evolutionary spectral moments sum omega^m S d omega, m = 1, 2"}),
                 "pq_rate_cov": (("wheelset", "side", "rate_pair", "time"), self.pq_rate_cov,
                                 {"long_name": "covariances of P, Q and their time derivatives of a wheel",
                                  "units": "N2 s-1 (first two), N2 s-2 (third)"}),
@@ -195,6 +200,7 @@ class PEMResult:
                 "wheelset": ("wheelset", np.arange(1, n_ws + 1)),
                 "side": ("side", ["left", "right"]),
                 "rate_pair": ("rate_pair", ["P,dQ/dt", "dP/dt,Q", "dP/dt,dQ/dt"]),
+                "moment": ("moment", [1, 2]),
             },
             attrs={
                 "title": "pemvbi nonstationary PEM statistics",
@@ -227,7 +233,8 @@ class PEMResult:
             mean=arr("mean"), std=arr("std"), std_by_type=arr("std_by_type"), std_rate=arr("std_rate"),
             cov_rate=arr("cov_rate"), mean_rate=arr("mean_rate"),
             psd_names=tuple(str(x) for x in ds["psd_output"].values), psd=arr("psd"),
-            psd_time=arr("psd_time"), pq_cov=arr("pq_cov"), pq_rate_cov=arr("pq_rate_cov"), grid=grid,
+            psd_time=arr("psd_time"), pq_cov=arr("pq_cov"), pq_rate_cov=arr("pq_rate_cov"),
+            spectral_moments=arr("spectral_moments"), grid=grid,
             speed=float(ds.attrs["speed_m_s"]),
             case=case, timings={"loaded": True},
         )
@@ -263,10 +270,14 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         "mean": np.zeros((n_out, n_t)), "var_type": np.zeros((n_out, 3, n_t)),
         "var_rate": np.zeros((n_out, n_t)), "cov_rate": np.zeros((n_out, n_t)),
         "mean_rate": np.zeros((n_out, n_t)), "pq_cov": np.zeros((sys_.n_axles, 2, n_t)),
+        "spectral_moments": np.zeros((n_out, 2, n_t)),
         "pq_rate_cov": np.zeros((sys_.n_axles, 2, 3, n_t)),
         "psd": np.zeros((len(psd_idx), np_pts, (n_t - 1) // psd_every + 1), dtype=np.float32),
     }
     dw = 2 * np.pi * sys_.speed * grid.dn[points]
+    # omega_k and omega_k^2 per pseudo column (point-major, then real/imaginary), all three types
+    w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * grid.n[points], 2), 3)
+    W_mom = np.stack([w_col, w_col**2], axis=1)  # (n_pk, 2)
 
     n_ax = sys_.n_axles
     n_pk = 3 * np_pts * 2  # pseudo columns
@@ -279,6 +290,7 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         Yp = Y[:, off:]  # (n_out, n_pk), rows contiguous
         P3 = Yp.reshape(n_out, 3, 2 * np_pts)
         res["var_type"][:, :, i] = np.einsum("otk,otk->ot", P3, P3)
+        res["spectral_moments"][:, :, i] = (Yp * Yp) @ W_mom  # sum_k omega^m |y~_k|^2, m = 1, 2
         if i % psd_every == 0:
             Ps = Yp[psd_idx].reshape(len(psd_idx), 3, np_pts, 2)
             res["psd"][:, :, i // psd_every] = np.einsum("otkc,otkc->ok", Ps, Ps) / dw
@@ -380,9 +392,9 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
             parts = list(results)
     # add partial sums in chunk order (independent of n_jobs)
     tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov",
-                                            "pq_rate_cov")}
+                                            "pq_rate_cov", "spectral_moments")}
     for p in parts[1:]:
-        for k in ("var_type", "var_rate", "cov_rate", "pq_cov", "pq_rate_cov"):
+        for k in ("var_type", "var_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
             tot[k] += p[k]
     psd = np.concatenate([p["psd"] for p in parts], axis=1)
     var = tot["var_type"].sum(axis=1)
@@ -393,7 +405,8 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
         mean=tot["mean"], std=std, std_by_type=np.sqrt(tot["var_type"]), std_rate=std_rate,
         cov_rate=tot["cov_rate"], mean_rate=tot["mean_rate"], psd_names=tuple(psd_outputs), psd=psd,
-        psd_time=times[::psd_every], pq_cov=tot["pq_cov"], pq_rate_cov=tot["pq_rate_cov"], grid=grid,
+        psd_time=times[::psd_every], pq_cov=tot["pq_cov"], pq_rate_cov=tot["pq_rate_cov"],
+        spectral_moments=tot["spectral_moments"], grid=grid,
         speed=model.system.speed,
         case=case,
         timings={"wall_s": round(time.perf_counter() - t0, 3),

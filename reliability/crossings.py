@@ -27,6 +27,11 @@ the exact ratio probability P(DR(t) > L) up to Phi(-mu_P / sigma_P) (a wheel lif
 Windows: a wheelset's factors count while it is on the bridge, a car body while any of its
 wheelsets is (every step after t = 0 on rigid track).
 
+Vanmarcke's clumping correction (``method="vanmarcke"``, Gaussian factors; ``first_passage_vanmarcke``
+in the table) takes the bandwidth q(t) = sqrt(1 - lambda_1^2 / (lambda_0 lambda_2)) of the
+evolutionary spectrum (the PEM's ``spectral_moments``); it matters for narrow-band responses such
+as the car body.
+
 Extreme values: P(max_t X <= y) = 1 - P_f(y); its quantile (for example 99.85 %, the level of
 EN 14363-style assessments) by bisection on y.
 """
@@ -61,6 +66,7 @@ class ProcessStats:
     mean_rate: np.ndarray
     std_rate: np.ndarray
     cov_rate: np.ndarray
+    bandwidth: np.ndarray | None = None  # Vanmarcke's q(t) in [0, 1], unchanged by affine maps
 
     @property
     def corr_rate(self) -> np.ndarray:
@@ -69,22 +75,34 @@ class ProcessStats:
     def affine(self, a, b) -> "ProcessStats":
         """Statistics of a + b X (a, b broadcast against the leading axes)."""
         a, b = np.asarray(a, float), np.asarray(b, float)
+        q = None if self.bandwidth is None else np.broadcast_to(self.bandwidth, np.broadcast_shapes(
+            self.bandwidth.shape, (a + b * self.mean).shape))
         return ProcessStats(self.time, a + b * self.mean, np.abs(b) * self.std, b * self.mean_rate,
-                            np.abs(b) * self.std_rate, b * b * self.cov_rate)
+                            np.abs(b) * self.std_rate, b * b * self.cov_rate, q)
 
     def window(self, mask) -> "ProcessStats":
         """The statistics over the contiguous span of steps where ``mask`` is true."""
         idx = np.nonzero(mask)[0]
         sl = slice(idx[0], idx[-1] + 1)
+        q = None if self.bandwidth is None else self.bandwidth[..., sl]
         return ProcessStats(self.time[sl], *(getattr(self, k)[..., sl] for k in
-                                             ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+                                             ("mean", "std", "mean_rate", "std_rate", "cov_rate")), q)
+
+    def row(self, *index) -> "ProcessStats":
+        """The statistics of one series (leading indices), arrays (n_time,)."""
+        q = None if self.bandwidth is None else self.bandwidth[index]
+        return ProcessStats(self.time, *(getattr(self, k)[index] for k in
+                                         ("mean", "std", "mean_rate", "std_rate", "cov_rate")), q)
 
     def _args(self):
         return self.time, self.mean, self.std, self.mean_rate, self.std_rate, self.corr_rate
 
-    def first_passage(self, barrier, two_sided=False, **kw) -> np.ndarray:
-        """P(X beyond the barrier at some time), :func:`reliability.first_passage.first_passage_probability`."""
-        return fp.first_passage_probability(barrier, *self._args(), two_sided=two_sided, **kw)
+    def first_passage(self, barrier, two_sided=False, method: str = "poisson", **kw) -> np.ndarray:
+        """P(X beyond the barrier at some time), :func:`reliability.first_passage.first_passage_probability`
+        (``method="vanmarcke"`` uses the bandwidth q(t) from the PEM's spectral moments)."""
+        if method == "vanmarcke":
+            kw["bandwidth"] = self.bandwidth
+        return fp.first_passage_probability(barrier, *self._args(), two_sided=two_sided, method=method, **kw)
 
     def maximum_quantile(self, probability=EXTREME_PROBABILITY, two_sided=False, **kw) -> np.ndarray:
         """Level not exceeded by max_t X (|X| if two-sided) with the given probability."""
@@ -95,8 +113,13 @@ def output_process(pem, names) -> ProcessStats:
     """Statistics of named outputs, stacked in the order given (leading axis of ``names``' shape)."""
     names = np.asarray(names)
     idx = np.vectorize(pem.index, otypes=[int])(names)
+    lam0 = pem.std[idx] ** 2
+    lam1, lam2 = pem.spectral_moments[idx, 0], pem.spectral_moments[idx, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q2 = np.where((lam0 > 0) & (lam2 > 0), 1.0 - lam1**2 / (lam0 * lam2), 1.0)
+    q = np.sqrt(np.clip(q2, 0.0, 1.0))  # Vanmarcke's bandwidth of the evolutionary spectrum
     return ProcessStats(pem.time, pem.mean[idx], pem.std[idx], pem.mean_rate[idx], pem.std_rate[idx],
-                        pem.cov_rate[idx])
+                        pem.cov_rate[idx], q)
 
 
 def _wheel_names(n_ws):
@@ -213,14 +236,15 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
             # never below the exact pointwise ratio probability (it equals the margin's to ~Phi(-mu_P/sigma_P))
             pf = np.maximum(derailment_first_passage(pem, case, lim[name], win["wheelset"]), pointwise)
             ev = derailment_maximum_quantile(pem, case, probability, win["wheelset"])
+            pv = np.full(pf.shape, np.nan)  # no bandwidth for the ratio process
         else:
             pf = np.zeros(pointwise.shape)
+            pv = np.zeros(pointwise.shape)
             ev = np.zeros(pointwise.shape)
             for j in range(w.shape[0]):
-                pr = procs[name].window(w[j])
-                sub = ProcessStats(pr.time, *(getattr(pr, k)[j] for k in
-                                              ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+                sub = procs[name].window(w[j]).row(j)
                 pf[j] = sub.first_passage(lim[name], two_sided=d.two_sided)
+                pv[j] = sub.first_passage(lim[name], two_sided=d.two_sided, method="vanmarcke")
                 ev[j] = sub.maximum_quantile(probability, two_sided=d.two_sided, rtol=1e-6)
         best = None
         for j in range(pf.shape[0]):
@@ -228,6 +252,7 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
                 row = {"factor": name, "scope": "each", "wheelset": np.nan if is_car else j + 1,
                        "car": j + 1 if is_car else np.nan, "side": side, "limit": lim[name],
                        "pointwise_max": float(pointwise[j, s]), "first_passage": float(pf[j, s]),
+                       "first_passage_vanmarcke": float(pv[j, s]),
                        "extreme_value": float(ev[j, s]), "extreme_probability": probability}
                 rows.append(row)
                 if best is None or row["first_passage"] > best["first_passage"]:
@@ -275,9 +300,7 @@ def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 
                 L = np.repeat(levels[:, None, None], 2, axis=2)
                 cdf = 1.0 - derailment_first_passage(pem, case, L, w, wheelsets=[wheelset])[:, 0, s]
             else:
-                pr = procs[name].window(win)
-                sub = ProcessStats(pr.time, *(getattr(pr, k)[wheelset - 1, s] for k in
-                                              ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+                sub = procs[name].window(win).row(wheelset - 1, s)
                 cdf = 1.0 - sub.first_passage(levels, two_sided=two_sided)
             emp = fp.empirical_maximum_cdf(m, levels)
             out[(name, side)] = MaximumComparison(levels, cdf, m, emp.cdf, emp.lower, emp.upper)
@@ -285,9 +308,7 @@ def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 
 
 
 def _wheel_series(procs, name, row, side, mask):
-    pr = procs[name].window(mask)
-    return ProcessStats(pr.time, *(getattr(pr, k)[row, side] for k in
-                                   ("mean", "std", "mean_rate", "std_rate", "cov_rate")))
+    return procs[name].window(mask).row(row, side)
 
 
 def first_passage_series(pem, case, mc, wheelset: int = 1) -> dict:
@@ -316,5 +337,8 @@ def first_passage_series(pem, case, mc, wheelset: int = 1) -> dict:
                   lambda L: float(sf.first_passage(L, two_sided=True)))
     for k, key in ((3, "car_body_acc_vertical"), (4, "car_body_acc_lateral")):
         sc = _wheel_series(procs, key, c - 1, 0, wc)
-        out[key] = (np.abs(H[k][:, wc]).max(axis=1), lambda L, sc=sc: float(sc.first_passage(L, two_sided=True)))
+        m = np.abs(H[k][:, wc]).max(axis=1)
+        out[key] = (m, lambda L, sc=sc: float(sc.first_passage(L, two_sided=True)))
+        out[f"{key} (Vanmarcke)"] = (m, lambda L, sc=sc: float(sc.first_passage(L, two_sided=True,
+                                                                                  method="vanmarcke")))
     return out

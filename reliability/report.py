@@ -359,11 +359,12 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     fpm["speed [km/h]"] = fpm["speed"] * 3.6
     parts.append("<h2>First passage over the crossing and extreme values</h2><p>Probability that the factor "
                  "exceeds its limit at some time while the wheelset (car) is on the bridge, from Rice's crossing "
-                 "rate of the PEM statistics (Poisson), beside the largest pointwise probability; and the 99.85 % "
+                 "rate of the PEM statistics (Poisson; Vanmarcke's clumping correction with the bandwidth of the evolutionary "
+                 "spectrum beside it for the Gaussian factors), beside the largest pointwise probability; and the 99.85 % "
                  "value of the maximum over the crossing. Largest over wheelsets; all in "
                  "<code>first_passage.csv</code>.</p>")
     parts.append(_html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "pointwise_max",
-                                  "first_passage", "extreme_value"]]))
+                                  "first_passage", "first_passage_vanmarcke", "extreme_value"]]))
     if rep.sweep_dir is not None:
         parts.append(f"<p>Speed sweep: <a href='{rep.sweep_dir}/index.html'>{rep.sweep_dir}/index.html</a> "
                      f"(<a href='{rep.sweep_dir}/sweep.csv'>sweep.csv</a>).</p>")

@@ -56,8 +56,14 @@ def _check_first_passage(case, pem, mc, conservatism=0.0):
 
 def test_first_passage_against_mc_maxima(small):
     seen = _check_first_passage(*small)
-    car = seen["car_body_acc_vertical"]
-    assert car[0][2] > car[0][1]  # the stated conservatism of Poisson for the narrow-band car body
+    for key in ("car_body_acc_vertical", "car_body_acc_lateral"):
+        assert seen[key][0][2] > seen[key][0][1]  # the stated conservatism of Poisson for the car body
+    # Vanmarcke with the PEM's bandwidth q(t): the lateral car-body acceleration is the narrow-band
+    # one here (its ~1 Hz modes), and the clumping correction brings the estimate closer to MC;
+    # the vertical one has q ~ 0.7 (its acceleration spectrum is broad), and the correction is small
+    dev = {k: sum(abs(p - mc) for _, mc, p in seen[k]) for k in seen}
+    assert dev["car_body_acc_lateral (Vanmarcke)"] < dev["car_body_acc_lateral"]
+    assert dev["car_body_acc_vertical (Vanmarcke)"] < dev["car_body_acc_vertical"] + 0.01
 
 
 def test_first_passage_gate_has_power(small):
@@ -145,7 +151,7 @@ def test_first_passage_paper_case_against_2000_samples():
     Gaussian -- a wheel force then has only ~20 effective harmonics -- and MC falls below the PEM
     by up to a factor 3 at 1 %: a property of the samples, not of the estimate.)"""
     seen = _check_first_passage(*_runs([]), conservatism=1.0)
-    assert len(seen) == 7
+    assert len(seen) == 9
 
 
 def test_sweep_pem_equals_direct_pem_run(tmp_path):
