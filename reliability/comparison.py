@@ -33,7 +33,7 @@ from .crossings import crossing_windows, first_passage_table, maximum_comparison
 from .table6 import table6 as _table6
 
 __all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "wheelset_window",
-           "history_outputs_for"]
+           "wheelset_windows", "history_outputs_for"]
 
 SIGNIFICANT = 0.05  # sigma above this fraction of its maximum counts as significant
 
@@ -53,16 +53,23 @@ def history_outputs_for(case: dict, base=None) -> tuple[str, ...]:
     return tuple(names)
 
 
-def wheelset_window(case: dict, time: np.ndarray, wheelset: int) -> np.ndarray:
-    """Steps while the wheelset is on the bridge (all steps after t = 0 on rigid track)."""
+def wheelset_windows(case: dict, time: np.ndarray) -> np.ndarray:
+    """(n_wheelsets, n_time) bool: steps while each wheelset is on the bridge (all steps after t = 0
+    on rigid track). One model build for all wheelsets."""
     from pem import case as case_mod
     from pem.model import build_model
 
+    time = np.asarray(time)
     if case["bridge"]["rigid"]:
-        return np.asarray(time) > 0
+        return np.broadcast_to(time > 0, (4 * int(case["train"]["n_cars"]), len(time))).copy()
     system = build_model(case).system
-    x = system.axle_positions0[wheelset - 1] + system.speed * np.asarray(time)
+    x = system.axle_positions0[:, None] + system.speed * time[None, :]
     return (x >= 0.0) & (x <= case_mod.bridge_length(case))
+
+
+def wheelset_window(case: dict, time: np.ndarray, wheelset: int) -> np.ndarray:
+    """Steps while the wheelset (1-based) is on the bridge (all steps after t = 0 on rigid track)."""
+    return wheelset_windows(case, time)[wheelset - 1]
 
 
 def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
@@ -137,7 +144,7 @@ class SpeedAnalysis:
         return float(self.case["analysis"]["speed_kmh"])
 
 
-def _series(wheelset: int):
+def _series():
     for name, (_, _, sides, _, _) in FACTORS.items():
         for s, side in enumerate(sides):
             yield name, s, side
@@ -165,7 +172,7 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
     h = [mc.history_names.index(x) for x in need]
     samples = sample_factors(mc.histories[:, h[0]], mc.histories[:, h[1]], mc.histories[:, h[2]], P0[w - 1])
     envelopes, series = {}, {}
-    for name, s, side in _series(w):
+    for name, s, side in _series():
         d = dists[name].select(w)
         q = d.standard_quantiles(np.arange(-4, 5))[0, s]  # (9, n_t)
         x = samples[name][:, s]  # (n, n_t)

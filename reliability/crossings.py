@@ -211,10 +211,9 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
 def crossing_windows(case, time) -> dict[str, np.ndarray]:
     """Bool masks (n, n_t): ``"wheelset"`` while each wheelset is on the bridge, ``"car"`` while any
     wheelset of each car is (every step after t = 0 on rigid track)."""
-    from .comparison import wheelset_window
+    from .comparison import wheelset_windows
 
-    n_ws = 4 * int(case["train"]["n_cars"])
-    ws = np.stack([wheelset_window(case, time, j + 1) for j in range(n_ws)])
+    ws = wheelset_windows(case, time)
     car = ws.reshape(-1, 4, len(time)).any(axis=1)
     return {"wheelset": ws, "car": car}
 
