@@ -261,6 +261,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "analysis": {
         "speed_kmh": _pos("km/h", "constant train speed"),
         "dt": _pos("s", "time step (Newmark, average acceleration)"),
+        "precision": Field("str", "-", "floating-point precision of the PEM and Monte Carlo columns "
+                           "(the deterministic command runs in float64)", choices=("float32", "float64")),
         "duration": Field("duration", "s", 'analysis duration, or "auto": until the last wheelset has left the bridge',
                           lo=0.0, lo_open=True),
         "approach_length": _nonneg("m", "rigid track between the first wheelset at t = 0 and the bridge"),

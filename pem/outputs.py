@@ -64,8 +64,9 @@ class OutputSet:
             out = np.empty((len(self.names), C))
         i = 0
         if self.bridge_shapes is not None:
-            np.matmul(self.bridge_shapes, st.xq, out=out[0:3])
-            np.matmul(self.bridge_shapes, st.aq, out=out[3:6])
+            shapes = self.bridge_shapes.astype(st.aq.dtype, copy=False)
+            out[0:3] = st.project_xq(shapes)
+            out[3:6] = shapes @ st.aq
             i = 6
         if self.car_dofs.size:
             n_u = st.af.shape[1]

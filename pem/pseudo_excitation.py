@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import case as case_mod
+from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
 __all__ = ["PseudoExcitation", "PEMResult", "run_pem", "DEFAULT_PSD_OUTPUTS"]
@@ -86,6 +87,11 @@ class PseudoExcitation:
         # types on the same points share one cos/sin evaluation per step
         self._same_n = all(np.array_equal(self.kappa[0], kr) for kr in self.kappa[1:])
         self._buf = None  # output arrays, reused between calls (same entries written each time)
+        # the same columns as track-fixed harmonics: the integrator's fast path (pem.system)
+        self.harmonic = HarmonicColumns(
+            kappa=self.kappa.ravel(), amplitude=self.amp.ravel(),
+            component=np.repeat(np.asarray(self.comp, dtype=int), self.n_points),
+            x_ref=self.x_ref, first=self.offset)
 
     def column(self, type_index: int, point: int, imaginary: bool = False) -> int:
         return self.offset + 2 * (type_index * self.n_points + point) + int(imaginary)
@@ -275,30 +281,36 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         "psd": np.zeros((len(psd_idx), np_pts, (n_t - 1) // psd_every + 1), dtype=np.float32),
     }
     dw = 2 * np.pi * sys_.speed * grid.dn[points]
-    # omega_k and omega_k^2 per pseudo column (point-major, then real/imaginary), all three types
-    w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * grid.n[points], 2), 3)
-    W_mom = np.stack([w_col, w_col**2], axis=1)  # (n_pk, 2)
-
     n_ax = sys_.n_axles
-    n_pk = 3 * np_pts * 2  # pseudo columns
-    # wheel forces of one wheelset are consecutive outputs [P_L, P_R, Q] (pem.outputs): a view
+    n_pk = 3 * np_pts * 2  # pseudo columns (type-major, then point, then real/imaginary)
+    # sum_k over the pseudo columns as one product: per type (3 indicator columns) and the
+    # spectral moments sum_k omega_k^m |y~_k|^2, m = 1, 2
+    w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * grid.n[points], 2), 3)
+    W_sum = np.zeros((n_pk, 5))
+    W_sum[np.arange(n_pk), np.arange(n_pk) // (2 * np_pts)] = 1.0
+    W_sum[:, 3], W_sum[:, 4] = w_col, w_col**2
+    # wheel forces of one wheelset are consecutive outputs [P_L, P_R, Q] (pem.outputs): views
     f0 = int(ws_P[0, 0]) if n_ax else 0
-    forces_view = n_ax > 0 and np.array_equal(
-        np.stack([ws_P[:, 0], ws_P[:, 1], ws_Q], axis=1), f0 + np.arange(3 * n_ax).reshape(n_ax, 3))
+    if n_ax and not np.array_equal(np.stack([ws_P[:, 0], ws_P[:, 1], ws_Q], axis=1),
+                                   f0 + np.arange(3 * n_ax).reshape(n_ax, 3)):
+        raise AssertionError("wheel-force outputs are not consecutive [P_L, P_R, Q] per wheelset")
+    sq = np.empty((n_out, n_pk))
+
+    def forces(A):
+        return A[f0:f0 + 3 * n_ax].reshape(n_ax, 3, n_pk)
 
     def reduce_value(i, Y):
-        Yp = Y[:, off:]  # (n_out, n_pk), rows contiguous
-        P3 = Yp.reshape(n_out, 3, 2 * np_pts)
-        res["var_type"][:, :, i] = np.einsum("otk,otk->ot", P3, P3)
-        res["spectral_moments"][:, :, i] = (Yp * Yp) @ W_mom  # sum_k omega^m |y~_k|^2, m = 1, 2
+        Yp = Y[:, off:]  # (n_out, n_pk)
+        np.multiply(Yp, Yp, out=sq)
+        sums = sq @ W_sum
+        res["var_type"][:, :, i] = sums[:, :3]
+        res["spectral_moments"][:, :, i] = sums[:, 3:]
         if i % psd_every == 0:
-            Ps = Yp[psd_idx].reshape(len(psd_idx), 3, np_pts, 2)
-            res["psd"][:, :, i // psd_every] = np.einsum("otkc,otkc->ok", Ps, Ps) / dw
-        if forces_view:
-            F = Yp[f0:f0 + 3 * n_ax].reshape(n_ax, 3, n_pk)
+            Ps = sq[psd_idx].reshape(len(psd_idx), 3, np_pts, 2)
+            res["psd"][:, :, i // psd_every] = Ps.sum(axis=(1, 3)) / dw
+        if n_ax:
+            F = forces(Yp)
             res["pq_cov"][:, :, i] = np.einsum("jsk,jk->js", F[:, :2], F[:, 2])
-        else:
-            res["pq_cov"][:, :, i] = np.einsum("jsk,jk->js", Yp[ws_P], Yp[ws_Q])
         if deterministic:
             res["mean"][:, i] = Y[:, 0]
 
@@ -308,10 +320,10 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         res["var_rate"][:, i] = np.einsum("ok,ok->o", D, D) / h**2
         res["cov_rate"][:, i] = np.einsum("ok,ok->o", P, D) / h
         if n_ax:  # cov(P, Q'), cov(P', Q), cov(P', Q') of every wheel
-            PP, PD, QQ, QD = P[ws_P], D[ws_P], P[ws_Q], D[ws_Q]
-            res["pq_rate_cov"][:, :, 0, i] = np.einsum("jsk,jk->js", PP, QD) / h
-            res["pq_rate_cov"][:, :, 1, i] = np.einsum("jsk,jk->js", PD, QQ) / h
-            res["pq_rate_cov"][:, :, 2, i] = np.einsum("jsk,jk->js", PD, QD) / h**2
+            FP, FD = forces(P), forces(D)
+            res["pq_rate_cov"][:, :, 0, i] = np.einsum("jsk,jk->js", FP[:, :2], FD[:, 2]) / h
+            res["pq_rate_cov"][:, :, 1, i] = np.einsum("jsk,jk->js", FD[:, :2], FP[:, 2]) / h
+            res["pq_rate_cov"][:, :, 2, i] = np.einsum("jsk,jk->js", FD[:, :2], FD[:, 2]) / h**2
         if deterministic:
             res["mean_rate"][:, i] = d[:, 0] / h
 
@@ -319,8 +331,9 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
     ring = [np.empty((n_out, C)) for _ in range(3)]
     diff = np.empty((n_out, C))
     t0 = time.perf_counter()
+    dtype = np.dtype(case["analysis"]["precision"])
     for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw,
-                             progress=progress):
+                             progress=progress, dtype=dtype):
         i = st.step
         Y = outs.evaluate(st, out=ring[i % 3])
         reduce_value(i, Y)

@@ -32,39 +32,51 @@ every wheelset through its own coupling (Eqs. (5)-(8)).
 
 Time integration
 ----------------
-Newmark's average-acceleration rule (gamma = 1/2, beta = 1/4), with a0 = 4/dt^2, a1 = 2/dt,
-a2 = 4/dt and the matrices evaluated at t_{n+1}:
+Newmark's average-acceleration rule (gamma = 1/2, beta = 1/4) in its acceleration form, with
+the matrices evaluated at t_{n+1}: with the predictors
 
-    u_n = a0 x_n + a2 v_n + a_n,    w_n = a1 x_n + v_n,
-    (K + a1 C + a0 M) x_{n+1} = F_{n+1} + M u_n + C w_n,                                     (S.3)
-    a_{n+1} = a0 x_{n+1} - u_n,     v_{n+1} = a1 x_{n+1} - w_n.
+    x~ = x_n + dt v_n + dt^2/4 a_n,    v~ = v_n + dt/2 a_n,
+    (M + dt/2 C + dt^2/4 K) a_{n+1} = F_{n+1} - C v~ - K x~,                                 (S.3)
+    x_{n+1} = x~ + dt^2/4 a_{n+1},     v_{n+1} = v~ + dt/2 a_{n+1}.
+
+It is algebraically the displacement form K^ x_{n+1} = F + M u + C w (K^ = 4/dt^2 M^) but
+solves for the acceleration directly, so no acceleration is recovered as the small difference
+a0 x_{n+1} - u_n of two large numbers: the state keeps its relative precision, which makes
+single precision (``dtype=np.float32``) usable (see :meth:`TrainBridgeSystem.integrate`).
+The state is carried as (x~, v~, a) of the last step; x and v are formed when asked for, and
+the next predictors follow from it in one product: x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a.
 
 The system is linear, so every right-hand side shares one factorisation per step: the
 deterministic run, every pseudo-excitation (real and imaginary parts), every Monte Carlo
 sample are *columns* of one array advanced together. The factorisation exploits the structure:
-with K^ = K + a1 C + a0 M, the vehicle block K^_ff is constant and block-diagonal, so
-eliminating x_f leaves the bridge Schur complement
+with M^ = M + dt/2 C + dt^2/4 K, the vehicle block M^_ff is constant and block-diagonal, so
+eliminating the vehicle's accelerations leaves the bridge Schur complement
 
-    S(t) = diag(w^2 + a1 c + a0) + Gamma^T (K^_pp - K^_pf K^_ff^-1 K^_fp) Gamma,             (S.4)
+    S(t) = diag(1 + dt/2 c + dt^2/4 w^2) + Gamma^T (M^_pp - M^_pf M^_ff^-1 M^_fp) Gamma,     (S.4)
 
-whose inner matrix is constant per unit; only S (n_modes square) is factorised (Cholesky) at
-each step. Per column and step the work is a few products with Gamma and with the units'
-small constant matrices.
+whose inner matrix is constant per unit; only S (n_modes square) is inverted (Cholesky, in
+double precision) at each step. Per column and step the work is a few products with Gamma and
+with the units' small constant matrices.
 
 Organisation of a step (all columns at once; the loop is bound by memory traffic, so passes
 over the (rows, n_units, n_columns) arrays are few and most work is matrix products):
 
-* the state is stored stacked, vehicle rows [v_f; a_f; x_f] and bridge rows [v_q; a_q; x_q],
-  so that the predictors [u; w] of (S.3) and the updates [v; a] = [a1 x - w; a0 x - u] are
-  each one tiny product (2 x 3) that streams the arrays once;
-* the vehicle work rows z = [u_f; w_f; W_p; s'; U_p; s''; s; g] (W_p = Gamma w_q,
-  U_p = Gamma u_q for the wheels on the bridge, in one product with Gamma; g the gravity
-  weight) give the right-hand side and the elimination of x_f in one product,
-  [R_p; y_f] = L z, with R_p the prescribed rows' residual and y_f = K^_ff^-1 (...) ;
-* the bridge solve is x_q = S^-1 (u_q + diag(c) w_q) + (S^-1 Gamma^T) R_p, one product;
-* with X_q = Gamma x_q, one product [Shat; -W] X_q gives x_f = y_f - W X_q and the contact
-  forces lambda = Shat X_q - R_p (Eq. (V.3) with the Newmark relations substituted; Shat is
+* the vehicle work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] (X~ = Gamma x~_q + s,
+  V~ = Gamma v~_q + s' at every wheelset, g the gravity weight) sit in one of two buffers
+  that alternate between steps; the new predictors [x~_f; v~_f] are one (2 x 3) product of
+  the previous buffer's [a_f; x~_f; v~_f];
+* the right-hand side and the elimination of a_f are one product, [R_p; y_f] = L z;
+* the bridge solve is a_q = S^-1 (-c v~_q - w^2 x~_q) + (S^-1 Gamma^T) R_p, one product;
+* with A = Gamma a_q, one product [Shat; -W] A gives a_f = y_f - W A and the contact
+  forces lambda = Shat A - R_p (Eq. (V.3) with the Newmark relations substituted; Shat is
   the unit's inner matrix of (S.4)).
+
+Harmonic excitation (the PEM's pseudo-excitations, :class:`HarmonicColumns`) skips the
+irregularity rows: column pair k sees s_j = A_k exp(i kappa_k (x_j(t) - x_ref)) in one contact
+component at every wheelset j, so its whole contribution to [R_p; y_f] of unit u is
+Re, Im of H_uk exp(i omega_k t), with H_uk = A_k sum_j (L_s + i omega_k L_s' - omega_k^2 L_s'')_j
+exp(i kappa_k (x_j(0) - x_ref)) computed once (L_s, L_s', L_s'' the columns of L acting on
+s, s', s''): one complex multiply per step instead of trigonometric functions and a product.
 """
 
 from __future__ import annotations
@@ -79,7 +91,7 @@ import scipy.linalg as sla
 from .coupling import RailShapes
 from .vehicle import VehicleUnit
 
-__all__ = ["TrainBridgeSystem", "Excitation", "StepState"]
+__all__ = ["TrainBridgeSystem", "Excitation", "HarmonicColumns", "StepState"]
 
 
 def _spd_inverse(S: np.ndarray) -> np.ndarray:
@@ -112,12 +124,38 @@ class Excitation(Protocol):
     (n_axles,)) and returns ``(s, s_dot, s_ddot)``, each of shape (n_axles, 3, n_columns):
     the [vertical (m), roll (rad), lateral (m)] irregularity at each wheelset and its first and
     second time derivatives.
+
+    An excitation may also have an attribute ``harmonic`` (a :class:`HarmonicColumns`, or
+    None): then the integrator uses it instead of calling the excitation at every step.
     """
 
     def __call__(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 
 
-@dataclass
+@dataclass(frozen=True)
+class HarmonicColumns:
+    """Columns excited by track-fixed complex harmonics (the PEM's pseudo-excitations, Eq. (P.1)).
+
+    Column pair k is columns ``first + 2 k`` (real part) and ``first + 2 k + 1`` (imaginary part)
+    of s_j(t) = amplitude_k exp(i kappa_k (x_j(t) - x_ref)) in contact component
+    ``component_k`` (0 vertical, 1 roll, 2 lateral) at every wheelset j; the other columns (before
+    ``first`` or after the pairs) have no irregularity.
+
+    kappa : (K,) wavenumbers 2 pi n (rad/m); amplitude : (K,) m or rad; component : (K,) int;
+    x_ref : phase reference (m); first : index of the first column.
+    """
+
+    kappa: np.ndarray
+    amplitude: np.ndarray
+    component: np.ndarray
+    x_ref: float
+    first: int
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self.kappa)
+
+
 class StepState:
     """State of all columns at one time: arrays with the column axis last.
 
@@ -125,17 +163,48 @@ class StepState:
     (component-major, so that each unit-level product is one matrix product over all units);
     xq, vq, aq: (n_modes, n_columns) bridge modal coordinates; lam: (n_axles, 3, n_columns)
     generalized contact forces [P_L + P_R (N), (g0/2)(P_L - P_R) (N m), 2 Q (N)] of Eq. (V.3).
+
+    The integrator keeps the Newmark predictors (x~, v~) and the accelerations; displacements
+    and velocities, x = x~ + dt^2/4 a and v = v~ + dt/2 a, are formed when first asked for.
+    The arrays are reused by the next step: copy what you keep.
     """
 
-    step: int
-    t: float
-    xf: np.ndarray
-    vf: np.ndarray
-    af: np.ndarray
-    xq: np.ndarray
-    vq: np.ndarray
-    aq: np.ndarray
-    lam: np.ndarray
+    def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt):
+        self.step, self.t = step, t
+        self.af, self.aq, self.lam = af, aq, lam
+        self._pred = {"f": pred_f, "q": pred_q}  # (x~, v~) per part
+        self._acc = {"f": af, "q": aq}
+        self._coef = (beta_dt2, gamma_dt)
+        self._cache = {}
+
+    def _corrected(self, part: str, which: int) -> np.ndarray:
+        key = (part, which)
+        if key not in self._cache:
+            base = self._pred[part][which]
+            self._cache[key] = base + self._coef[which] * self._acc[part]
+        return self._cache[key]
+
+    def project_xq(self, matrix: np.ndarray) -> np.ndarray:
+        """matrix @ xq without forming xq: matrix @ x~_q + dt^2/4 (matrix @ a_q)."""
+        if ("q", 0) in self._cache:
+            return matrix @ self._cache[("q", 0)]
+        return matrix @ self._pred["q"][0] + self._coef[0] * (matrix @ self.aq)
+
+    @property
+    def xf(self) -> np.ndarray:
+        return self._corrected("f", 0)
+
+    @property
+    def vf(self) -> np.ndarray:
+        return self._corrected("f", 1)
+
+    @property
+    def xq(self) -> np.ndarray:
+        return self._corrected("q", 0)
+
+    @property
+    def vq(self) -> np.ndarray:
+        return self._corrected("q", 1)
 
 
 class TrainBridgeSystem:
@@ -221,59 +290,69 @@ class TrainBridgeSystem:
         u = self.unit
         nf, npu = u.n_free, u.n_prescribed
         dt = self.dt
-        self._a = (4.0 / dt**2, 2.0 / dt, 4.0 / dt)
-        a0, a1, a2 = self._a
-        Kh = u.K + a1 * u.C + a0 * u.M
-        Khff, Khfp, Khpf, Khpp = Kh[:nf, :nf], Kh[:nf, nf:], Kh[nf:, :nf], Kh[nf:, nf:]
-        self._Kff_inv = np.linalg.inv(Khff) if nf else np.zeros((0, 0))
-        self._W = self._Kff_inv @ Khfp
-        self._Khpf = Khpf
-        Shat = Khpp - Khpf @ self._W
+        beta, gamma = 0.25, 0.5
+        self._coef = (beta * dt**2, gamma * dt)
+        Mh = u.M + gamma * dt * u.C + beta * dt**2 * u.K  # M^ of Eq. (S.3)
+        Mhff, Mhfp, Mhpf, Mhpp = Mh[:nf, :nf], Mh[:nf, nf:], Mh[nf:, :nf], Mh[nf:, nf:]
+        Mff_inv = np.linalg.inv(Mhff) if nf else np.zeros((0, 0))
+        W = Mff_inv @ Mhfp
+        Shat = Mhpp - Mhpf @ W
         self._Shat = sla.block_diag(*([Shat] * self.n_units)) if self.n_units else np.zeros((0, 0))
-        # the units' mass matrix is diagonal for cars and moving loads: applied elementwise
-        self._m = np.diag(u.M).copy()
-        if np.abs(u.M - np.diag(self._m)).max(initial=0.0) > 0:
+        if np.abs(u.M - np.diag(np.diag(u.M))).max(initial=0.0) > 0:
             raise ValueError("the unit mass matrix must be diagonal (lumped rigid bodies)")
-        self._Ce = u.C
-        self._Kp = u.K[:, nf:]
+        self._m = np.diag(u.M).copy()
         self._Cp_rows = u.C[nf:]
         self._Kp_rows = u.K[nf:]
-        self._Db = self._omega2 + a1 * self._cb + a0
-        # One product for the vehicle side of a step. With the work rows
-        # z = [u_f; w_f; W_p; s'; U_p; s''; s; g] (per unit and column; W_p, U_p the rail's
-        # Gamma w_q, Gamma u_q, g the gravity weight), the right-hand side of the extended
-        # coordinates is h = A z = C [w_f; W_p - s'] + M [u_f; U_p - s''] - K_:p s (- lambda_0
-        # on the prescribed rows), and eliminating x_f: y_f = K^_ff^-1 h_f, R_p = h_p - K^_pf y_f.
-        # L stacks [R_p; y_f] = L z. B = [Shat; -W] maps X_q = Gamma x_q to the contact forces
-        # lambda = Shat X_q - R_p (Eq. V.3 with the Newmark relations) and to x_f = y_f - W X_q.
-        sizes = (("E1f", nf), ("E2f", nf), ("W", npu), ("sd", npu), ("U", npu), ("sdd", npu),
-                 ("s", npu), ("g", 1))
+        self._Ce, self._Kp = u.C, u.K[:, nf:]
+        self._Db = 1.0 + gamma * dt * self._cb + beta * dt**2 * self._omega2
+        # Work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] per unit and column (X~ = Gamma x~_q + s,
+        # V~ = Gamma v~_q + s' at the wheelsets, g the gravity weight). The right-hand side of
+        # the extended coordinates is h = A z = -K [x~_f; X~] - C [v~_f; V~] - M_:p s''
+        # (- lambda_0 g on the prescribed rows), and eliminating a_f: y_f = M^_ff^-1 h_f,
+        # R_p = h_p - M^_pf y_f; L stacks [R_p; y_f] = L z (a_f has no column: z's first
+        # block only carries the state). B = [Shat; -W] maps A = Gamma a_q to the contact forces
+        # lambda = Shat A - R_p and to a_f = y_f - W A.
+        sizes = (("a", nf), ("x", nf), ("v", nf), ("X", npu), ("V", npu), ("g", 1), ("sdd", npu))
         lay, pos = {}, 0
         for key, size in sizes:
             lay[key] = slice(pos, pos + size)
             pos += size
         lay["n"] = pos
-        Md = np.diag(self._m)
         A = np.zeros((nf + npu, pos))
-        A[:, lay["E2f"]] = u.C[:, :nf]
-        A[:, lay["W"]] = u.C[:, nf:]
-        A[:, lay["sd"]] = -u.C[:, nf:]
-        A[:, lay["E1f"]] = Md[:, :nf]
-        A[:, lay["U"]] = Md[:, nf:]
-        A[:, lay["sdd"]] = -Md[:, nf:]
-        A[:, lay["s"]] = -u.K[:, nf:]
+        A[:, lay["x"]], A[:, lay["X"]] = -u.K[:, :nf], -u.K[:, nf:]
+        A[:, lay["v"]], A[:, lay["V"]] = -u.C[:, :nf], -u.C[:, nf:]
+        A[:, lay["sdd"]] = -u.M[:, nf:]
         A[nf:, lay["g"]] = -np.asarray(u.static_reaction, dtype=float)[:, None]
-        Yf = self._Kff_inv @ A[:nf]
-        self._z = lay
-        self._L = np.ascontiguousarray(np.vstack([A[nf:] - Khpf @ Yf, Yf]))
-        self._B = np.ascontiguousarray(np.vstack([Shat, -self._W]))
-        # Newmark (Eq. S.3) on stacked rows [v; a; x; u; w]: [u; w] = N0 [v; a; x] and
-        # [v; a] = N1 [x; u; w] (tiny products that stream the state once)
-        self._newmark = (np.array([[a2, 1.0, a0], [1.0, 0.0, a1]]),
-                         np.array([[a1, 0.0, -1.0], [a0, -1.0, 0.0]]))
+        Yf = Mff_inv @ A[:nf]
+        L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])
+        self._lay = lay
+        # L on the rows after a_f: with s'' (generic excitation) and without (harmonic or none)
+        self._L = {"generic": np.ascontiguousarray(L[:, nf:]),
+                   "plain": np.ascontiguousarray(L[:, nf:lay["sdd"].start])}
+        # the columns of L acting on s, s', s'' (s and s' enter through X~ and V~)
+        self._L_exc = (L[:, lay["X"]], L[:, lay["V"]], L[:, lay["sdd"]])
+        self._B = np.ascontiguousarray(np.vstack([Shat, -W]))
+        # next predictors from the last step's [a; x~; v~]: x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a
+        self._predict = np.array([[dt**2, 1.0, dt], [dt, 0.0, 1.0]])
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
+
+    def _harmonic_gain(self, h: HarmonicColumns) -> np.ndarray:
+        """H (n_e, n_units, K) complex: the contribution of column pair k to [R_p; y_f] of each
+        unit is H_uk exp(i omega_k t) (module docstring, "Harmonic excitation")."""
+        u = self.unit
+        na = u.n_axles
+        kappa = np.asarray(h.kappa, float)
+        w = kappa * self.speed
+        Ls, Lsd, Lsdd = self._L_exc  # (n_e, npu) each, npu = (axle, component)
+        comp = np.asarray(h.component, dtype=int)
+        ne = Ls.shape[0]
+        sel = lambda Lx: Lx.reshape(ne, na, 3)[:, :, comp]  # (n_e, na, K)
+        Leff = sel(Ls) + 1j * w * sel(Lsd) - w**2 * sel(Lsdd)
+        x0 = (self.unit_positions[:, None] + u.axle_offsets[None, :]) - float(h.x_ref)  # (U, na)
+        phase = np.exp(1j * kappa[None, None, :] * x0[:, :, None])  # (U, na, K)
+        return np.einsum("eak,uak->euk", Leff, phase) * np.asarray(h.amplitude, float)
 
     def dense_matrices(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full M(t), C(t), K(t) of Eq. (S.2) over x = [x_f (unit-major); q] (for checks and start-up)."""
@@ -315,6 +394,7 @@ class TrainBridgeSystem:
         v0: np.ndarray | None = None,
         progress: bool = False,
         blas_threads: int | None = 1,
+        dtype=np.float64,
     ) -> Iterator[StepState]:
         """Advance all columns through ``n_steps`` steps; yields the state at t = 0, dt, ... .
 
@@ -338,6 +418,12 @@ class TrainBridgeSystem:
             BLAS threads while integrating (default 1: the step's matrix products are too small
             to gain from threads, and parallel work is split by columns across processes).
             None leaves the BLAS setting alone.
+        dtype : numpy float dtype
+            Precision of the state and of the step's products (default float64). float32 halves
+            the memory traffic and doubles the product rate; the start-up and the Schur
+            complement's inverse stay in double precision, and the acceleration form (S.3) keeps
+            the state's relative precision (single-precision results agree with double precision
+            to about 1e-5 relative: tests/test_system.py).
 
         The yielded :class:`StepState` arrays are reused by the next step: copy what you keep.
         """
@@ -348,24 +434,148 @@ class TrainBridgeSystem:
         limit = nullcontext() if blas_threads is None else threadpool_limits(blas_threads, "blas")
         with limit:
             yield from self._integrate(n_steps, int(n_columns), excitation, gravity_weights,
-                                       x0, v0, progress)
+                                       x0, v0, progress, np.dtype(dtype))
 
-    def _integrate(self, n_steps, C, excitation, gravity_weights, x0, v0, progress):
+    def _integrate(self, n_steps, C, excitation, gravity_weights, x0, v0, progress, dtype):
         u = self.unit
         U, nf, npu, nm = self.n_units, u.n_free, u.n_prescribed, self.n_modes
         ne = nf + npu
         UC = U * C
-        a0, a1, a2 = self._a
         dt = self.dt
+        bdt2, gdt = self._coef
+        if dtype not in (np.dtype(np.float64), np.dtype(np.float32)):
+            raise ValueError(f"dtype = {dtype}: must be float64 or float32")
         if gravity_weights is None:
             gw = np.zeros(C) if excitation is not None else np.ones(C)
         else:
             gw = np.asarray(gravity_weights, dtype=float).reshape(C)
-        # static contact forces of every column: (npu, U, C)
-        lam0 = np.broadcast_to(u.static_reaction[:, None, None] * gw[None, None, :], (npu, U, C))
-        m_p = self._m[nf:, None, None]
+        harmonic = getattr(excitation, "harmonic", None) if excitation is not None else None
+        generic = excitation is not None and harmonic is None
 
-        # state, component-major: vehicle (nf, U, C), bridge (nm, C)
+        # ---- start-up (double precision): M(0) a = F(0) - C(0) v - K(0) x with the dense matrices
+        xf, vf, af, xq, vq, aq, lam_start = self._start(C, excitation, gw, x0, v0)
+
+        # ---- work arrays (see the module docstring and _prepare for the layout)
+        lay = self._lay
+        L = self._L["generic" if generic else "plain"].astype(dtype)
+        n_work = L.shape[1]
+        Zb = [np.zeros((nf + n_work, U, C), dtype) for _ in range(2)]  # [a_f; x~_f; v~_f; X~; V~; g; s'']
+        for Z in Zb:
+            Z[lay["g"]] = gw[None, None, :]
+        Qb = [np.zeros((3, nm, C), dtype) for _ in range(2)]  # [a_q; x~_q; v~_q]
+        Z, Qz = Zb[0], Qb[0]
+        Z[lay["a"]], Z[lay["x"]], Z[lay["v"]] = af, xf - bdt2 * af, vf - gdt * af
+        Qz[0], Qz[1], Qz[2] = aq, xq - bdt2 * aq, vq - gdt * aq
+        lam_axles = np.empty((self.n_axles, 3, C), dtype)  # contact forces of the yielded states
+        lam_axles[...] = lam_start
+        lam_cm = lam_axles.reshape(U, npu, C).transpose(1, 0, 2)
+        yield StepState(0, 0.0, Z[lay["a"]], Qz[0], lam_axles, (Z[lay["x"]], Z[lay["v"]]),
+                        (Qz[1], Qz[2]), bdt2, gdt)
+
+        steps = range(1, n_steps + 1)
+        if progress:
+            from tqdm.auto import tqdm
+
+            steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
+        Pm = self._predict.astype(dtype)
+        Bm = self._B.astype(dtype)
+        cb, w2 = self._cb.astype(dtype)[:, None], self._omega2.astype(dtype)[:, None]
+        Db = self._Db.astype(dtype)[:, None]
+        n_rail = npu * U  # prescribed rows of the train (component-major: row * U + unit)
+        O = np.empty((ne, U, C), dtype)  # [R_p; y_f]
+        Rp = O[:npu].reshape(n_rail, C)
+        T = np.empty((ne, U, C), dtype)  # [Shat A; -W A]
+        RQ = np.empty((nm + n_rail, C), dtype)  # [c v~_q + w^2 x~_q; R_p of the wheels on the bridge]
+        tq = np.empty((nm, C), dtype)
+        P2 = np.empty((2, n_rail, C), dtype)
+        Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels (rows off the bridge stay 0)
+        if harmonic is not None:
+            H = self._harmonic_gain(harmonic).astype(np.complex64 if dtype == np.float32 else np.complex128)
+            Hz = np.empty_like(H)
+            omega = np.asarray(harmonic.kappa, float) * self.speed
+            K2 = 2 * harmonic.n_pairs
+            O_re = O[:, :, harmonic.first:harmonic.first + K2:2]
+            O_im = O[:, :, harmonic.first + 1:harmonic.first + K2:2]
+        on_prev = None
+        for n in steps:
+            t = n * dt
+            prev, cur = Zb[(n - 1) % 2], Zb[n % 2]
+            qprev, qcur = Qb[(n - 1) % 2], Qb[n % 2]
+            G, rows = self.rail_map(t)
+            r = rows.size
+            if r:
+                # the wheels' rows in the component-major order of the unit arrays
+                cm = self._p_row[rows] * U + self._p_unit[rows]
+                order = np.argsort(cm, kind="stable")
+                idx = cm[order]
+                Gc64 = G[order]
+                S = Gc64.T @ self._Shat[np.ix_(rows[order], rows[order])] @ Gc64
+                S[np.diag_indices(nm)] += self._Db
+                Si = _spd_inverse(S)
+                SG = np.empty((nm, nm + r), dtype)  # [-S^-1 | S^-1 Gamma^T]
+                np.negative(Si, out=SG[:, :nm], casting="same_kind")
+                SG[:, nm:] = Si @ Gc64.T
+                Gc = Gc64.astype(dtype)
+            else:
+                idx = np.zeros(0, dtype=int)
+            if on_prev is None or not np.array_equal(on_prev, idx):
+                for Zk in Zb:  # rows of wheels off the bridge stay zero
+                    Zk[lay["X"]] = 0.0
+                    Zk[lay["V"]] = 0.0
+                Acc.fill(0.0)
+                on_prev = idx
+            # Newmark predictors (Eq. S.3) from the last step's [a; x~; v~], one product each
+            np.matmul(Pm, prev[:3 * nf].reshape(3, nf * UC), out=cur[nf:3 * nf].reshape(2, nf * UC))
+            np.matmul(Pm, qprev.reshape(3, nm * C), out=qcur[1:].reshape(2, nm * C))
+            ZX, ZV = cur[lay["X"]].reshape(n_rail, C), cur[lay["V"]].reshape(n_rail, C)
+            if generic:  # X~ = s + Gamma x~_q, V~ = s' + Gamma v~_q, and s''
+                s, sd, sdd = excitation(t, self.axle_positions(t))
+                for key, a in (("X", s), ("V", sd), ("sdd", sdd)):
+                    np.copyto(cur[lay[key]], a.reshape(U, npu, C).transpose(1, 0, 2), casting="same_kind")
+            if r:  # rail under the wheels: Gamma x~_q, Gamma v~_q
+                Pr = P2[:, :r]
+                np.matmul(Gc, qcur[1:], out=Pr)
+                if generic:
+                    ZX[idx] += Pr[0]
+                    ZV[idx] += Pr[1]
+                else:
+                    ZX[idx] = Pr[0]
+                    ZV[idx] = Pr[1]
+            # vehicle elimination: [R_p; y_f] = L z, one product (see _prepare)
+            np.matmul(L, cur[nf:].reshape(n_work, UC), out=O.reshape(ne, UC))
+            if harmonic is not None:  # + Re, Im of H exp(i omega t)
+                np.multiply(H, np.exp(1j * omega * t).astype(H.dtype), out=Hz)
+                O_re += Hz.real
+                O_im += Hz.imag
+            if nm:  # bridge: a_q = -S^-1 (c v~_q + w^2 x~_q) + S^-1 Gamma^T R_p
+                rq = RQ[:nm]
+                np.multiply(qcur[2], cb, out=rq)
+                np.multiply(qcur[1], w2, out=tq)
+                rq += tq
+                if r:
+                    np.take(Rp, idx, axis=0, out=RQ[nm:nm + r])
+                    np.matmul(SG, RQ[:nm + r], out=qcur[0])
+                    Ar = P2[0, :r]
+                    np.matmul(Gc, qcur[0], out=Ar)
+                    Acc[idx] = Ar
+                else:
+                    np.divide(rq, Db, out=qcur[0])
+                    np.negative(qcur[0], out=qcur[0])
+            # [Shat A; -W A]: lambda = Shat A - R_p, a_f = y_f - W A
+            np.matmul(Bm, Acc.reshape(npu, UC), out=T.reshape(ne, UC))
+            np.subtract(T[:npu], O[:npu], out=lam_cm)
+            np.add(O[npu:], T[npu:], out=cur[lay["a"]])
+            yield StepState(n, t, cur[lay["a"]], qcur[0], lam_axles, (cur[lay["x"]], cur[lay["v"]]),
+                            (qcur[1], qcur[2]), bdt2, gdt)
+
+    def _start(self, C, excitation, gw, x0, v0):
+        """Initial state (double precision): x, v from x0, v0, the accelerations from Eq. (S.2) with
+        the dense matrices, and the contact forces of Eq. (V.3),
+        lambda = lambda_0 + m_p A_p + C_p: [v_f; V_p] + K_p: [x_f; X_p]."""
+        u = self.unit
+        U, nf, npu, nm = self.n_units, u.n_free, u.n_prescribed, self.n_modes
+        ne, UC = nf + npu, U * C
+        lam0 = np.broadcast_to(u.static_reaction[:, None, None] * gw[None, None, :], (npu, U, C))
         xf = np.zeros((nf, U, C))
         vf = np.zeros_like(xf)
         xq = np.zeros((nm, C))
@@ -376,145 +586,33 @@ class TrainBridgeSystem:
         if v0 is not None:
             vf[...] = np.asarray(v0)[: U * nf].reshape(U, nf, C).transpose(1, 0, 2)
             vq[...] = np.asarray(v0)[U * nf:]
-
-        zeros_p = np.zeros((npu, U, C))
-
-        def excite(t):
-            e = self._excitation(excitation, t, C)
-            return (zeros_p, zeros_p, zeros_p) if e is None else e
-
-        # ---- start-up: M(0) a = F(0) - C(0) v - K(0) x with the dense matrices (once)
-        t = 0.0
-        s, sd, sdd = excite(t)
-        G, rows = self.rail_map(t)
+        e = self._excitation(excitation, 0.0, C)
+        s, sd, sdd = (np.zeros((npu, U, C)),) * 3 if e is None else e
+        G, rows = self.rail_map(0.0)
         jr, ur = self._p_row[rows], self._p_unit[rows]
         sd2, s2 = sd.reshape(npu, UC), s.reshape(npu, UC)
+        m_p = self._m[nf:, None, None]
         Ff = -(self._Ce[:nf, nf:] @ sd2 + self._Kp[:nf] @ s2).reshape(nf, U, C)
         Fp = -(m_p * sdd) - (self._Ce[nf:, nf:] @ sd2 + self._Kp[nf:] @ s2).reshape(npu, U, C) - lam0
         F = np.concatenate([Ff.transpose(1, 0, 2).reshape(U * nf, C), np.zeros((nm, C))])
         if rows.size:
             F[U * nf:] += G.T @ Fp[jr, ur]
-        Md, Cd, Kd = self.dense_matrices(t)
+        Md, Cd, Kd = self.dense_matrices(0.0)
         xfull = np.concatenate([xf.transpose(1, 0, 2).reshape(U * nf, C), xq])
         vfull = np.concatenate([vf.transpose(1, 0, 2).reshape(U * nf, C), vq])
         afull = np.linalg.solve(Md, F - Cd @ vfull - Kd @ xfull) if Md.size else np.zeros((0, C))
         af = afull[: U * nf].reshape(U, nf, C).transpose(1, 0, 2).copy()
         aq = afull[U * nf:].copy()
-        Xp = np.zeros((npu, U, C))
-        Vp = np.zeros_like(Xp)
-        Ap = np.zeros_like(Xp)
+        Xp, Vp, Ap = (np.zeros((npu, U, C)) for _ in range(3))
         if rows.size:
             Xp[jr, ur] = G @ xq
             Vp[jr, ur] = G @ vq
             Ap[jr, ur] = G @ aq
-        E = np.empty((ne, U, C))  # extended work array
-        lam = np.empty((npu, U, C))
-        yield self._state(0, t, xf, vf, af, xq, vq, aq, Xp + s, Vp + sd, Ap + sdd, lam0, E, lam)
-
-        steps = range(1, n_steps + 1)
-        if progress:
-            from tqdm.auto import tqdm
-
-            steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
-        # ---- time stepping (see _prepare for the work arrays' layout)
-        lay, L, B, N2 = self._z, self._L, self._B, self._newmark
-        cb = self._cb[:, None]
-        Db = self._Db[:, None]
-        n_rail = npu * U  # prescribed rows of the train (component-major)
-        # vehicle work rows: [v_f; a_f; x_f | u_f; w_f; W_p; s'; U_p; s''; s; g] (rows, U, C)
-        Zall = np.zeros((3 * nf + lay["n"], U, C))
-        Zall[:nf], Zall[nf:2 * nf], Zall[2 * nf:3 * nf] = vf, af, xf
-        Z = Zall[3 * nf:]
-        Z[lay["g"]] = gw[None, None, :]
-        vf, af, xf = Zall[:nf], Zall[nf:2 * nf], Zall[2 * nf:3 * nf]
-        Zs = Zall[: 5 * nf].reshape(5, nf * UC)  # [v_f; a_f; x_f; u_f; w_f] as 5 rows
-        Z2 = Z.reshape(lay["n"], UC)
-        Zu, Zw = Z[lay["U"]].reshape(n_rail, C), Z[lay["W"]].reshape(n_rail, C)
-        # bridge work rows [v_q; a_q; x_q; u_q; w_q]
-        Q = np.empty((5, nm, C))
-        Q[0], Q[1], Q[2] = vq, aq, xq
-        vq, aq, xq, uq, wq = Q
-        Qs = Q.reshape(5, nm * C)
-        O = np.empty((ne, U, C))  # [R_p; y_f]
-        Rp = O[:npu].reshape(n_rail, C)
-        T = np.empty((ne, U, C))  # [Shat X_q; -W X_q]
-        RQ = np.empty((nm + n_rail, C))
-        P2 = np.empty((2, n_rail, C))
-        Xq = np.zeros((n_rail, C))
-        lam_axles = np.empty((self.n_axles, 3, C))  # contact forces of the yielded states
-        lam_cm = lam_axles.reshape(U, npu, C).transpose(1, 0, 2)
-        on_prev = None
-        for n in steps:
-            t = n * dt
-            G, rows = self.rail_map(t)
-            r = rows.size
-            if r:
-                # the wheels' rows in the component-major order of the unit arrays
-                cm = self._p_row[rows] * U + self._p_unit[rows]
-                order = np.argsort(cm, kind="stable")
-                idx = cm[order]
-                Gc = np.ascontiguousarray(G[order])
-                S = G.T @ self._Shat[np.ix_(rows, rows)] @ G
-                S[np.diag_indices(nm)] += self._Db
-                Si = _spd_inverse(S)
-                SG = np.empty((nm, nm + r))  # [S^-1 | S^-1 Gamma^T]
-                SG[:, :nm] = Si
-                np.matmul(Si, Gc.T, out=SG[:, nm:])
-            else:
-                idx = np.zeros(0, dtype=int)
-            if on_prev is None or not np.array_equal(on_prev, idx):
-                Zu.fill(0.0)  # rows of wheels off the bridge stay zero
-                Zw.fill(0.0)
-                Xq.fill(0.0)
-                on_prev = idx
-            # Newmark predictors (Eq. S.3): u = a0 x + a2 v + a, w = a1 x + v, one product each
-            np.matmul(N2[0], Zs[:3], out=Zs[3:])
-            np.matmul(N2[0], Qs[:3], out=Qs[3:])
-            if r:  # rail under the wheels: Gamma u_q, Gamma w_q
-                Pr = P2[:, :r]
-                np.matmul(Gc, Q[3:], out=Pr)
-                Zu[idx] = Pr[0]
-                Zw[idx] = Pr[1]
-            if excitation is not None:
-                for key, a in zip(("s", "sd", "sdd"), excitation(t, self.axle_positions(t))):
-                    np.copyto(Z[lay[key]], a.reshape(U, npu, C).transpose(1, 0, 2))
-            # vehicle elimination: [R_p; y_f] = L z, one product (see _prepare)
-            np.matmul(L, Z2, out=O.reshape(ne, UC))
-            if nm:  # bridge: x_q = S^-1 (u_q + c w_q) + S^-1 Gamma^T R_p
-                rq = RQ[:nm]
-                np.multiply(wq, cb, out=rq)
-                rq += uq
-                if r:
-                    np.take(Rp, idx, axis=0, out=RQ[nm:nm + r])
-                    np.matmul(SG, RQ[:nm + r], out=xq)
-                    Xr = P2[0, :r]
-                    np.matmul(Gc, xq, out=Xr)
-                    Xq[idx] = Xr
-                else:
-                    np.divide(rq, Db, out=xq)
-                # v = a1 x_new - w, a = a0 x_new - u
-                np.matmul(N2[1], Qs[2:], out=Qs[:2])
-            # [Shat X_q; -W X_q]: lambda = Shat X_q - R_p, x_f = y_f - W X_q
-            np.matmul(B, Xq.reshape(npu, UC), out=T.reshape(ne, UC))
-            np.subtract(T[:npu], O[:npu], out=lam_cm)
-            np.add(O[npu:], T[npu:], out=xf)
-            np.matmul(N2[1], Zs[2:], out=Zs[:2])
-            yield StepState(n, t, xf, vf, af, xq, vq, aq, lam_axles)
-
-    def _state(self, n, t, xf, vf, af, xq, vq, aq, Xp, Vp, Ap, lam0, E, lam):
-        """StepState with the contact forces of Eq. (V.3):
-        lambda = lambda_0 + m_p A_p + C_p: [v_f; V_p] + K_p: [x_f; X_p]."""
-        u = self.unit
-        nf, npu, U = u.n_free, u.n_prescribed, self.n_units
-        C = xf.shape[-1]
-        ne, UC = nf + npu, U * C
-        np.multiply(Ap, self._m[nf:, None, None], out=lam)
-        lam += lam0
-        E[:nf] = vf
-        E[nf:] = Vp
+        lam = m_p * (Ap + sdd) + lam0
+        E = np.empty((ne, U, C))
+        E[:nf], E[nf:] = vf, Vp + sd
         lam += (self._Cp_rows @ E.reshape(ne, UC)).reshape(npu, U, C)
-        E[:nf] = xf
-        E[nf:] = Xp
+        E[:nf], E[nf:] = xf, Xp + s
         lam += (self._Kp_rows @ E.reshape(ne, UC)).reshape(npu, U, C)
         lam_axles = lam.reshape(u.n_axles, 3, U, C).transpose(2, 0, 1, 3).reshape(self.n_axles, 3, C)
-        return StepState(n, t, xf, vf, af, xq, vq, aq, lam_axles)
+        return xf, vf, af, xq, vq, aq, lam_axles

@@ -1,0 +1,78 @@
+"""Single precision (``analysis.precision = "float32"``) against double precision.
+
+The acceleration form of Newmark's rule (pem.system, Eq. (S.3)) keeps the state's relative
+precision, so float32 columns should differ from float64 ones by round-off growth only: unit
+round-off u = 6e-8, accumulated as a random walk over the ~1340 steps of these runs
+(sqrt(1340) ~ 37) and multiplied by the condition of a step's sums, kappa. The deterministic
+column sums static loads ~10x larger than their dynamic increments, and single columns (the PSD)
+do not average their errors as sigma does, so we take kappa = 50: a bound of 1e-4 on relative
+differences (observed: 1e-6 for sigma, 2e-5 for the mean, 5e-5 for the PSD). A displacement-form
+integrator in float32 would miss it by orders of magnitude (accelerations recovered as
+4/dt^2 (x_n+1 - x_n) - ... lose ~(omega dt)^-2 ~ 1e4 of the unit round-off).
+"""
+
+import numpy as np
+import pytest
+
+from montecarlo.runner import run_mc
+from pem.case import load_case
+from pem.model import build_model
+from pem.pseudo_excitation import PseudoExcitation, run_pem
+
+CASE = ["train.n_cars=2", "bridge.n_spans=2", "analysis.approach_length=20", "track.n_frequencies=24"]
+BOUND = 1e-4
+# rates are central differences of float32 outputs over 2 dt: the difference of two nearby
+# values loses a factor 1 / (2 omega dt) of relative precision; the slowest content here is the
+# car-body motion near 1 Hz, 1 / (2 * 2 pi * 1 Hz * 1 ms) ~ 80 (observed: 7e-5)
+BOUND_RATE = 80 * BOUND
+
+
+def _rel(a, b):
+    """Largest difference relative to the largest magnitude, per output row."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = np.abs(a).max(axis=-1, keepdims=True)
+    return float((np.abs(a - b) / np.where(scale > 0, scale, 1.0)).max())
+
+
+@pytest.fixture(scope="module")
+def pem_pair():
+    out = {}
+    for p in ("float64", "float32"):
+        out[p] = run_pem(load_case("paper", CASE + [f"analysis.precision={p}"]))
+    return out
+
+
+def test_pem_single_precision_matches_double(pem_pair):
+    a, b = pem_pair["float64"], pem_pair["float32"]
+    for key in ("std", "mean"):
+        assert _rel(getattr(a, key), getattr(b, key)) < BOUND, key
+    for key in ("std_rate", "cov_rate"):
+        assert _rel(getattr(a, key), getattr(b, key)) < BOUND_RATE, key
+    assert _rel(a.pq_cov.reshape(-1, a.pq_cov.shape[-1]), b.pq_cov.reshape(-1, b.pq_cov.shape[-1])) < BOUND
+    assert _rel(a.psd.reshape(-1, a.psd.shape[-1]), b.psd.reshape(-1, b.psd.shape[-1])) < BOUND
+
+
+def test_single_precision_really_is_single(pem_pair):
+    """Power check: the difference is round-off of float32, not zero (both runs are not double)."""
+    a, b = pem_pair["float64"], pem_pair["float32"]
+    assert _rel(a.std, b.std) > 1e-9
+
+
+def test_integrator_state_dtype_follows_request():
+    model = build_model(load_case("paper", CASE))
+    sys_ = model.system
+    exc = PseudoExcitation(np.array([[0.1]]), np.array([[1e-3]]), [0], sys_.axle_positions0[0], sys_.speed)
+    for dtype in (np.float32, np.float64):
+        for st in sys_.integrate(3, n_columns=exc.n_columns, excitation=exc, dtype=dtype):
+            pass
+        assert st.aq.dtype == dtype and st.af.dtype == dtype and st.lam.dtype == dtype
+    with pytest.raises(ValueError, match="dtype"):
+        next(sys_.integrate(3, dtype=np.float16))
+
+
+def test_mc_single_precision_matches_double():
+    res = {p: run_mc(load_case("paper", CASE + [f"analysis.precision={p}"]), 16, seed=3)
+           for p in ("float64", "float32")}
+    a, b = res["float64"], res["float32"]
+    assert _rel(a.std, b.std) < BOUND
+    assert _rel(a.mean, b.mean) < BOUND
