@@ -42,9 +42,12 @@ class SampleColumns:
         Time step of the integration that calls this (t = n dt): enables blocks of steps.
     block : int
         Steps per block (with ``dt``).
+    dtype : numpy float dtype
+        Precision of the block products (float32 for single-precision integrations: the sums of
+        harmonics then carry ~1e-7 relative round-off, below the integration's own).
     """
 
-    def __init__(self, samples, axle_x0, speed, n_columns=None, dt=None, block=256):
+    def __init__(self, samples, axle_x0, speed, n_columns=None, dt=None, block=256, dtype=np.float64):
         self.samples = list(samples)
         self.x0 = np.asarray(axle_x0, dtype=float)
         self.V = float(speed)
@@ -52,6 +55,7 @@ class SampleColumns:
         if self.C < len(self.samples):
             raise ValueError(f"n_columns = {self.C}: fewer than the {len(self.samples)} samples")
         self.comp = [CONTACT_COMPONENT[t] for t in IRREGULARITY_TYPES]
+        self.dtype = np.dtype(dtype)
         n = np.stack([s.n for s in self.samples]) if self.samples else np.zeros((0, 3, 0))
         self.shared = bool(len(self.samples)) and np.all(n == n[0:1])
         n_ax = len(self.x0)
@@ -66,7 +70,7 @@ class SampleColumns:
                 full = np.zeros((n_ax, self.C, 2 * theta.shape[-1]))
                 full[:, : len(self.samples), : theta.shape[-1]] = amp[t] * np.cos(theta)
                 full[:, : len(self.samples), theta.shape[-1]:] = amp[t] * np.sin(theta)
-                B.append(full.reshape(n_ax * self.C, -1))
+                B.append(full.reshape(n_ax * self.C, -1).astype(self.dtype))
             self.B = B
         self.dt, self.block = dt, int(block)
         self._cached = None  # (block index, [(block, 3, n_ax, C) per type])
@@ -82,7 +86,7 @@ class SampleColumns:
             c, s = np.cos(w * t), np.sin(w * t)  # (N, len(t))
             T = np.concatenate([np.concatenate([c, -w * s, -(w**2) * c], axis=1),
                                 np.concatenate([-s, -w * c, (w**2) * s], axis=1)])
-            Tt = T.reshape(T.shape[0], 3, len(t)).transpose(2, 1, 0).reshape(3 * len(t), -1)
+            Tt = T.reshape(T.shape[0], 3, len(t)).transpose(2, 1, 0).reshape(3 * len(t), -1).astype(self.dtype)
             vals.append((Tt @ self.B[r].T).reshape(len(t), 3, len(self.x0), self.C))
         return vals
 
@@ -90,7 +94,7 @@ class SampleColumns:
         n_ax = len(x)
         shape = (n_ax, 3, self.C)
         if self._buf is None or self._buf[0].shape != shape:
-            self._buf = tuple(np.zeros(shape) for _ in range(3))
+            self._buf = tuple(np.zeros(shape, self.dtype) for _ in range(3))
         out = self._buf  # reused: the same entries are written at every call
         if not self.samples:
             return out

@@ -125,7 +125,8 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     gen = HarmonicSuperposition(frequency_grid(case), track_spectra(case), random_offsets=random_offsets)
     samples = [gen.sample(seed, k) for k in range(first, first + count)]
     C = -(-count // BLOCK) * BLOCK
-    exc = SampleColumns(samples, sys_.axle_positions0, sys_.speed, n_columns=C, dt=sys_.dt)
+    dtype = np.dtype(case["analysis"]["precision"])
+    exc = SampleColumns(samples, sys_.axle_positions0, sys_.speed, n_columns=C, dt=sys_.dt, dtype=dtype)
     gw = np.zeros(C)
     gw[:count] = 1.0  # every sample carries the train's weight; padding columns stay at rest
     hist_idx = np.array([outs.index(h) for h in history_outputs], dtype=int)
@@ -141,8 +142,7 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     Yall = np.empty((n_out, C))
     dev = np.empty((n_out, full, BLOCK))
     t0 = time.perf_counter()
-    for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw,
-                             dtype=np.dtype(case["analysis"]["precision"])):
+    for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw, dtype=dtype):
         Y = outs.evaluate(st, out=Yall)[:, :count]  # (n_out, count)
         i = st.step
         if full:

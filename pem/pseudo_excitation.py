@@ -247,110 +247,169 @@ class PEMResult:
 
 
 # --------------------------------------------------------------------------- chunk work
+#: Columns per block of a chunk: the blocks advance in lockstep, one step each in turn, so that a
+#: block's working set (~16 kB per single-precision column) stays in the core's cache; the step's
+#: rail map and Schur inverse are shared (pem.system). NUMERICS-free: blocks only reorder work.
+BLOCK_COLUMNS = 1200
+
+
+class _Block:
+    """One block of grid points of a chunk: its pseudo-excitation columns and per-step sums."""
+
+    def __init__(self, model, grid, spectra, points, offset, deterministic, acc, psd_idx, psd_every):
+        sys_, outs = model.system, model.outputs
+        n = grid.n[points]
+        amp = np.array([np.sqrt(spectra[r](n) * grid.dn[points]) for r in IRREGULARITY_TYPES])
+        self.exc = PseudoExcitation(np.tile(n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
+                                    x_ref=sys_.axle_positions0[0], speed=sys_.speed, deterministic=deterministic)
+        self.C = self.exc.n_columns
+        self.gw = np.zeros(self.C)
+        if deterministic:
+            self.gw[0] = 1.0
+        self.deterministic, self.off = deterministic, self.exc.offset
+        self.acc, self.outs = acc, outs
+        self.np_pts = len(points)
+        self.psd_slots = slice(offset, offset + self.np_pts)  # this block's points in the chunk's PSD
+        self.psd_idx, self.psd_every = psd_idx, psd_every
+        self.dw = 2 * np.pi * sys_.speed * grid.dn[points]
+        self.w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * n, 2), 3)
+        n_out = len(outs.names)
+        self.n_pk = 6 * self.np_pts  # pseudo columns (type-major, then point, then real/imaginary)
+        self.ring = [np.empty((n_out, self.C)) for _ in range(3)]  # the last three outputs
+        self.wy = np.empty((n_out, self.n_pk))
+        self.n_ax = sys_.n_axles
+        self.f0 = _first_force_row(outs, self.n_ax)
+
+    def _forces(self, A):
+        return A[self.f0:self.f0 + 3 * self.n_ax].reshape(self.n_ax, 3, self.n_pk)
+
+    def _pq(self, A, B):
+        """sum_k P_L,R(A) Q(B) per wheel: (n_ax, 2)."""
+        return np.einsum("jsk,jk->js", self._forces(A)[:, :2], self._forces(B)[:, 2])
+
+    def step(self, st) -> None:
+        """Add this block's sums at step i (see _chunk_stats) to the chunk's accumulators."""
+        i, acc, off = st.step, self.acc, self.off
+        Y = self.outs.evaluate(st, out=self.ring[i % 3])
+        Yp = Y[:, off:]  # (n_out, n_pk)
+        n_out = Yp.shape[0]
+        acc["var_type"][:, :, i] += np.einsum("otk,otk->ot", *(Yp.reshape(n_out, 3, 2 * self.np_pts),) * 2)
+        wy = np.multiply(Yp, self.w_col, out=self.wy)
+        acc["spectral_moments"][:, 0, i] += np.einsum("ok,ok->o", wy, Yp)
+        acc["spectral_moments"][:, 1, i] += np.einsum("ok,ok->o", wy, wy)
+        if i % self.psd_every == 0:
+            Ps = Yp[self.psd_idx].reshape(len(self.psd_idx), 3, self.np_pts, 2)
+            acc["psd"][:, self.psd_slots, i // self.psd_every] = np.einsum("otkc,otkc->ok", Ps, Ps) / self.dw
+        if self.n_ax:
+            acc["pq_cov"][:, :, i] += self._pq(Yp, Yp)
+        if self.deterministic:
+            acc["mean"][:, i] = Y[:, 0]
+        for lag, k in ((1, "1"), (2, "2")):
+            if i >= lag:
+                Pl = self.ring[(i - lag) % 3][:, off:]
+                acc[f"c{k}"][:, i] += np.einsum("ok,ok->o", Yp, Pl)
+                if self.n_ax:
+                    acc[f"PQm{k}"][:, :, i] += self._pq(Yp, Pl)
+                    acc[f"Pm{k}Q"][:, :, i] += self._pq(Pl, Yp)
+
+
+def _first_force_row(outs, n_ax: int) -> int:
+    """Row of ws1_force_z_left; the wheel forces of a wheelset are consecutive [P_L, P_R, Q]."""
+    if not n_ax:
+        return 0
+    f0 = outs.index("ws1_force_z_left")
+    names = [f"ws{j + 1}_{c}" for j in range(n_ax) for c in ("force_z_left", "force_z_right", "force_y")]
+    if [outs.index(nm) for nm in names] != list(range(f0, f0 + 3 * n_ax)):
+        raise RuntimeError("wheel-force outputs are not consecutive [P_L, P_R, Q] per wheelset")
+    return f0
+
+
 def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
-                 progress: bool = False) -> dict:
-    """Integrate one chunk of grid points (all three types) and reduce it to partial sums."""
+                 progress: bool = False, block_columns: int = BLOCK_COLUMNS) -> dict:
+    """Integrate one chunk of grid points (all three types) and reduce it to partial sums.
+
+    The chunk runs as blocks of about ``block_columns`` columns advanced in lockstep. Per step
+    each block adds its sums over its pseudo columns k: sum |y~_k|^2 per type, the spectral
+    moments sum omega_k^m |y~_k|^2, the wheels' sum P~ Q~, and the lagged sums that give the
+    rates (:func:`_rates_from_lagged_sums`)."""
     from .model import build_model
 
     model = build_model(case)
     sys_, outs = model.system, model.outputs
     grid = frequency_grid(case)
     spectra = track_spectra(case)
-    n = grid.n[points]
-    amp = np.array([np.sqrt(spectra[r](n) * grid.dn[points]) for r in IRREGULARITY_TYPES])
-    exc = PseudoExcitation(np.tile(n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
-                           x_ref=sys_.axle_positions0[0], speed=sys_.speed, deterministic=deterministic)
-    C = exc.n_columns
-    gw = np.zeros(C)
-    if deterministic:
-        gw[0] = 1.0
-    n_out, n_t = len(outs.names), model.n_steps + 1
-    off = exc.offset
+    n_out, n_t, n_ax = len(outs.names), model.n_steps + 1, sys_.n_axles
     psd_idx = np.array([outs.index(p) for p in psd_outputs], dtype=int)
-    ws_P = np.array([[outs.index(f"ws{j + 1}_force_z_left"), outs.index(f"ws{j + 1}_force_z_right")]
-                     for j in range(sys_.n_axles)])
-    ws_Q = np.array([outs.index(f"ws{j + 1}_force_y") for j in range(sys_.n_axles)])
-    dt = sys_.dt
-    np_pts = len(points)
-    res = {
+    acc = {
         "mean": np.zeros((n_out, n_t)), "var_type": np.zeros((n_out, 3, n_t)),
         "var_rate": np.zeros((n_out, n_t)), "cov_rate": np.zeros((n_out, n_t)),
-        "mean_rate": np.zeros((n_out, n_t)), "pq_cov": np.zeros((sys_.n_axles, 2, n_t)),
+        "mean_rate": np.zeros((n_out, n_t)), "pq_cov": np.zeros((n_ax, 2, n_t)),
         "spectral_moments": np.zeros((n_out, 2, n_t)),
-        "pq_rate_cov": np.zeros((sys_.n_axles, 2, 3, n_t)),
-        "psd": np.zeros((len(psd_idx), np_pts, (n_t - 1) // psd_every + 1), dtype=np.float32),
+        "pq_rate_cov": np.zeros((n_ax, 2, 3, n_t)),
+        "psd": np.zeros((len(psd_idx), len(points), (n_t - 1) // psd_every + 1), dtype=np.float32),
+        # lagged sums: c1_i = sum_k y_i y_i-1, c2_i = sum_k y_i y_i-2, and the wheels' P Q sums
+        "c1": np.zeros((n_out, n_t)), "c2": np.zeros((n_out, n_t)),
+        **{k: np.zeros((n_ax, 2, n_t)) for k in ("PQm1", "Pm1Q", "PQm2", "Pm2Q")},
     }
-    dw = 2 * np.pi * sys_.speed * grid.dn[points]
-    n_ax = sys_.n_axles
-    n_pk = 3 * np_pts * 2  # pseudo columns (type-major, then point, then real/imaginary)
-    # sum_k over the pseudo columns as one product: per type (3 indicator columns) and the
-    # spectral moments sum_k omega_k^m |y~_k|^2, m = 1, 2
-    w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * grid.n[points], 2), 3)
-    W_sum = np.zeros((n_pk, 5))
-    W_sum[np.arange(n_pk), np.arange(n_pk) // (2 * np_pts)] = 1.0
-    W_sum[:, 3], W_sum[:, 4] = w_col, w_col**2
-    # wheel forces of one wheelset are consecutive outputs [P_L, P_R, Q] (pem.outputs): views
-    f0 = int(ws_P[0, 0]) if n_ax else 0
-    if n_ax and not np.array_equal(np.stack([ws_P[:, 0], ws_P[:, 1], ws_Q], axis=1),
-                                   f0 + np.arange(3 * n_ax).reshape(n_ax, 3)):
-        raise AssertionError("wheel-force outputs are not consecutive [P_L, P_R, Q] per wheelset")
-    sq = np.empty((n_out, n_pk))
-
-    def forces(A):
-        return A[f0:f0 + 3 * n_ax].reshape(n_ax, 3, n_pk)
-
-    def reduce_value(i, Y):
-        Yp = Y[:, off:]  # (n_out, n_pk)
-        np.multiply(Yp, Yp, out=sq)
-        sums = sq @ W_sum
-        res["var_type"][:, :, i] = sums[:, :3]
-        res["spectral_moments"][:, :, i] = sums[:, 3:]
-        if i % psd_every == 0:
-            Ps = sq[psd_idx].reshape(len(psd_idx), 3, np_pts, 2)
-            res["psd"][:, :, i // psd_every] = Ps.sum(axis=(1, 3)) / dw
-        if n_ax:
-            F = forces(Yp)
-            res["pq_cov"][:, :, i] = np.einsum("jsk,jk->js", F[:, :2], F[:, 2])
-        if deterministic:
-            res["mean"][:, i] = Y[:, 0]
-
-    def reduce_rate(i, Y, d, h):
-        """Rates from the difference d = Y(t + ..) - Y(t - ..) over the time h."""
-        P, D = Y[:, off:], d[:, off:]
-        res["var_rate"][:, i] = np.einsum("ok,ok->o", D, D) / h**2
-        res["cov_rate"][:, i] = np.einsum("ok,ok->o", P, D) / h
-        if n_ax:  # cov(P, Q'), cov(P', Q), cov(P', Q') of every wheel
-            FP, FD = forces(P), forces(D)
-            res["pq_rate_cov"][:, :, 0, i] = np.einsum("jsk,jk->js", FP[:, :2], FD[:, 2]) / h
-            res["pq_rate_cov"][:, :, 1, i] = np.einsum("jsk,jk->js", FD[:, :2], FP[:, 2]) / h
-            res["pq_rate_cov"][:, :, 2, i] = np.einsum("jsk,jk->js", FD[:, :2], FD[:, 2]) / h**2
-        if deterministic:
-            res["mean_rate"][:, i] = d[:, 0] / h
-
-    # the last three outputs, for central differences of the pseudo-responses (ring of buffers)
-    ring = [np.empty((n_out, C)) for _ in range(3)]
-    diff = np.empty((n_out, C))
-    t0 = time.perf_counter()
+    per_block = max(1, int(block_columns) // 6)
+    blocks = [_Block(model, grid, spectra, points[a:a + per_block], a, deterministic and a == 0, acc,
+                     psd_idx, psd_every) for a in range(0, len(points), per_block)]
     dtype = np.dtype(case["analysis"]["precision"])
-    for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw,
-                             progress=progress, dtype=dtype):
-        i = st.step
-        Y = outs.evaluate(st, out=ring[i % 3])
-        reduce_value(i, Y)
-        if i == 1:
-            reduce_rate(0, ring[0], np.subtract(ring[1], ring[0], out=diff), dt)
-        elif i >= 2:
-            reduce_rate(i - 1, ring[(i - 1) % 3], np.subtract(Y, ring[(i - 2) % 3], out=diff), 2 * dt)
-    i = model.n_steps
-    if i >= 1:
-        reduce_rate(i, ring[i % 3], np.subtract(ring[i % 3], ring[(i - 1) % 3], out=diff), dt)
+    t0 = time.perf_counter()
+    runs = [sys_.integrate(model.n_steps, n_columns=b.C, excitation=b.exc, gravity_weights=b.gw,
+                           progress=progress and k == 0, dtype=dtype) for k, b in enumerate(blocks)]
+    for states in zip(*runs):  # one step of every block in turn
+        for b, st in zip(blocks, states):
+            b.step(st)
+    _rates_from_lagged_sums(acc, sys_.dt, deterministic)
+    res = {k: acc[k] for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov",
+                               "spectral_moments", "pq_rate_cov", "psd")}
     res["wall_s"] = time.perf_counter() - t0
-    res["n_columns"] = C
+    res["n_columns"] = sum(b.C for b in blocks)
     return res
 
 
+def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:
+    """var_rate, cov_rate, pq_rate_cov (and mean_rate) from the lagged sums of _chunk_stats:
+    central differences inside, one-sided differences at the first and last steps."""
+    s = res["var_type"].sum(axis=1)  # sum_k y_i^2
+    c1, c2 = res["c1"], res["c2"]
+    p0 = res["pq_cov"]
+    PQm1, PmQ, PQm2, Pm2Q = (res[k] for k in ("PQm1", "Pm1Q", "PQm2", "Pm2Q"))
+    n = s.shape[-1] - 1
+    vr, cr, pr = res["var_rate"], res["cov_rate"], res["pq_rate_cov"]
+    if n >= 2:
+        h = 2 * dt
+        vr[:, 1:n] = (s[:, 2:] - 2 * c2[:, 2:] + s[:, :-2]) / h**2
+        cr[:, 1:n] = (c1[:, 2:] - c1[:, 1:-1]) / h
+        pr[:, :, 0, 1:n] = (PmQ[..., 2:] - PQm1[..., 1:-1]) / h  # cov(P, Q')
+        pr[:, :, 1, 1:n] = (PQm1[..., 2:] - PmQ[..., 1:-1]) / h  # cov(P', Q)
+        pr[:, :, 2, 1:n] = (p0[..., 2:] - PQm2[..., 2:] - Pm2Q[..., 2:] + p0[..., :-2]) / h**2
+    if n >= 1:
+        for i, j, sign in ((0, 1, 1.0), (n, n, -1.0)):  # forward at the start, backward at the end
+            a, b = (i, j) if sign > 0 else (j - 1, j)  # the two steps differenced: b - a
+            vr[:, i] = (s[:, b] - 2 * c1[:, j] + s[:, a]) / dt**2
+            cr[:, i] = sign * (c1[:, j] - s[:, i]) / dt  # sum y_i (y_b - y_a) / dt
+            if sign > 0:
+                pr[:, :, 0, i] = (PmQ[..., j] - p0[..., i]) / dt
+                pr[:, :, 1, i] = (PQm1[..., j] - p0[..., i]) / dt
+            else:
+                pr[:, :, 0, i] = (p0[..., i] - PQm1[..., j]) / dt
+                pr[:, :, 1, i] = (p0[..., i] - PmQ[..., j]) / dt
+            pr[:, :, 2, i] = (p0[..., b] - PQm1[..., j] - PmQ[..., j] + p0[..., a]) / dt**2
+    if deterministic:
+        m = res["mean"]
+        mr = res["mean_rate"]
+        if n >= 2:
+            mr[:, 1:n] = (m[:, 2:] - m[:, :-2]) / (2 * dt)
+        if n >= 1:
+            mr[:, 0] = (m[:, 1] - m[:, 0]) / dt
+            mr[:, n] = (m[:, n] - m[:, n - 1]) / dt
+
+
 def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
-            psd_outputs=None, psd_every: int = 1, progress: bool = False) -> PEMResult:
+            psd_outputs=None, psd_every: int = 1, progress: bool = False,
+            block_columns: int = BLOCK_COLUMNS) -> PEMResult:
     """Nonstationary PEM statistics of a validated case (see the module docstring).
 
     Parameters
@@ -369,6 +428,9 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         the model has (no bridge outputs on rigid track).
     psd_every : int
         Keep the PSD every ``psd_every`` steps (memory).
+    block_columns : int
+        Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only, results equal
+        to round-off).
     """
     from .model import build_model
 
@@ -389,9 +451,12 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     if unknown:
         raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
     chunks = [np.arange(a, min(a + chunk_size, N)) for a in range(0, N, chunk_size)]
-    tasks = [(case, pts, i == 0, tuple(psd_outputs), psd_every) for i, pts in enumerate(chunks)]
+    if block_columns < 1:
+        raise ValueError(f"block_columns = {block_columns}: must be >= 1")
+    tasks = [(case, pts, i == 0, tuple(psd_outputs), psd_every, False, block_columns)
+             for i, pts in enumerate(chunks)]
     if n_jobs <= 1 and backend == "loky":
-        parts = [_chunk_stats(*t, progress=progress) for t in tasks]
+        parts = [_chunk_stats(*t[:5], progress=progress, block_columns=block_columns) for t in tasks]
     else:
         from joblib import Parallel, delayed, parallel_config
 

@@ -71,12 +71,16 @@ over the (rows, n_units, n_columns) arrays are few and most work is matrix produ
   forces lambda = Shat A - R_p (Eq. (V.3) with the Newmark relations substituted; Shat is
   the unit's inner matrix of (S.4)).
 
-Harmonic excitation (the PEM's pseudo-excitations, :class:`HarmonicColumns`) skips the
-irregularity rows: column pair k sees s_j = A_k exp(i kappa_k (x_j(t) - x_ref)) in one contact
-component at every wheelset j, so its whole contribution to [R_p; y_f] of unit u is
-Re, Im of H_uk exp(i omega_k t), with H_uk = A_k sum_j (L_s + i omega_k L_s' - omega_k^2 L_s'')_j
-exp(i kappa_k (x_j(0) - x_ref)) computed once (L_s, L_s', L_s'' the columns of L acting on
-s, s', s''): one complex multiply per step instead of trigonometric functions and a product.
+Harmonic excitation (the PEM's pseudo-excitations, :class:`HarmonicColumns`) is written into
+the work rows analytically: column pair k sees s_j = A_k exp(i kappa_k (x_j(t) - x_ref)) in one
+contact component at every wheelset j, i.e. s_j = base_jk exp(i omega_k t) with base_jk fixed,
+s' = i omega_k s and s'' = -omega_k^2 s; per step this is one complex product per run of pairs
+and updates of the excited entries only (a third of the rows), instead of evaluating the
+trigonometric functions of every column and copying full irregularity arrays.
+
+Column blocks: integrations of several column blocks of one system can run in lockstep (one step
+of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache);
+the rail map and the Schur inverse of the last step are kept, so each step is factorised once.
 """
 
 from __future__ import annotations
@@ -326,33 +330,36 @@ class TrainBridgeSystem:
         Yf = Mff_inv @ A[:nf]
         L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])
         self._lay = lay
-        # L on the rows after a_f: with s'' (generic excitation) and without (harmonic or none)
-        self._L = {"generic": np.ascontiguousarray(L[:, nf:]),
+        # L on the rows after a_f: with s'' (any excitation) and without (smooth track)
+        self._L = {"excited": np.ascontiguousarray(L[:, nf:]),
                    "plain": np.ascontiguousarray(L[:, nf:lay["sdd"].start])}
-        # the columns of L acting on s, s', s'' (s and s' enter through X~ and V~)
-        self._L_exc = (L[:, lay["X"]], L[:, lay["V"]], L[:, lay["sdd"]])
         self._B = np.ascontiguousarray(np.vstack([Shat, -W]))
         # next predictors from the last step's [a; x~; v~]: x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a
         self._predict = np.array([[dt**2, 1.0, dt], [dt, 0.0, 1.0]])
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
+        self._axle_in_unit = self._p_row // 3
 
-    def _harmonic_gain(self, h: HarmonicColumns) -> np.ndarray:
-        """H (n_e, n_units, K) complex: the contribution of column pair k to [R_p; y_f] of each
-        unit is H_uk exp(i omega_k t) (module docstring, "Harmonic excitation")."""
+    def _harmonic_runs(self, h: HarmonicColumns):
+        """The pairs of ``h`` in runs of one contact component on consecutive columns.
+
+        Returns a list of (component, first column, end column, base, omega): base (n_axles per
+        unit, n_units, n_pairs) = A_k exp(i kappa_k (x_j(0) - x_ref)), so that the run's
+        irregularity at step time t is s = base exp(i omega t), s' = i omega s, s'' = -omega^2 s
+        (real parts in the even columns of the run, imaginary parts in the odd ones)."""
         u = self.unit
-        na = u.n_axles
         kappa = np.asarray(h.kappa, float)
-        w = kappa * self.speed
-        Ls, Lsd, Lsdd = self._L_exc  # (n_e, npu) each, npu = (axle, component)
         comp = np.asarray(h.component, dtype=int)
-        ne = Ls.shape[0]
-        sel = lambda Lx: Lx.reshape(ne, na, 3)[:, :, comp]  # (n_e, na, K)
-        Leff = sel(Ls) + 1j * w * sel(Lsd) - w**2 * sel(Lsdd)
-        x0 = (self.unit_positions[:, None] + u.axle_offsets[None, :]) - float(h.x_ref)  # (U, na)
-        phase = np.exp(1j * kappa[None, None, :] * x0[:, :, None])  # (U, na, K)
-        return np.einsum("eak,uak->euk", Leff, phase) * np.asarray(h.amplitude, float)
+        x0 = (self.unit_positions[:, None] + u.axle_offsets[None, :]).T - float(h.x_ref)  # (na, U)
+        runs, k0 = [], 0
+        for k in range(1, len(kappa) + 1):
+            if k == len(kappa) or comp[k] != comp[k0]:
+                kk = kappa[k0:k]
+                base = np.exp(1j * kk[None, None, :] * x0[:, :, None]) * np.asarray(h.amplitude, float)[k0:k]
+                runs.append((int(comp[k0]), h.first + 2 * k0, h.first + 2 * k, base, kk * self.speed))
+                k0 = k
+        return runs
 
     def dense_matrices(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full M(t), C(t), K(t) of Eq. (S.2) over x = [x_f (unit-major); q] (for checks and start-up)."""
@@ -457,7 +464,7 @@ class TrainBridgeSystem:
 
         # ---- work arrays (see the module docstring and _prepare for the layout)
         lay = self._lay
-        L = self._L["generic" if generic else "plain"].astype(dtype)
+        L = self._L["plain" if excitation is None else "excited"].astype(dtype)
         n_work = L.shape[1]
         Zb = [np.zeros((nf + n_work, U, C), dtype) for _ in range(2)]  # [a_f; x~_f; v~_f; X~; V~; g; s'']
         for Z in Zb:
@@ -490,40 +497,25 @@ class TrainBridgeSystem:
         P2 = np.empty((2, n_rail, C), dtype)
         Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels (rows off the bridge stay 0)
         if harmonic is not None:
-            H = self._harmonic_gain(harmonic).astype(np.complex64 if dtype == np.float32 else np.complex128)
-            Hz = np.empty_like(H)
-            omega = np.asarray(harmonic.kappa, float) * self.speed
-            K2 = 2 * harmonic.n_pairs
-            O_re = O[:, :, harmonic.first:harmonic.first + K2:2]
-            O_im = O[:, :, harmonic.first + 1:harmonic.first + K2:2]
+            cdt = np.complex64 if dtype == np.float32 else np.complex128
+            runs = [(c, lo, hi, base.astype(cdt), w) for c, lo, hi, base, w in self._harmonic_runs(harmonic)]
+            on_mask = np.zeros((u.n_axles, U, 1), dtype)  # 1 where the wheelset is on the bridge
         on_prev = None
         for n in steps:
             t = n * dt
             prev, cur = Zb[(n - 1) % 2], Zb[n % 2]
             qprev, qcur = Qb[(n - 1) % 2], Qb[n % 2]
-            G, rows = self.rail_map(t)
+            rows, idx, Gc, SG = self._step_operators(n, dtype)
             r = rows.size
-            if r:
-                # the wheels' rows in the component-major order of the unit arrays
-                cm = self._p_row[rows] * U + self._p_unit[rows]
-                order = np.argsort(cm, kind="stable")
-                idx = cm[order]
-                Gc64 = G[order]
-                S = Gc64.T @ self._Shat[np.ix_(rows[order], rows[order])] @ Gc64
-                S[np.diag_indices(nm)] += self._Db
-                Si = _spd_inverse(S)
-                SG = np.empty((nm, nm + r), dtype)  # [-S^-1 | S^-1 Gamma^T]
-                np.negative(Si, out=SG[:, :nm], casting="same_kind")
-                SG[:, nm:] = Si @ Gc64.T
-                Gc = Gc64.astype(dtype)
-            else:
-                idx = np.zeros(0, dtype=int)
             if on_prev is None or not np.array_equal(on_prev, idx):
                 for Zk in Zb:  # rows of wheels off the bridge stay zero
                     Zk[lay["X"]] = 0.0
                     Zk[lay["V"]] = 0.0
                 Acc.fill(0.0)
                 on_prev = idx
+                if harmonic is not None:
+                    on_mask.fill(0.0)
+                    on_mask.reshape(-1)[np.unique(self._axle_in_unit[rows] * U + self._p_unit[rows])] = 1.0
             # Newmark predictors (Eq. S.3) from the last step's [a; x~; v~], one product each
             np.matmul(Pm, prev[:3 * nf].reshape(3, nf * UC), out=cur[nf:3 * nf].reshape(2, nf * UC))
             np.matmul(Pm, qprev.reshape(3, nm * C), out=qcur[1:].reshape(2, nm * C))
@@ -541,12 +533,19 @@ class TrainBridgeSystem:
                 else:
                     ZX[idx] = Pr[0]
                     ZV[idx] = Pr[1]
+            if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
+                for c, lo, hi, base, w in runs:
+                    s_c = base * np.exp(1j * w * t).astype(base.dtype)
+                    for key, val in (("X", s_c), ("V", 1j * w * s_c), ("sdd", -(w**2) * s_c)):
+                        rows_c = cur[lay[key]][c::3]  # this component of every wheelset: (na, U, C)
+                        for part, v in ((rows_c[:, :, lo:hi:2], val.real), (rows_c[:, :, lo + 1:hi:2], val.imag)):
+                            if key != "sdd":
+                                part *= on_mask  # off the bridge: replace last use's value
+                                part += v
+                            else:
+                                part[...] = v
             # vehicle elimination: [R_p; y_f] = L z, one product (see _prepare)
             np.matmul(L, cur[nf:].reshape(n_work, UC), out=O.reshape(ne, UC))
-            if harmonic is not None:  # + Re, Im of H exp(i omega t)
-                np.multiply(H, np.exp(1j * omega * t).astype(H.dtype), out=Hz)
-                O_re += Hz.real
-                O_im += Hz.imag
             if nm:  # bridge: a_q = -S^-1 (c v~_q + w^2 x~_q) + S^-1 Gamma^T R_p
                 rq = RQ[:nm]
                 np.multiply(qcur[2], cb, out=rq)
@@ -567,6 +566,39 @@ class TrainBridgeSystem:
             np.add(O[npu:], T[npu:], out=cur[lay["a"]])
             yield StepState(n, t, cur[lay["a"]], qcur[0], lam_axles, (cur[lay["x"]], cur[lay["v"]]),
                             (qcur[1], qcur[2]), bdt2, gdt)
+
+    def _step_operators(self, n: int, dtype):
+        """(rows, idx, Gamma, [-S^-1 | S^-1 Gamma^T]) of step n, for the wheels on the bridge.
+
+        ``rows``: the wheels' rows of the flattened prescribed coordinates (unit-major), ``idx``
+        the same rows in the component-major order of the unit arrays (sorted), Gamma (r, n_modes)
+        in that order. The last step's operators are kept, so that integrations of column blocks
+        advanced in lockstep (pem.pseudo_excitation) factorise once per step.
+        """
+        key = (n, np.dtype(dtype).str)
+        cache = self.__dict__.setdefault("_op_cache", {})
+        if key in cache:
+            return cache[key]
+        nm, U = self.n_modes, self.n_units
+        G, rows = self.rail_map(n * self.dt)
+        r = rows.size
+        if r:
+            cm = self._p_row[rows] * U + self._p_unit[rows]
+            order = np.argsort(cm, kind="stable")
+            idx = cm[order]
+            G64 = G[order]
+            S = G64.T @ self._Shat[np.ix_(rows[order], rows[order])] @ G64
+            S[np.diag_indices(nm)] += self._Db
+            Si = _spd_inverse(S)
+            SG = np.empty((nm, nm + r), dtype)
+            np.negative(Si, out=SG[:, :nm], casting="same_kind")
+            SG[:, nm:] = Si @ G64.T
+            out = (rows, idx, G64.astype(dtype), SG)
+        else:
+            out = (rows, np.zeros(0, dtype=int), None, None)
+        cache.clear()
+        cache[key] = out
+        return out
 
     def _start(self, C, excitation, gw, x0, v0):
         """Initial state (double precision): x, v from x0, v0, the accelerations from Eq. (S.2) with
