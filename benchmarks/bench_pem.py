@@ -29,8 +29,8 @@ from pem.pseudo_excitation import PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
 
-def gemm_rate(threads, n=2000, reps=3):
-    a = np.random.default_rng(0).normal(size=(n, n))
+def gemm_rate(threads, n=2000, reps=3, dtype=np.float64):
+    a = np.random.default_rng(0).normal(size=(n, n)).astype(dtype)
     with threadpool_limits(threads, "blas"):
         a @ a
         t = time.perf_counter()
@@ -41,17 +41,21 @@ def gemm_rate(threads, n=2000, reps=3):
 
 
 def loop_flops(model, n_columns):
-    """Floating-point operations of the matrix products of all steps (Eqs. S.3-S.4, V.3)."""
+    """Floating-point operations of the matrix products of all steps (Eqs. S.3-S.4, V.3):
+    per column and unit the vehicle product L (n_e x n_work) and B (n_e x n_p) and the
+    predictors; per column the bridge's gathers (Gamma x~, Gamma v~, Gamma a) and the solve
+    [-S^-1 | S^-1 Gamma^T]; per step the Schur complement and its inverse."""
     s, u = model.system, model.system.unit
     nf, npu, nm, U = u.n_free, u.n_prescribed, s.n_modes, s.n_units
     ne = nf + npu
-    per_col_unit = 2 * (ne * ne + ne * npu + nf * nf + npu * nf + nf * npu + 2 * npu * ne)
+    n_work = s._L["excited"].shape[1]
+    per_col_unit = 2 * (ne * n_work + ne * npu) + 12 * nf
     total = 0.0
     for n in range(1, model.n_steps + 1):
         _, rows = s.rail_map(n * s.dt)
         r = rows.size
-        total += n_columns * (U * per_col_unit + 2 * (4 * r * nm + (nm * nm if r else 0)))
-        total += 2 * (r * r * nm + r * nm * nm) + (nm**3 if r else 0)
+        total += n_columns * (U * per_col_unit + 12 * nm + (2 * (3 * r * nm + nm * (nm + r)) if r else 0))
+        total += (2 * (r * r * nm + r * nm * nm) + nm**3 + 2 * nm * nm * r) if r else 0
     return total
 
 
@@ -65,7 +69,8 @@ def per_frequency_pass(case, rtype, point):
     exc = PseudoExcitation([[n]], [[amp]], [CONTACT_COMPONENT[rtype]], sys_.axle_positions0[0],
                            sys_.speed, deterministic=False)
     acc = 0.0
-    for st in sys_.integrate(model.n_steps, n_columns=2, excitation=exc):
+    for st in sys_.integrate(model.n_steps, n_columns=2, excitation=exc,
+                             dtype=np.dtype(case["analysis"]["precision"])):
         y = outs.evaluate(st)
         acc += float((y * y).sum())
     return acc
@@ -76,12 +81,15 @@ def main(argv=None):
     ap.add_argument("--reduced", type=int, default=6, help="grid points of the reduced comparison")
     ap.add_argument("--skip-serial", action="store_true", help="only the n_jobs = 2 run")
     args = ap.parse_args(argv)
-    res = {"gemm_gflops_1_thread": round(gemm_rate(1), 1), "gemm_gflops_all_threads": round(gemm_rate(None), 1)}
+    res = {"gemm_gflops_1_thread": round(gemm_rate(1), 1), "gemm_gflops_all_threads": round(gemm_rate(None), 1),
+           "sgemm_gflops_1_thread": round(gemm_rate(1, dtype=np.float32), 1),
+           "sgemm_gflops_all_threads": round(gemm_rate(None, dtype=np.float32), 1)}
     case = load_case("paper")
     model = build_model(case)
     N = len(frequency_grid(case))
     cols = 1 + 6 * N
     res.update({"n_steps": model.n_steps, "n_frequencies": N, "columns": cols,
+                "precision": case["analysis"]["precision"],
                 "n_dofs": model.system.n_dofs, "n_modes": model.system.n_modes})
     flops = loop_flops(model, cols)
     if not args.skip_serial:

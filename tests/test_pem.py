@@ -167,11 +167,16 @@ def test_chunked_and_parallel_runs_equal_one_pass():
     one = run_pem(case)
     chunked = run_pem(case, chunk_size=5)
     parallel = run_pem(case, chunk_size=5, n_jobs=2)
-    for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "pq_rate_cov"):
-        x, y = getattr(one, a), getattr(chunked, a)
-        np.testing.assert_allclose(y, x, rtol=1e-11, atol=1e-13 * np.abs(x).max())
-        assert np.array_equal(getattr(parallel, a), y)  # n_jobs changes nothing at all
+    blocks = run_pem(case, block_columns=12)  # 2 points a block: 6 blocks in lockstep
+    for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
+        x = getattr(one, a)
+        for other in (chunked, blocks):
+            np.testing.assert_allclose(getattr(other, a), x, rtol=1e-11, atol=1e-13 * np.abs(x).max())
+        assert np.array_equal(getattr(parallel, a), getattr(chunked, a))  # n_jobs changes nothing at all
     np.testing.assert_allclose(chunked.psd, one.psd, rtol=1e-5)
+    np.testing.assert_allclose(blocks.psd, one.psd, rtol=1e-5)
+    with pytest.raises(ValueError, match="block_columns"):
+        run_pem(case, block_columns=0)
 
 
 def test_rate_statistics_of_a_harmonic_column():
