@@ -116,11 +116,14 @@ def _combine(blocks):
     return n, mean, m2
 
 
-def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, random_offsets: bool):
-    """Samples first .. first + count - 1 as columns of one integration."""
+def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, random_offsets: bool,
+               model=None):
+    """Samples first .. first + count - 1 as columns of one integration (``model``: the case's
+    built model, passed on by the parent so that workers do not rebuild the bridge's modes)."""
     from pem.model import build_model
 
-    model = build_model(case)
+    if model is None:
+        model = build_model(case)
     sys_, outs = model.system, model.outputs
     gen = HarmonicSuperposition(frequency_grid(case), track_spectra(case), random_offsets=random_offsets)
     samples = [gen.sample(seed, k) for k in range(first, first + count)]
@@ -230,19 +233,19 @@ def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None 
             tasks.append((b, first, count, path))
     t0 = time.perf_counter()
 
-    def work(b, first, count, path):
-        res = _run_batch(case, seed, first, count, tuple(history_outputs), random_offsets)
+    def work(b, first, count, path, model):
+        res = _run_batch(case, seed, first, count, tuple(history_outputs), random_offsets, model)
         if path is not None:
             atomic_save_npz(path, **res)
         return b, res
 
     if n_jobs <= 1 and backend == "loky":
-        results = (work(*t) for t in tasks)
+        results = (work(*t, model) for t in tasks)
     else:
         from joblib import Parallel, delayed, parallel_config
 
         with parallel_config(backend=backend, n_jobs=n_jobs):
-            results = list(Parallel(return_as="generator")(delayed(work)(*t) for t in tasks))
+            results = list(Parallel(return_as="generator")(delayed(work)(*t, model) for t in tasks))
     if progress:
         from tqdm.auto import tqdm
 

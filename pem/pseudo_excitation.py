@@ -325,16 +325,18 @@ def _first_force_row(outs, n_ax: int) -> int:
 
 
 def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
-                 progress: bool = False, block_columns: int = BLOCK_COLUMNS) -> dict:
+                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None) -> dict:
     """Integrate one chunk of grid points (all three types) and reduce it to partial sums.
 
     The chunk runs as blocks of about ``block_columns`` columns advanced in lockstep. Per step
     each block adds its sums over its pseudo columns k: sum |y~_k|^2 per type, the spectral
     moments sum omega_k^m |y~_k|^2, the wheels' sum P~ Q~, and the lagged sums that give the
-    rates (:func:`_rates_from_lagged_sums`)."""
+    rates (:func:`_rates_from_lagged_sums`). ``model``: the case's built model (the parent's, so
+    that workers do not rebuild the bridge's modes)."""
     from .model import build_model
 
-    model = build_model(case)
+    if model is None:
+        model = build_model(case)
     sys_, outs = model.system, model.outputs
     grid = frequency_grid(case)
     spectra = track_spectra(case)
@@ -453,10 +455,10 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     chunks = [np.arange(a, min(a + chunk_size, N)) for a in range(0, N, chunk_size)]
     if block_columns < 1:
         raise ValueError(f"block_columns = {block_columns}: must be >= 1")
-    tasks = [(case, pts, i == 0, tuple(psd_outputs), psd_every, False, block_columns)
+    tasks = [(case, pts, i == 0, tuple(psd_outputs), psd_every, False, block_columns, model)
              for i, pts in enumerate(chunks)]
     if n_jobs <= 1 and backend == "loky":
-        parts = [_chunk_stats(*t[:5], progress=progress, block_columns=block_columns) for t in tasks]
+        parts = [_chunk_stats(*t[:5], progress=progress, block_columns=block_columns, model=model) for t in tasks]
     else:
         from joblib import Parallel, delayed, parallel_config
 
