@@ -37,6 +37,13 @@ The grid points are cut into chunks of ``chunk_size``; each chunk is one integra
 columns (the first chunk also carries the deterministic column). Chunks can run as joblib tasks
 (loky or dask). Partial sums are added in chunk order, so the result does not depend on
 ``n_jobs``; it depends on the chunking only at round-off level (BLAS blocking), ~1e-15.
+Within a chunk the columns run as blocks of :data:`BLOCK_COLUMNS` advanced in lockstep (one step
+of each block in turn, sharing the step's Schur inverse), which bounds the working set a step
+streams through memory.
+
+Precision: the columns run in ``analysis.precision`` (float32 by default; the integrator's
+acceleration form keeps single precision within ~1e-6 of double for sigma), while every sum over
+the columns is accumulated in double precision.
 """
 
 from __future__ import annotations
@@ -249,7 +256,7 @@ class PEMResult:
 # --------------------------------------------------------------------------- chunk work
 #: Columns per block of a chunk: the blocks advance in lockstep, one step each in turn, so that a
 #: block's working set (~16 kB per single-precision column) stays in the core's cache; the step's
-#: rail map and Schur inverse are shared (pem.system). NUMERICS-free: blocks only reorder work.
+#: rail map and Schur inverse are shared (pem.system). Blocks only reorder the work.
 BLOCK_COLUMNS = 1200
 
 
