@@ -498,7 +498,9 @@ class TrainBridgeSystem:
         Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels (rows off the bridge stay 0)
         if harmonic is not None:
             cdt = np.complex64 if dtype == np.float32 else np.complex128
-            runs = [(c, lo, hi, base.astype(cdt), w) for c, lo, hi, base, w in self._harmonic_runs(harmonic)]
+            # per run: base, omega (float64, for the phase), i omega and -omega^2 (state precision)
+            runs = [(c, lo, hi, base.astype(cdt), w, (1j * w).astype(cdt), (-(w**2)).astype(dtype))
+                    for c, lo, hi, base, w in self._harmonic_runs(harmonic)]
             on_mask = np.zeros((u.n_axles, U, 1), dtype)  # 1 where the wheelset is on the bridge
         on_prev = None
         for n in steps:
@@ -534,9 +536,9 @@ class TrainBridgeSystem:
                     ZX[idx] = Pr[0]
                     ZV[idx] = Pr[1]
             if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
-                for c, lo, hi, base, w in runs:
+                for c, lo, hi, base, w, iw, mw2 in runs:
                     s_c = base * np.exp(1j * w * t).astype(base.dtype)
-                    for key, val in (("X", s_c), ("V", 1j * w * s_c), ("sdd", -(w**2) * s_c)):
+                    for key, val in (("X", s_c), ("V", iw * s_c), ("sdd", mw2 * s_c)):
                         rows_c = cur[lay[key]][c::3]  # this component of every wheelset: (na, U, C)
                         for part, v in ((rows_c[:, :, lo:hi:2], val.real), (rows_c[:, :, lo + 1:hi:2], val.imag)):
                             if key != "sdd":
