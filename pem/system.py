@@ -429,8 +429,8 @@ class TrainBridgeSystem:
             Precision of the state and of the step's products (default float64). float32 halves
             the memory traffic and doubles the product rate; the start-up and the Schur
             complement's inverse stay in double precision, and the acceleration form (S.3) keeps
-            the state's relative precision (single-precision results agree with double precision
-            to about 1e-5 relative: tests/test_system.py).
+            the state's relative precision (single-precision sigma agrees with double precision to
+            about 1e-6 relative, means to 2e-5: tests/test_precision.py).
 
         The yielded :class:`StepState` arrays are reused by the next step: copy what you keep.
         """

@@ -57,6 +57,8 @@ ERRORS = [
      ["bridge.mass_per_length", "inf"]),
     ("dt too coarse", ["case", "check", "paper", "--set", "analysis.dt=0.01"],
      ["analysis.dt", "0.01", "0.00128571"]),
+    ("precision not a choice", ["case", "check", "paper", "--set", "analysis.precision=float16"],
+     ["analysis.precision", "float16", "float32"]),
     ("wavelength_min >= wavelength_max", ["case", "check", "paper", "--set", "track.wavelength_min=80"],
      ["track.wavelength_min", "80"]),
     ("outputs.span > n_spans", ["case", "check", "paper", "--set", "bridge.n_spans=3", "--set",
