@@ -155,9 +155,6 @@ class HarmonicColumns:
     x_ref: float
     first: int
 
-    @property
-    def n_pairs(self) -> int:
-        return len(self.kappa)
 
 
 class StepState:
@@ -305,9 +302,7 @@ class TrainBridgeSystem:
         if np.abs(u.M - np.diag(np.diag(u.M))).max(initial=0.0) > 0:
             raise ValueError("the unit mass matrix must be diagonal (lumped rigid bodies)")
         self._m = np.diag(u.M).copy()
-        self._Cp_rows = u.C[nf:]
-        self._Kp_rows = u.K[nf:]
-        self._Ce, self._Kp = u.C, u.K[:, nf:]
+        self._op_cache = {}  # the last step's operators (_step_operators)
         self._Db = 1.0 + gamma * dt * self._cb + beta * dt**2 * self._omega2
         # Work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] per unit and column (X~ = Gamma x~_q + s,
         # V~ = Gamma v~_q + s' at the wheelsets, g the gravity weight). The right-hand side of
@@ -578,7 +573,7 @@ class TrainBridgeSystem:
         advanced in lockstep (pem.pseudo_excitation) factorise once per step.
         """
         key = (n, np.dtype(dtype).str)
-        cache = self.__dict__.setdefault("_op_cache", {})
+        cache = self._op_cache
         if key in cache:
             return cache[key]
         nm, U = self.n_modes, self.n_units
@@ -626,8 +621,8 @@ class TrainBridgeSystem:
         jr, ur = self._p_row[rows], self._p_unit[rows]
         sd2, s2 = sd.reshape(npu, UC), s.reshape(npu, UC)
         m_p = self._m[nf:, None, None]
-        Ff = -(self._Ce[:nf, nf:] @ sd2 + self._Kp[:nf] @ s2).reshape(nf, U, C)
-        Fp = -(m_p * sdd) - (self._Ce[nf:, nf:] @ sd2 + self._Kp[nf:] @ s2).reshape(npu, U, C) - lam0
+        Ff = -(u.C[:nf, nf:] @ sd2 + u.K[:nf, nf:] @ s2).reshape(nf, U, C)
+        Fp = -(m_p * sdd) - (u.C[nf:, nf:] @ sd2 + u.K[nf:, nf:] @ s2).reshape(npu, U, C) - lam0
         F = np.concatenate([Ff.transpose(1, 0, 2).reshape(U * nf, C), np.zeros((nm, C))])
         if rows.size:
             F[U * nf:] += G.T @ Fp[jr, ur]
@@ -645,8 +640,8 @@ class TrainBridgeSystem:
         lam = m_p * (Ap + sdd) + lam0
         E = np.empty((ne, U, C))
         E[:nf], E[nf:] = vf, Vp + sd
-        lam += (self._Cp_rows @ E.reshape(ne, UC)).reshape(npu, U, C)
+        lam += (u.C[nf:] @ E.reshape(ne, UC)).reshape(npu, U, C)
         E[:nf], E[nf:] = xf, Xp + s
-        lam += (self._Kp_rows @ E.reshape(ne, UC)).reshape(npu, U, C)
+        lam += (u.K[nf:] @ E.reshape(ne, UC)).reshape(npu, U, C)
         lam_axles = lam.reshape(u.n_axles, 3, U, C).transpose(2, 0, 1, 3).reshape(self.n_axles, 3, C)
         return xf, vf, af, xq, vq, aq, lam_axles
