@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import wheel_forces
 from .system import StepState, TrainBridgeSystem
 
 __all__ = ["OutputSet", "build_outputs", "stats_dataframe"]
@@ -62,6 +63,8 @@ class OutputSet:
         C = st.lam.shape[-1]
         if out is None:
             out = np.empty((len(self.names), C))
+        elif out.shape != (len(self.names), C):
+            raise ValueError(f"out has shape {out.shape}: must be {(len(self.names), C)}")
         i = 0
         if self.bridge_shapes is not None:
             shapes = self.bridge_shapes.astype(st.aq.dtype, copy=False)
@@ -74,15 +77,12 @@ class OutputSet:
             for d, dof in enumerate(self.car_dofs):
                 cars[:, d] = st.af[dof]
             i += 3 * n_u
-        # [P_L, P_R, Q] = F lambda per wheelset (Eqs. (19)-(21))
+        # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
         n_ax = st.lam.shape[0]
-        np.matmul(self._force_map, st.lam, out=out[i:i + 3 * n_ax].reshape(n_ax, 3, C))
+        scalar = st.lam.dtype.type
+        wheel_forces(st.lam, scalar(0.5), scalar(1.0 / self.contact_spacing),
+                     out[i:i + 3 * n_ax].reshape(n_ax, 3, C))
         return out
-
-    @property
-    def _force_map(self) -> np.ndarray:
-        g = 1.0 / self.contact_spacing
-        return np.array([[0.5, g, 0.0], [0.5, -g, 0.0], [0.0, 0.0, 0.5]])
 
 
 def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:

@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import case as case_mod
+from .kernels import OUTPUT_SUMS, WHEEL_SUMS, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
@@ -263,7 +264,8 @@ BLOCK_COLUMNS = 1200
 class _Block:
     """One block of grid points of a chunk: its pseudo-excitation columns and per-step sums."""
 
-    def __init__(self, model, grid, spectra, points, offset, deterministic, acc, psd_idx, psd_every):
+    def __init__(self, model, grid, spectra, points, offset, deterministic, acc, psd_idx, psd_every,
+                 dtype=np.float64):
         sys_, outs = model.system, model.outputs
         n = grid.n[points]
         amp = np.array([np.sqrt(spectra[r](n) * grid.dn[points]) for r in IRREGULARITY_TYPES])
@@ -282,42 +284,25 @@ class _Block:
         self.w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * n, 2), 3)
         n_out = len(outs.names)
         self.n_pk = 6 * self.np_pts  # pseudo columns (type-major, then point, then real/imaginary)
-        self.ring = [np.empty((n_out, self.C)) for _ in range(3)]  # the last three outputs
-        self.wy = np.empty((n_out, self.n_pk))
+        # the last three outputs, in the columns' precision (zeros: the lagged sums of the first
+        # two steps, which the rates do not use, stay finite)
+        self.ring = [np.zeros((n_out, self.C), dtype) for _ in range(3)]
+        self.psd_buf = np.empty((len(psd_idx), self.np_pts))
         self.n_ax = sys_.n_axles
         self.f0 = _first_force_row(outs, self.n_ax)
-
-    def _forces(self, A):
-        return A[self.f0:self.f0 + 3 * self.n_ax].reshape(self.n_ax, 3, self.n_pk)
-
-    def _pq(self, A, B):
-        """sum_k P_L,R(A) Q(B) per wheel: (n_ax, 2)."""
-        return np.einsum("jsk,jk->js", self._forces(A)[:, :2], self._forces(B)[:, 2])
 
     def step(self, st) -> None:
         """Add this block's sums at step i (see _chunk_stats) to the chunk's accumulators."""
         i, acc, off = st.step, self.acc, self.off
         Y = self.outs.evaluate(st, out=self.ring[i % 3])
-        Yp = Y[:, off:]  # (n_out, n_pk)
-        n_out = Yp.shape[0]
-        acc["var_type"][:, :, i] += np.einsum("otk,otk->ot", *(Yp.reshape(n_out, 3, 2 * self.np_pts),) * 2)
-        wy = np.multiply(Yp, self.w_col, out=self.wy)
-        acc["spectral_moments"][:, 0, i] += np.einsum("ok,ok->o", wy, Yp)
-        acc["spectral_moments"][:, 1, i] += np.einsum("ok,ok->o", wy, wy)
-        if i % self.psd_every == 0:
-            Ps = Yp[self.psd_idx].reshape(len(self.psd_idx), 3, self.np_pts, 2)
-            acc["psd"][:, self.psd_slots, i // self.psd_every] = np.einsum("otkc,otkc->ok", Ps, Ps) / self.dw
-        if self.n_ax:
-            acc["pq_cov"][:, :, i] += self._pq(Yp, Yp)
+        Y1, Y2 = self.ring[(i - 1) % 3], self.ring[(i - 2) % 3]
+        pem_step_sums(Y, Y1, Y2, off, 3, self.w_col, self.f0, self.n_ax, acc["out_sums"][i],
+                      acc["wheel_sums"][i])
+        if i % self.psd_every == 0 and self.psd_idx.size:
+            psd_step(Y, off, 3, self.psd_idx, self.dw, self.psd_buf)
+            acc["psd"][:, self.psd_slots, i // self.psd_every] = self.psd_buf
         if self.deterministic:
             acc["mean"][:, i] = Y[:, 0]
-        for lag, k in ((1, "1"), (2, "2")):
-            if i >= lag:
-                Pl = self.ring[(i - lag) % 3][:, off:]
-                acc[f"c{k}"][:, i] += np.einsum("ok,ok->o", Yp, Pl)
-                if self.n_ax:
-                    acc[f"PQm{k}"][:, :, i] += self._pq(Yp, Pl)
-                    acc[f"Pm{k}Q"][:, :, i] += self._pq(Pl, Yp)
 
 
 def _first_force_row(outs, n_ax: int) -> int:
@@ -356,26 +341,41 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
         "spectral_moments": np.zeros((n_out, 2, n_t)),
         "pq_rate_cov": np.zeros((n_ax, 2, 3, n_t)),
         "psd": np.zeros((len(psd_idx), len(points), (n_t - 1) // psd_every + 1), dtype=np.float32),
-        # lagged sums: c1_i = sum_k y_i y_i-1, c2_i = sum_k y_i y_i-2, and the wheels' P Q sums
-        "c1": np.zeros((n_out, n_t)), "c2": np.zeros((n_out, n_t)),
-        **{k: np.zeros((n_ax, 2, n_t)) for k in ("PQm1", "Pm1Q", "PQm2", "Pm2Q")},
+        # per step (time-major, filled by pem.kernels.pem_step_sums): per output the variance of
+        # each type, the spectral moments and the lagged sums c1_i = sum_k y_i y_i-1,
+        # c2_i = sum_k y_i y_i-2; per wheel sum P Q and its lagged forms
+        "out_sums": np.zeros((n_t, n_out, 3 + len(OUTPUT_SUMS))),
+        "wheel_sums": np.zeros((n_t, n_ax, 2, len(WHEEL_SUMS))),
     }
     per_block = max(1, int(block_columns) // 6)
-    blocks = [_Block(model, grid, spectra, points[a:a + per_block], a, deterministic and a == 0, acc,
-                     psd_idx, psd_every) for a in range(0, len(points), per_block)]
     dtype = np.dtype(case["analysis"]["precision"])
+    blocks = [_Block(model, grid, spectra, points[a:a + per_block], a, deterministic and a == 0, acc,
+                     psd_idx, psd_every, dtype) for a in range(0, len(points), per_block)]
     t0 = time.perf_counter()
     runs = [sys_.integrate(model.n_steps, n_columns=b.C, excitation=b.exc, gravity_weights=b.gw,
                            progress=progress and k == 0, dtype=dtype) for k, b in enumerate(blocks)]
     for states in zip(*runs):  # one step of every block in turn
         for b, st in zip(blocks, states):
             b.step(st)
+    _unpack_step_sums(acc)
     _rates_from_lagged_sums(acc, sys_.dt, deterministic)
     res = {k: acc[k] for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov",
                                "spectral_moments", "pq_rate_cov", "psd")}
     res["wall_s"] = time.perf_counter() - t0
     res["n_columns"] = sum(b.C for b in blocks)
     return res
+
+
+def _unpack_step_sums(acc: dict) -> None:
+    """The named (..., time) arrays from the time-major sums of pem.kernels.pem_step_sums."""
+    o, w = acc.pop("out_sums"), acc.pop("wheel_sums")
+    acc["var_type"] += o[:, :, :3].transpose(1, 2, 0)
+    acc["spectral_moments"] += o[:, :, 3:5].transpose(1, 2, 0)
+    for k, name in enumerate(OUTPUT_SUMS[2:]):
+        acc[name] = np.ascontiguousarray(o[:, :, 5 + k].T)
+    acc["pq_cov"] += w[..., 0].transpose(1, 2, 0)
+    for k, name in enumerate(WHEEL_SUMS[1:]):
+        acc[name] = np.ascontiguousarray(w[..., 1 + k].transpose(1, 2, 0))
 
 
 def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:

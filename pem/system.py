@@ -92,6 +92,7 @@ from typing import Iterator, Protocol
 import numpy as np
 import scipy.linalg as sla
 
+from . import kernels
 from .coupling import RailShapes
 from .vehicle import VehicleUnit
 
@@ -208,8 +209,28 @@ class StepState:
         return self._corrected("q", 1)
 
 
+@dataclass(frozen=True)
+class _StepOps:
+    """Operators of one step (:meth:`TrainBridgeSystem._step_operators`): ``rows`` of the wheels on
+    the bridge (unit-major), ``idx`` the same rows component-major (sorted), G = Gamma (r x
+    n_modes) in that order; then either SG (the full solve) or H, W1 = [I - M H | -M] and
+    GtD = D^-1 Gamma^T (the low-rank solve)."""
+
+    rows: np.ndarray
+    idx: np.ndarray
+    G: np.ndarray | None = None
+    SG: np.ndarray | None = None
+    H: np.ndarray | None = None
+    W1: np.ndarray | None = None
+    GtD: np.ndarray | None = None
+
+
 class TrainBridgeSystem:
     """A train of identical units crossing a modal bridge at constant speed.
+
+    ``low_rank_limit``: the bridge solve of a step takes the low-rank (Woodbury) form when
+    r^2 < low_rank_limit * n_modes^2, r the number of prescribed rows on the bridge
+    (:meth:`_step_operators`; 1/3 balances the two forms' operation counts).
 
     Parameters
     ----------
@@ -227,6 +248,8 @@ class TrainBridgeSystem:
         Half-width of the rail's longitudinal load distribution, m (:mod:`pem.coupling`);
         0 for the paper's point load.
     """
+
+    low_rank_limit = 1.0 / 3.0
 
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
                  load_spread: float = 0.0):
@@ -329,32 +352,26 @@ class TrainBridgeSystem:
         self._L = {"excited": np.ascontiguousarray(L[:, nf:]),
                    "plain": np.ascontiguousarray(L[:, nf:lay["sdd"].start])}
         self._B = np.ascontiguousarray(np.vstack([Shat, -W]))
-        # next predictors from the last step's [a; x~; v~]: x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a
-        self._predict = np.array([[dt**2, 1.0, dt], [dt, 0.0, 1.0]])
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
         self._axle_in_unit = self._p_row // 3
 
-    def _harmonic_runs(self, h: HarmonicColumns):
-        """The pairs of ``h`` in runs of one contact component on consecutive columns.
+    def _harmonic_columns(self, h: HarmonicColumns):
+        """The pairs of ``h`` for :func:`pem.kernels.harmonic_rows`.
 
-        Returns a list of (component, first column, end column, base, omega): base (n_axles per
-        unit, n_units, n_pairs) = A_k exp(i kappa_k (x_j(0) - x_ref)), so that the run's
-        irregularity at step time t is s = base exp(i omega t), s' = i omega s, s'' = -omega^2 s
-        (real parts in the even columns of the run, imaginary parts in the odd ones)."""
+        Returns (component, column, omega, base): per pair k its contact component, the column
+        of its real part, omega_k = kappa_k V (rad/s), and base (n_axles per unit, n_units, K)
+        = A_k exp(i kappa_k (x_j(0) - x_ref)), so that at step time t the pair's irregularity is
+        s = base exp(i omega t), s' = i omega s, s'' = -omega^2 s (real part in the pair's first
+        column, imaginary part in the second)."""
         u = self.unit
         kappa = np.asarray(h.kappa, float)
-        comp = np.asarray(h.component, dtype=int)
         x0 = (self.unit_positions[:, None] + u.axle_offsets[None, :]).T - float(h.x_ref)  # (na, U)
-        runs, k0 = [], 0
-        for k in range(1, len(kappa) + 1):
-            if k == len(kappa) or comp[k] != comp[k0]:
-                kk = kappa[k0:k]
-                base = np.exp(1j * kk[None, None, :] * x0[:, :, None]) * np.asarray(h.amplitude, float)[k0:k]
-                runs.append((int(comp[k0]), h.first + 2 * k0, h.first + 2 * k, base, kk * self.speed))
-                k0 = k
-        return runs
+        base = np.exp(1j * kappa[None, None, :] * x0[:, :, None]) * np.asarray(h.amplitude, float)
+        comp = np.asarray(h.component, dtype=np.int64)
+        col = h.first + 2 * np.arange(kappa.size, dtype=np.int64)
+        return comp, col, kappa * self.speed, np.ascontiguousarray(base)
 
     def dense_matrices(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full M(t), C(t), K(t) of Eq. (S.2) over x = [x_f (unit-major); q] (for checks and start-up)."""
@@ -470,7 +487,6 @@ class TrainBridgeSystem:
         Qz[0], Qz[1], Qz[2] = aq, xq - bdt2 * aq, vq - gdt * aq
         lam_axles = np.empty((self.n_axles, 3, C), dtype)  # contact forces of the yielded states
         lam_axles[...] = lam_start
-        lam_cm = lam_axles.reshape(U, npu, C).transpose(1, 0, 2)
         yield StepState(0, 0.0, Z[lay["a"]], Qz[0], lam_axles, (Z[lay["x"]], Z[lay["v"]]),
                         (Qz[1], Qz[2]), bdt2, gdt)
 
@@ -479,30 +495,36 @@ class TrainBridgeSystem:
             from tqdm.auto import tqdm
 
             steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
-        Pm = self._predict.astype(dtype)
         Bm = self._B.astype(dtype)
-        cb, w2 = self._cb.astype(dtype)[:, None], self._omega2.astype(dtype)[:, None]
-        Db = self._Db.astype(dtype)[:, None]
+        cb, w2 = self._cb.astype(dtype), self._omega2.astype(dtype)
+        inv_db = (1.0 / self._Db).astype(dtype)
+        sdt, sdt2 = dtype.type(dt), dtype.type(dt * dt)
         n_rail = npu * U  # prescribed rows of the train (component-major: row * U + unit)
         O = np.empty((ne, U, C), dtype)  # [R_p; y_f]
         Rp = O[:npu].reshape(n_rail, C)
         T = np.empty((ne, U, C), dtype)  # [Shat A; -W A]
-        RQ = np.empty((nm + n_rail, C), dtype)  # [c v~_q + w^2 x~_q; R_p of the wheels on the bridge]
+        RQ = np.empty((nm + n_rail, C), dtype)  # [d0; R_p of the wheels on the bridge] (full solve)
+        d0 = RQ[:nm]  # -D^-1 (c v~_q + w^2 x~_q), from the last step (kernels.bridge_finish)
+        RU = np.empty((2 * n_rail, C), dtype)  # [R_p; Gamma d0] (low-rank solve)
         tq = np.empty((nm, C), dtype)
         P2 = np.empty((2, n_rail, C), dtype)
         Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels (rows off the bridge stay 0)
         if harmonic is not None:
-            cdt = np.complex64 if dtype == np.float32 else np.complex128
-            # per run: base, omega (float64, for the phase), i omega and -omega^2 (state precision)
-            runs = [(c, lo, hi, base.astype(cdt), w, (1j * w).astype(cdt), (-(w**2)).astype(dtype))
-                    for c, lo, hi, base, w in self._harmonic_runs(harmonic)]
-            on_mask = np.zeros((u.n_axles, U, 1), dtype)  # 1 where the wheelset is on the bridge
+            comp, col, omega, base = self._harmonic_columns(harmonic)
+            phase = np.empty(omega.size, np.complex128)
+            on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
+        # predictors of step 1 (later steps get theirs at the end of the step before)
+        nxt, qnxt = Zb[1], Qb[1]
+        kernels.predict(*(Z[lay[k]].reshape(nf * U, C) for k in "axv"),
+                        *(nxt[lay[k]].reshape(nf * U, C) for k in "xv"), sdt, sdt2)
+        kernels.bridge_finish(Qz, qnxt, cb, w2, inv_db, d0, sdt, sdt2)
         on_prev = None
         for n in steps:
             t = n * dt
-            prev, cur = Zb[(n - 1) % 2], Zb[n % 2]
-            qprev, qcur = Qb[(n - 1) % 2], Qb[n % 2]
-            rows, idx, Gc, SG = self._step_operators(n, dtype)
+            cur, nxt = Zb[n % 2], Zb[(n + 1) % 2]
+            qcur, qnxt = Qb[n % 2], Qb[(n + 1) % 2]
+            ops = self._step_operators(n, dtype)
+            rows, idx, Gc = ops.rows, ops.idx, ops.G
             r = rows.size
             if on_prev is None or not np.array_equal(on_prev, idx):
                 for Zk in Zb:  # rows of wheels off the bridge stay zero
@@ -513,9 +535,6 @@ class TrainBridgeSystem:
                 if harmonic is not None:
                     on_mask.fill(0.0)
                     on_mask.reshape(-1)[np.unique(self._axle_in_unit[rows] * U + self._p_unit[rows])] = 1.0
-            # Newmark predictors (Eq. S.3) from the last step's [a; x~; v~], one product each
-            np.matmul(Pm, prev[:3 * nf].reshape(3, nf * UC), out=cur[nf:3 * nf].reshape(2, nf * UC))
-            np.matmul(Pm, qprev.reshape(3, nm * C), out=qcur[1:].reshape(2, nm * C))
             ZX, ZV = cur[lay["X"]].reshape(n_rail, C), cur[lay["V"]].reshape(n_rail, C)
             if generic:  # X~ = s + Gamma x~_q, V~ = s' + Gamma v~_q, and s''
                 s, sd, sdd = excitation(t, self.axle_positions(t))
@@ -531,46 +550,57 @@ class TrainBridgeSystem:
                     ZX[idx] = Pr[0]
                     ZV[idx] = Pr[1]
             if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
-                for c, lo, hi, base, w, iw, mw2 in runs:
-                    s_c = base * np.exp(1j * w * t).astype(base.dtype)
-                    for key, val in (("X", s_c), ("V", iw * s_c), ("sdd", mw2 * s_c)):
-                        rows_c = cur[lay[key]][c::3]  # this component of every wheelset: (na, U, C)
-                        for part, v in ((rows_c[:, :, lo:hi:2], val.real), (rows_c[:, :, lo + 1:hi:2], val.imag)):
-                            if key != "sdd":
-                                part *= on_mask  # off the bridge: replace last use's value
-                                part += v
-                            else:
-                                part[...] = v
+                kernels.harmonic_rows(cur[lay["X"]], cur[lay["V"]], cur[lay["sdd"]], on_mask, comp, col,
+                                      omega, base, t, phase)
             # vehicle elimination: [R_p; y_f] = L z, one product (see _prepare)
             np.matmul(L, cur[nf:].reshape(n_work, UC), out=O.reshape(ne, UC))
-            if nm:  # bridge: a_q = -S^-1 (c v~_q + w^2 x~_q) + S^-1 Gamma^T R_p
-                rq = RQ[:nm]
-                np.multiply(qcur[2], cb, out=rq)
-                np.multiply(qcur[1], w2, out=tq)
-                rq += tq
-                if r:
+            if nm:  # bridge: a_q = S^-1 D d0 + S^-1 Gamma^T R_p (_step_operators)
+                Ar = P2[0, :r]
+                if r and ops.SG is not None:
                     np.take(Rp, idx, axis=0, out=RQ[nm:nm + r])
-                    np.matmul(SG, RQ[:nm + r], out=qcur[0])
-                    Ar = P2[0, :r]
+                    np.matmul(ops.SG, RQ[:nm + r], out=qcur[0])
                     np.matmul(Gc, qcur[0], out=Ar)
-                    Acc[idx] = Ar
+                elif r:
+                    Ru, u_r = RU[:2 * r], RU[r:2 * r]
+                    np.take(Rp, idx, axis=0, out=RU[:r])
+                    np.matmul(Gc, d0, out=u_r)
+                    E = P2[1, :r]
+                    np.matmul(ops.W1, Ru, out=E)
+                    np.matmul(ops.GtD, E, out=tq)
+                    np.add(d0, tq, out=qcur[0])
+                    np.matmul(ops.H, E, out=Ar)
+                    Ar += u_r
                 else:
-                    np.divide(rq, Db, out=qcur[0])
-                    np.negative(qcur[0], out=qcur[0])
-            # [Shat A; -W A]: lambda = Shat A - R_p, a_f = y_f - W A
+                    np.copyto(qcur[0], d0)
+                if r:
+                    Acc[idx] = Ar
+            # [Shat A; -W A]; then in one pass lambda = Shat A - R_p, a_f = y_f - W A and the
+            # next step's predictors (vehicle and bridge) and modal right-hand side
             np.matmul(Bm, Acc.reshape(npu, UC), out=T.reshape(ne, UC))
-            np.subtract(T[:npu], O[:npu], out=lam_cm)
-            np.add(O[npu:], T[npu:], out=cur[lay["a"]])
+            kernels.vehicle_finish(O, T, npu, u.n_axles, cur[lay["x"]], cur[lay["v"]], cur[lay["a"]],
+                                   nxt[lay["x"]], nxt[lay["v"]], lam_axles, sdt, sdt2)
+            kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, sdt, sdt2)
             yield StepState(n, t, cur[lay["a"]], qcur[0], lam_axles, (cur[lay["x"]], cur[lay["v"]]),
                             (qcur[1], qcur[2]), bdt2, gdt)
 
-    def _step_operators(self, n: int, dtype):
-        """(rows, idx, Gamma, [-S^-1 | S^-1 Gamma^T]) of step n, for the wheels on the bridge.
+    def _step_operators(self, n: int, dtype) -> "_StepOps":
+        """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).
 
-        ``rows``: the wheels' rows of the flattened prescribed coordinates (unit-major), ``idx``
-        the same rows in the component-major order of the unit arrays (sorted), Gamma (r, n_modes)
-        in that order. The last step's operators are kept, so that integrations of column blocks
-        advanced in lockstep (pem.pseudo_excitation) factorise once per step.
+        With D = diag(1 + dt/2 c + dt^2/4 omega^2), d0 = -D^-1 (c v~_q + omega^2 x~_q) and
+        S = D + Gamma^T Shat Gamma (Eq. (S.4)), the modal accelerations are
+        a_q = S^-1 D d0 + S^-1 Gamma^T R_p. Two equivalent forms, whichever costs fewer
+        operations per column:
+
+        * full: SG = [S^-1 D | S^-1 Gamma^T] (n_modes x (n_modes + r)), one product;
+        * low rank (r^2 < ``low_rank_limit`` n_modes^2, few wheels on the bridge): by the Woodbury identity,
+          with H = Gamma D^-1 Gamma^T and M = (Shat^-1 + H)^-1 = (I + Shat H)^-1 Shat (r x r),
+          u = Gamma d0 and E = (I - M H) R_p - M u, a_q = d0 + D^-1 Gamma^T E and
+          Gamma a_q = u + H E: 8 r n_modes + 6 r^2 operations per column instead of
+          2 n_modes^2 + 8 r n_modes, and an r x r solve per step instead of the n_modes x
+          n_modes inverse.
+
+        The last step's operators are kept, so that integrations of column blocks advanced in
+        lockstep (pem.pseudo_excitation) factorise once per step.
         """
         key = (n, np.dtype(dtype).str)
         cache = self._op_cache
@@ -584,15 +614,24 @@ class TrainBridgeSystem:
             order = np.argsort(cm, kind="stable")
             idx = cm[order]
             G64 = G[order]
-            S = G64.T @ self._Shat[np.ix_(rows[order], rows[order])] @ G64
-            S[np.diag_indices(nm)] += self._Db
-            Si = _spd_inverse(S)
-            SG = np.empty((nm, nm + r), dtype)
-            np.negative(Si, out=SG[:, :nm], casting="same_kind")
-            SG[:, nm:] = Si @ G64.T
-            out = (rows, idx, G64.astype(dtype), SG)
+            Shat = self._Shat[np.ix_(rows[order], rows[order])]
+            if r * r < self.low_rank_limit * nm * nm:
+                GtD = G64.T / self._Db[:, None]
+                H = G64 @ GtD
+                M = np.linalg.solve(np.eye(r) + Shat @ H, Shat)
+                W1 = np.hstack([np.eye(r) - M @ H, -M])
+                out = _StepOps(rows, idx, G64.astype(dtype), H=H.astype(dtype), W1=W1.astype(dtype),
+                               GtD=GtD.astype(dtype))
+            else:
+                S = G64.T @ Shat @ G64
+                S[np.diag_indices(nm)] += self._Db
+                Si = _spd_inverse(S)
+                SG = np.empty((nm, nm + r), dtype)
+                np.multiply(Si, self._Db[None, :], out=SG[:, :nm], casting="same_kind")
+                SG[:, nm:] = Si @ G64.T
+                out = _StepOps(rows, idx, G64.astype(dtype), SG=SG)
         else:
-            out = (rows, np.zeros(0, dtype=int), None, None)
+            out = _StepOps(rows, np.zeros(0, dtype=int))
         cache.clear()
         cache[key] = out
         return out

@@ -92,11 +92,15 @@ def _dense_newmark(system, n_steps, excitation, gw, C):
     return np.array(xs)
 
 
-def test_structured_solver_equals_dense_newmark():
-    """Schur-complement solve (S.4) with many columns == dense Newmark, to round-off."""
+@pytest.mark.parametrize("low_rank_limit", [0.0, np.inf, TrainBridgeSystem.low_rank_limit],
+                         ids=["full-solve", "low-rank-solve", "default"])
+def test_structured_solver_equals_dense_newmark(low_rank_limit):
+    """Schur-complement solve (S.4) with many columns == dense Newmark, to round-off, with the
+    bridge solve in its full form, in its low-rank (Woodbury) form at every step, and mixed."""
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
     sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=_beam(8, 0.02))
+    sys_.low_rank_limit = low_rank_limit
     exc = MovingSine(V, [0.5, 1.3, 0.9, 2.0], [0, 1, 2, 0])
     C = 4
     gw = np.array([1.0, 0.0, 0.0, 0.5])
