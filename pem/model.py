@@ -20,7 +20,7 @@ from .outputs import OutputSet, build_outputs
 from .system import TrainBridgeSystem
 from .vehicle import VehicleParameters, car_unit
 
-__all__ = ["Model", "build_model", "run_deterministic", "DeterministicResult"]
+__all__ = ["Model", "build_model", "axle_positions0", "run_deterministic", "DeterministicResult"]
 
 
 @dataclass(frozen=True)
@@ -37,16 +37,27 @@ class Model:
         return np.arange(self.n_steps + 1) * self.system.dt
 
 
+def _train(case: dict):
+    """The car unit and the x of each car's reference point at t = 0 (m), front car first."""
+    a = case["analysis"]
+    unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case), gravity=float(a["gravity"]))
+    car_length = float(case["train"]["car_length"])
+    front = -float(a["approach_length"])
+    return unit, front - unit.axle_offsets[0] - car_length * np.arange(int(case["train"]["n_cars"]))
+
+
+def axle_positions0(case: dict) -> np.ndarray:
+    """x of every wheelset at t = 0 (m), front first (as ``build_model(case).system``), without
+    building the bridge."""
+    unit, unit_positions = _train(case)
+    return (unit_positions[:, None] + unit.axle_offsets[None, :]).ravel()
+
+
 def build_model(case: dict) -> Model:
     """Assemble the model of a validated case (see :func:`pem.case.load_case`)."""
     a = case["analysis"]
     speed = case_mod.speed_ms(case)
-    vp = VehicleParameters.from_case(case)
-    unit = car_unit(vp, speed, gravity=float(a["gravity"]))
-    n_cars = int(case["train"]["n_cars"])
-    car_length = float(case["train"]["car_length"])
-    front = -float(a["approach_length"])
-    unit_positions = front - unit.axle_offsets[0] - car_length * np.arange(n_cars)
+    unit, unit_positions = _train(case)
     bridge = None if case["bridge"]["rigid"] else bridge_modes(BridgeParameters.from_case(case))
     system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
                                load_spread=float(case["track"]["load_spread"]))

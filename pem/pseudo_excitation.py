@@ -41,9 +41,10 @@ Within a chunk the columns run as blocks of :data:`BLOCK_COLUMNS` advanced in lo
 of each block in turn, sharing the step's Schur inverse), which bounds the working set a step
 streams through memory.
 
-Precision: the columns run in ``analysis.precision`` (float32 by default; the integrator's
-acceleration form keeps single precision within ~1e-6 of double for sigma), while every sum over
-the columns is accumulated in double precision.
+Precision: the columns and the outputs evaluated from them run in ``analysis.precision``
+(float32 by default; the integrator's acceleration form keeps single precision within ~1e-6 of
+double for sigma), while every sum over the columns forms its products and accumulates them in
+double precision (one fused pass per step, :func:`pem.kernels.pem_step_sums`).
 """
 
 from __future__ import annotations
@@ -317,7 +318,8 @@ def _first_force_row(outs, n_ax: int) -> int:
 
 
 def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
-                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None) -> dict:
+                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None,
+                 blas_threads: int | None = 1) -> dict:
     """Integrate one chunk of grid points (all three types) and reduce it to partial sums.
 
     The chunk runs as blocks of about ``block_columns`` columns advanced in lockstep. Per step
@@ -353,7 +355,8 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
                      psd_idx, psd_every, dtype) for a in range(0, len(points), per_block)]
     t0 = time.perf_counter()
     runs = [sys_.integrate(model.n_steps, n_columns=b.C, excitation=b.exc, gravity_weights=b.gw,
-                           progress=progress and k == 0, dtype=dtype) for k, b in enumerate(blocks)]
+                           progress=progress and k == 0, dtype=dtype, blas_threads=blas_threads)
+            for k, b in enumerate(blocks)]
     for states in zip(*runs):  # one step of every block in turn
         for b, st in zip(blocks, states):
             b.step(st)
@@ -416,6 +419,24 @@ def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:
             mr[:, n] = (m[:, n] - m[:, n - 1]) / dt
 
 
+def _threaded(func, tasks, n_jobs: int, progress: bool, desc: str) -> list:
+    """``[func(*t) for t in tasks]`` in ``n_jobs`` threads of this process (joblib's threading
+    backend): the tasks share the parent's model and its per-step operators, and start at once.
+    The step's products release the GIL (BLAS, the nogil kernels of pem.kernels); BLAS runs one
+    thread per task, so the process-wide BLAS setting is limited here, around all of them."""
+    from joblib import Parallel, delayed
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, "blas"):
+        results = Parallel(n_jobs=n_jobs, backend="threading", return_as="generator")(
+            delayed(func)(*t) for t in tasks)
+        if progress:
+            from tqdm.auto import tqdm
+
+            results = tqdm(results, total=len(tasks), desc=desc, unit="chunk", delay=2.0)
+        return list(results)
+
+
 def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
             psd_outputs=None, psd_every: int = 1, progress: bool = False,
             block_columns: int = BLOCK_COLUMNS) -> PEMResult:
@@ -466,6 +487,8 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
              for i, pts in enumerate(chunks)]
     if n_jobs <= 1 and backend == "loky":
         parts = [_chunk_stats(*t[:5], progress=progress, block_columns=block_columns, model=model) for t in tasks]
+    elif backend == "threading":
+        parts = _threaded(_chunk_stats, [t + (None,) for t in tasks], n_jobs, progress, "PEM chunks")
     else:
         from joblib import Parallel, delayed, parallel_config
 

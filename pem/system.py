@@ -54,29 +54,35 @@ eliminating the vehicle's accelerations leaves the bridge Schur complement
 
     S(t) = diag(1 + dt/2 c + dt^2/4 w^2) + Gamma^T (M^_pp - M^_pf M^_ff^-1 M^_fp) Gamma,     (S.4)
 
-whose inner matrix is constant per unit; only S (n_modes square) is inverted (Cholesky, in
-double precision) at each step. Per column and step the work is a few products with Gamma and
-with the units' small constant matrices.
+whose inner matrix is constant per unit. Per step either S (n_modes square) is inverted
+(Cholesky, in double precision), or, when few wheels are on the bridge (r prescribed rows,
+r^2 < n_modes^2 / 3), the Woodbury identity turns the solve into products with Gamma and an
+r x r solve (:meth:`TrainBridgeSystem._step_operators`). Per column and step the work is a few
+products with Gamma and with the units' small constant matrices.
 
-Organisation of a step (all columns at once; the loop is bound by memory traffic, so passes
-over the (rows, n_units, n_columns) arrays are few and most work is matrix products):
+Organisation of a step (all columns at once; most work is matrix products, and the elementwise
+passes over the (rows, n_units, n_columns) arrays are fused in compiled kernels,
+:mod:`pem.kernels`):
 
 * the vehicle work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] (X~ = Gamma x~_q + s,
   V~ = Gamma v~_q + s' at every wheelset, g the gravity weight) sit in one of two buffers
-  that alternate between steps; the new predictors [x~_f; v~_f] are one (2 x 3) product of
-  the previous buffer's [a_f; x~_f; v~_f];
+  that alternate between steps; the predictors [x~_f; v~_f] of a step were written by the
+  step before (see the last item);
 * the right-hand side and the elimination of a_f are one product, [R_p; y_f] = L z;
-* the bridge solve is a_q = S^-1 (-c v~_q - w^2 x~_q) + (S^-1 Gamma^T) R_p, one product;
-* with A = Gamma a_q, one product [Shat; -W] A gives a_f = y_f - W A and the contact
-  forces lambda = Shat A - R_p (Eq. (V.3) with the Newmark relations substituted; Shat is
-  the unit's inner matrix of (S.4)).
+* the bridge solve gives a_q = S^-1 D d0 + S^-1 Gamma^T R_p, with d0 = -D^-1 (c v~_q + w^2 x~_q)
+  from the step before, and A = Gamma a_q;
+* one product [Shat; -W] A, then one pass (kernels.vehicle_finish) gives a_f = y_f - W A, the
+  contact forces lambda = Shat A - R_p (Eq. (V.3) with the Newmark relations substituted; Shat
+  is the unit's inner matrix of (S.4)) and the next step's predictors x~' = x~ + dt v~ + dt^2 a,
+  v~' = v~ + dt a; kernels.bridge_finish does the same for the modes, with the next d0.
 
 Harmonic excitation (the PEM's pseudo-excitations, :class:`HarmonicColumns`) is written into
 the work rows analytically: column pair k sees s_j = A_k exp(i kappa_k (x_j(t) - x_ref)) in one
 contact component at every wheelset j, i.e. s_j = base_jk exp(i omega_k t) with base_jk fixed,
-s' = i omega_k s and s'' = -omega_k^2 s; per step this is one complex product per run of pairs
-and updates of the excited entries only (a third of the rows), instead of evaluating the
-trigonometric functions of every column and copying full irregularity arrays.
+s' = i omega_k s and s'' = -omega_k^2 s; per step this is one phase per pair (in double
+precision) and updates of the excited entries only (a third of the rows, kernels.harmonic_rows),
+instead of evaluating the trigonometric functions of every column and copying full
+irregularity arrays.
 
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
 of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache);
@@ -86,6 +92,8 @@ the rail map and the Schur inverse of the last step are kept, so each step is fa
 from __future__ import annotations
 
 import functools
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Iterator, Protocol
 
@@ -115,6 +123,13 @@ def _spd_inverse(S: np.ndarray) -> np.ndarray:
     lower = _strict_lower(inv.shape[0])
     inv[lower] = inv.T[lower]  # potri leaves the upper triangle: mirror it
     return inv
+
+
+#: Steps whose operators a system keeps, and the lock that guards them: integrations of column
+#: chunks in threads share the system and reuse each other's operators while they stay within
+#: this many steps of each other.
+_OPS_KEPT = 32
+_OPS_LOCK = threading.Lock()
 
 
 @functools.lru_cache(maxsize=8)
@@ -325,7 +340,7 @@ class TrainBridgeSystem:
         if np.abs(u.M - np.diag(np.diag(u.M))).max(initial=0.0) > 0:
             raise ValueError("the unit mass matrix must be diagonal (lumped rigid bodies)")
         self._m = np.diag(u.M).copy()
-        self._op_cache = {}  # the last step's operators (_step_operators)
+        self._op_cache = OrderedDict()  # the recent steps' operators (_step_operators)
         self._Db = 1.0 + gamma * dt * self._cb + beta * dt**2 * self._omega2
         # Work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] per unit and column (X~ = Gamma x~_q + s,
         # V~ = Gamma v~_q + s' at the wheelsets, g the gravity weight). The right-hand side of
@@ -599,13 +614,21 @@ class TrainBridgeSystem:
           2 n_modes^2 + 8 r n_modes, and an r x r solve per step instead of the n_modes x
           n_modes inverse.
 
-        The last step's operators are kept, so that integrations of column blocks advanced in
-        lockstep (pem.pseudo_excitation) factorise once per step.
+        The operators of the last few steps are kept (thread-safe), so that integrations of
+        column blocks advanced in lockstep, or in threads (pem.pseudo_excitation), factorise once
+        per step.
         """
         key = (n, np.dtype(dtype).str)
-        cache = self._op_cache
-        if key in cache:
-            return cache[key]
+        with _OPS_LOCK:  # integrations in threads (pem.pseudo_excitation) share one system
+            out = self._op_cache.get(key)
+            if out is None:
+                out = self._make_step_operators(n, dtype)
+                self._op_cache[key] = out
+                while len(self._op_cache) > _OPS_KEPT:
+                    self._op_cache.popitem(last=False)
+        return out
+
+    def _make_step_operators(self, n: int, dtype) -> "_StepOps":
         nm, U = self.n_modes, self.n_units
         G, rows = self.rail_map(n * self.dt)
         r = rows.size
@@ -632,8 +655,6 @@ class TrainBridgeSystem:
                 out = _StepOps(rows, idx, G64.astype(dtype), SG=SG)
         else:
             out = _StepOps(rows, np.zeros(0, dtype=int))
-        cache.clear()
-        cache[key] = out
         return out
 
     def _start(self, C, excitation, gw, x0, v0):

@@ -55,15 +55,14 @@ def history_outputs_for(case: dict, base=None) -> tuple[str, ...]:
 
 def wheelset_windows(case: dict, time: np.ndarray) -> np.ndarray:
     """(n_wheelsets, n_time) bool: steps while each wheelset is on the bridge (all steps after t = 0
-    on rigid track). One model build for all wheelsets."""
+    on rigid track)."""
     from pem import case as case_mod
-    from pem.model import build_model
+    from pem.model import axle_positions0
 
     time = np.asarray(time)
     if case["bridge"]["rigid"]:
         return np.broadcast_to(time > 0, (4 * int(case["train"]["n_cars"]), len(time))).copy()
-    system = build_model(case).system
-    x = system.axle_positions0[:, None] + system.speed * time[None, :]
+    x = axle_positions0(case)[:, None] + case_mod.speed_ms(case) * time[None, :]
     return (x >= 0.0) & (x <= case_mod.bridge_length(case))
 
 

@@ -142,46 +142,117 @@ def factor_processes(pem, case) -> dict[str, ProcessStats]:
     }
 
 
+@dataclass(frozen=True)
+class _WheelForces:
+    """P of both wheels and Q of one wheelset, and their cross-covariances, over a window: the
+    ingredients of the margins W_L = Q - L P (module docstring), gathered once per wheelset."""
+
+    P: ProcessStats  # (2, n_t)
+    Q: ProcessStats  # (1, n_t)
+    c_pq: np.ndarray  # (2, n_t) cov(P, Q)
+    c_pdq: np.ndarray  # cov(P, Q')
+    c_pqd: np.ndarray  # cov(P', Q)
+    c_pdqd: np.ndarray  # cov(P', Q')
+
+    @classmethod
+    def of(cls, pem, wheelset: int) -> "_WheelForces":
+        """One wheelset (1-based) over the whole time: arrays (2, n_t)."""
+        j = wheelset - 1
+        P = output_process(pem, [f"ws{wheelset}_force_z_left", f"ws{wheelset}_force_z_right"])
+        Q = output_process(pem, [f"ws{wheelset}_force_y"])
+        covs = (pem.pq_cov[j], *(pem.pq_rate_cov[j, :, m] for m in range(3)))  # (P,Q), (P,Q'), (P',Q), (P',Q')
+        return cls(P, Q, *covs)
+
+    @classmethod
+    def windowed(cls, pem, wheelsets, masks) -> list[tuple[list[int], "_WheelForces"]]:
+        """Wheelsets (1-based) over their windows, stacked in groups of equal window length:
+        [(positions in ``wheelsets``, statistics with arrays (n_group, 2, n_window))]."""
+        names = np.array([[f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y"] for w in wheelsets])
+        F = output_process(pem, names)  # (n, 3, n_t)
+        j = np.asarray(wheelsets, dtype=int) - 1
+        covs = (pem.pq_cov[j], *(pem.pq_rate_cov[j, :, m] for m in range(3)))
+        out = []
+        for pos, slices in _window_groups(masks):
+            def st(a):
+                return np.stack([a[p, ..., sl] for p, sl in zip(pos, slices)])
+
+            P, Q = _stack_rows(F, pos, slices, (slice(0, 2),)), _stack_rows(F, pos, slices, (slice(2, 3),))
+            out.append((pos, cls(P, Q, *(st(c) for c in covs))))
+        return out
+
+    def margin(self, level) -> ProcessStats:
+        """Statistics of W = Q - level P of both wheels: arrays (..., 2, n_t), ``level``
+        broadcastable to (..., 2)."""
+        P, Q = self.P, self.Q
+        L = np.asarray(level, float)[..., None]
+        var = Q.std**2 - 2 * L * self.c_pq + L**2 * P.std**2
+        var_rate = Q.std_rate**2 - 2 * L * self.c_pdqd + L**2 * P.std_rate**2
+        cov = Q.cov_rate - L * (self.c_pqd + self.c_pdq) + L**2 * P.cov_rate
+        shape = np.broadcast_shapes(var.shape, P.mean.shape)
+
+        def b(x):
+            return np.broadcast_to(x, shape)
+
+        return ProcessStats(P.time, b(Q.mean - L * P.mean), b(np.sqrt(np.maximum(var, 0.0))),
+                            b(Q.mean_rate - L * P.mean_rate), b(np.sqrt(np.maximum(var_rate, 0.0))), b(cov))
+
+
 def derailment_margin(pem, level, wheelset: int) -> ProcessStats:
     """Statistics of W = Q - level P of both wheels of a wheelset (1-based): arrays (..., 2, n_t),
     ``level`` broadcastable to (..., 2)."""
-    j = wheelset - 1
-    Pp = output_process(pem, [f"ws{wheelset}_force_z_left", f"ws{wheelset}_force_z_right"])
-    Qp = output_process(pem, [f"ws{wheelset}_force_y"])
-    L = np.asarray(level, float)[..., None]
-    c_pq = pem.pq_cov[j]
-    c_pdq, c_pqd, c_pdqd = (pem.pq_rate_cov[j, :, m] for m in range(3))  # (P,Q'), (P',Q), (P',Q')
-    var = Qp.std**2 - 2 * L * c_pq + L**2 * Pp.std**2
-    var_rate = Qp.std_rate**2 - 2 * L * c_pdqd + L**2 * Pp.std_rate**2
-    cov = Qp.cov_rate - L * (c_pqd + c_pdq) + L**2 * Pp.cov_rate
-    shape = np.broadcast_shapes(var.shape, Pp.mean.shape)
+    return _WheelForces.of(pem, wheelset).margin(level)
 
-    def b(x):
-        return np.broadcast_to(x, shape)
 
-    return ProcessStats(pem.time, b(Qp.mean - L * Pp.mean), b(np.sqrt(np.maximum(var, 0.0))),
-                        b(Qp.mean_rate - L * Pp.mean_rate), b(np.sqrt(np.maximum(var_rate, 0.0))), b(cov))
+def _window_groups(masks) -> list[tuple[list[int], list[slice]]]:
+    """Rows of ``masks`` (n, n_t) grouped by the length of their (contiguous) window: the
+    groups' rows and each row's window, so that equal-length windows are evaluated together."""
+    groups: dict[int, list[int]] = {}
+    spans = []
+    for r, m in enumerate(masks):
+        idx = np.nonzero(m)[0]
+        spans.append(slice(idx[0], idx[-1] + 1))
+        groups.setdefault(idx[-1] + 1 - idx[0], []).append(r)
+    return [(rows, [spans[r] for r in rows]) for rows in groups.values()]
+
+
+def _stack_rows(proc: ProcessStats, rows, slices, inner=()) -> ProcessStats:
+    """Rows of ``proc`` (leading axis), each over its own window of equal length, stacked:
+    arrays (len(rows), ..., n_window) on the first row's time grid (uniform steps, so every
+    window's grid has the same spacing). ``inner``: an index applied after the row."""
+    def st(a):
+        return np.stack([a[(r, *inner, Ellipsis, sl)] for r, sl in zip(rows, slices)])
+
+    q = None if proc.bandwidth is None else st(proc.bandwidth)
+    return ProcessStats(proc.time[slices[0]], *(st(getattr(proc, k)) for k in
+                                                 ("mean", "std", "mean_rate", "std_rate", "cov_rate")), q)
+
+
+def _wheel_forces(pem, case, window, wheelsets):
+    win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
+    sel = list(range(1, pem.pq_cov.shape[0] + 1)) if wheelsets is None else [int(w) for w in wheelsets]
+    return _WheelForces.windowed(pem, sel, win[np.asarray(sel) - 1])
 
 
 def derailment_first_passage(pem, case, level, window=None, method: str = "poisson",
-                             wheelsets=None) -> np.ndarray:
+                             wheelsets=None, *, forces=None) -> np.ndarray:
     """P(|DR| > level at some time in the window) for every wheel, shape (..., n_ws, 2).
 
     ``level`` broadcastable to (..., n_ws, 2); ``window`` (n_ws, n_t) bool per wheelset (default
-    :func:`crossing_windows`); ``wheelsets`` (1-based) restricts the result to those wheelsets."""
-    win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
-    sel = list(range(1, pem.pq_cov.shape[0] + 1)) if wheelsets is None else [int(w) for w in wheelsets]
+    :func:`crossing_windows`); ``wheelsets`` (1-based) restricts the result to those wheelsets.
+    ``forces``: the wheelsets' windowed statistics from an earlier call (``_wheel_forces``), for
+    repeated evaluation at new levels."""
+    if forces is None:
+        forces = _wheel_forces(pem, case, window, wheelsets)
+    n_sel = sum(len(pos) for pos, _ in forces)
     level = np.asarray(level, float)
-    lv = np.broadcast_to(level, np.broadcast_shapes(level.shape, (len(sel), 2)))
+    lv = np.broadcast_to(level, np.broadcast_shapes(level.shape, (n_sel, 2)))
     out = np.zeros(lv.shape)
-    for m, w in enumerate(sel):
-        j = w - 1
-        L = lv[..., m, :]
-        up = derailment_margin(pem, L, j + 1).window(win[j])
-        dn = derailment_margin(pem, -L, j + 1).window(win[j])
+    for pos, wf in forces:  # wheelsets with windows of equal length together
+        L = lv[..., pos, :]
+        up, dn = wf.margin(L), wf.margin(-L)
         p_up = fp.first_passage_probability(None, *up._args(), lower=-np.inf, upper=0.0, method=method)
         p_dn = fp.first_passage_probability(None, *dn._args(), lower=0.0, upper=np.inf, method=method)
-        out[..., m, :] = p_up + p_dn - p_up * p_dn  # 1 - (1 - p+)(1 - p-), exact for tiny values
+        out[..., pos, :] = p_up + p_dn - p_up * p_dn  # 1 - (1 - p+)(1 - p-), exact for tiny values
     return out
 
 
@@ -190,12 +261,13 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
     """Level y of every wheel with P(max_t |DR| <= y) = probability (bisection), (n_ws, 2)."""
     win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
     dist = factor_distributions(pem, case)["derailment_coefficient"]
+    forces = _wheel_forces(pem, case, win, None)
     # the quantile of the maximum is at least the largest pointwise quantile of |DR|
     q = np.maximum(dist.ppf(0.5 + 0.5 * probability), -dist.ppf(0.5 - 0.5 * probability))
     lo = np.where(win[:, None], q, 0.0).max(axis=-1)
     hi = 2.0 * lo + 1e-9
     for _ in range(60):
-        short = 1.0 - derailment_first_passage(pem, case, hi, win) < probability
+        short = 1.0 - derailment_first_passage(pem, case, hi, forces=forces) < probability
         if not short.any():
             break
         hi = np.where(short, 2.0 * hi, hi)
@@ -203,7 +275,7 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
         if np.all(hi - lo <= rtol * hi):
             break
         mid = 0.5 * (lo + hi)
-        below = 1.0 - derailment_first_passage(pem, case, mid, win) < probability
+        below = 1.0 - derailment_first_passage(pem, case, mid, forces=forces) < probability
         lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
     return hi
 
@@ -240,11 +312,11 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
             pf = np.zeros(pointwise.shape)
             pv = np.zeros(pointwise.shape)
             ev = np.zeros(pointwise.shape)
-            for j in range(w.shape[0]):
-                sub = procs[name].window(w[j]).row(j)
-                pf[j] = sub.first_passage(lim[name], two_sided=d.two_sided)
-                pv[j] = sub.first_passage(lim[name], two_sided=d.two_sided, method="vanmarcke")
-                ev[j] = sub.maximum_quantile(probability, two_sided=d.two_sided, rtol=1e-6)
+            for grp, slices in _window_groups(w):  # series with windows of equal length together
+                sub = _stack_rows(procs[name], grp, slices)
+                pf[grp] = sub.first_passage(lim[name], two_sided=d.two_sided)
+                pv[grp] = sub.first_passage(lim[name], two_sided=d.two_sided, method="vanmarcke")
+                ev[grp] = sub.maximum_quantile(probability, two_sided=d.two_sided, rtol=1e-6)
         best = None
         for j in range(pf.shape[0]):
             for s, side in enumerate(d.sides):
