@@ -419,24 +419,6 @@ def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:
             mr[:, n] = (m[:, n] - m[:, n - 1]) / dt
 
 
-def _threaded(func, tasks, n_jobs: int, progress: bool, desc: str) -> list:
-    """``[func(*t) for t in tasks]`` in ``n_jobs`` threads of this process (joblib's threading
-    backend): the tasks share the parent's model and its per-step operators, and start at once.
-    The step's products release the GIL (BLAS, the nogil kernels of pem.kernels); BLAS runs one
-    thread per task, so the process-wide BLAS setting is limited here, around all of them."""
-    from joblib import Parallel, delayed
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1, "blas"):
-        results = Parallel(n_jobs=n_jobs, backend="threading", return_as="generator")(
-            delayed(func)(*t) for t in tasks)
-        if progress:
-            from tqdm.auto import tqdm
-
-            results = tqdm(results, total=len(tasks), desc=desc, unit="chunk", delay=2.0)
-        return list(results)
-
-
 def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
             psd_outputs=None, psd_every: int = 1, progress: bool = False,
             block_columns: int = BLOCK_COLUMNS) -> PEMResult:
@@ -487,8 +469,6 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
              for i, pts in enumerate(chunks)]
     if n_jobs <= 1 and backend == "loky":
         parts = [_chunk_stats(*t[:5], progress=progress, block_columns=block_columns, model=model) for t in tasks]
-    elif backend == "threading":
-        parts = _threaded(_chunk_stats, [t + (None,) for t in tasks], n_jobs, progress, "PEM chunks")
     else:
         from joblib import Parallel, delayed, parallel_config
 

@@ -615,11 +615,11 @@ class TrainBridgeSystem:
           n_modes inverse.
 
         The operators of the last few steps are kept (thread-safe), so that integrations of
-        column blocks advanced in lockstep, or in threads (pem.pseudo_excitation), factorise once
-        per step.
+        column blocks advanced in lockstep (pem.pseudo_excitation), or in threads of one process
+        (a dask worker with several threads), factorise once per step.
         """
         key = (n, np.dtype(dtype).str)
-        with _OPS_LOCK:  # integrations in threads (pem.pseudo_excitation) share one system
+        with _OPS_LOCK:  # integrations in threads of one process may share one system
             out = self._op_cache.get(key)
             if out is None:
                 out = self._make_step_operators(n, dtype)
