@@ -43,8 +43,11 @@ def gemm_rate(threads, n=2000, reps=3, dtype=np.float64):
 def loop_flops(model, n_columns):
     """Floating-point operations of the matrix products of all steps (Eqs. S.3-S.4, V.3):
     per column and unit the vehicle product L (n_e x n_work) and B (n_e x n_p) and the
-    predictors; per column the bridge's gathers (Gamma x~, Gamma v~, Gamma a) and the solve
-    [-S^-1 | S^-1 Gamma^T]; per step the Schur complement and its inverse."""
+    predictors; per column the bridge's gathers Gamma x~, Gamma v~ and the solve, in the form
+    the step takes (TrainBridgeSystem._step_operators): full, [S^-1 D | S^-1 Gamma^T] and
+    Gamma a (2 n_m^2 + 4 r n_m), or low rank, Gamma d0, [I - MH | -M], D^-1 Gamma^T and H
+    (4 r n_m + 6 r^2); per step the operators (Schur complement and inverse, or H and the
+    r x r solve)."""
     s, u = model.system, model.system.unit
     nf, npu, nm, U = u.n_free, u.n_prescribed, s.n_modes, s.n_units
     ne = nf + npu
@@ -54,8 +57,14 @@ def loop_flops(model, n_columns):
     for n in range(1, model.n_steps + 1):
         _, rows = s.rail_map(n * s.dt)
         r = rows.size
-        total += n_columns * (U * per_col_unit + 12 * nm + (2 * (3 * r * nm + nm * (nm + r)) if r else 0))
-        total += (2 * (r * r * nm + r * nm * nm) + nm**3 + 2 * nm * nm * r) if r else 0
+        per_col = U * per_col_unit + 12 * nm
+        if r and r * r < s.low_rank_limit * nm * nm:
+            per_col += 4 * r * nm + 4 * r * nm + 6 * r * r
+            total += 2 * r * r * nm + 2 * r * nm + 6 * r**3
+        elif r:
+            per_col += 4 * r * nm + 2 * nm * nm + 4 * r * nm
+            total += 2 * (r * r * nm + r * nm * nm) + nm**3 + 2 * nm * nm * r
+        total += n_columns * per_col
     return total
 
 
