@@ -42,17 +42,15 @@ def gemm_rate(threads, n=2000, reps=3, dtype=np.float64):
 
 def loop_flops(model, n_columns):
     """Floating-point operations of the matrix products of all steps (Eqs. S.3-S.4, V.3):
-    per column and unit the vehicle product L (n_e x n_work) and B (n_e x n_p) and the
-    predictors; per column the bridge's gathers Gamma x~, Gamma v~ and the solve, in the form
-    the step takes (TrainBridgeSystem._step_operators): full, [S^-1 D | S^-1 Gamma^T] and
+    per column and unit the vehicle products L and B (per plane group) and the predictors; per
+    column the bridge's gathers Gamma x~, Gamma v~ and the solve, in the form the step takes (TrainBridgeSystem._step_operators): full, [S^-1 D | S^-1 Gamma^T] and
     Gamma a (2 n_m^2 + 4 r n_m), or low rank, Gamma d0, [I - MH | -M], D^-1 Gamma^T and H
     (4 r n_m + 6 r^2); per step the operators (Schur complement and inverse, or H and the
     r x r solve)."""
     s, u = model.system, model.system.unit
-    nf, npu, nm, U = u.n_free, u.n_prescribed, s.n_modes, s.n_units
-    ne = nf + npu
-    n_work = s._L["excited"].shape[1]
-    per_col_unit = 2 * (ne * n_work + ne * npu) + 12 * nf
+    nf, nm, U = u.n_free, s.n_modes, s.n_units
+    # the vehicle products L and B, per plane group of the unit (pem.system._PlaneLayout)
+    per_col_unit = 2 * sum(g["L"].size + g["B"].size for g in s._layout.groups) + 12 * nf
     total = 0.0
     for n in range(1, model.n_steps + 1):
         _, rows = s.rail_map(n * s.dt)

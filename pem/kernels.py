@@ -27,7 +27,7 @@ The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
   v~' = v~ + dt a;
 * :func:`bridge_finish`: the same predictors for the modal coordinates, and the next step's
   modal accelerations without the wheels, d0 = -(c v~' + omega^2 x~') / D;
-* :func:`predict`: the predictors alone (the start-up);
+* :func:`predict_rows`: the predictors alone (the start-up);
 * :func:`harmonic_rows`: the PEM's pseudo-excitations (Eq. (P.1) of :mod:`pem.pseudo_excitation`)
   written into the excited work rows: s = base_k exp(i omega_k t), s' = i omega_k s,
   s'' = -omega_k^2 s, with the phase evaluated in double precision.
@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["pem_step_sums", "psd_step", "wheel_forces", "vehicle_finish", "bridge_finish", "predict",
+__all__ = ["pem_step_sums", "psd_step", "wheel_forces", "vehicle_finish", "bridge_finish", "predict_rows",
            "harmonic_rows", "OUTPUT_SUMS", "WHEEL_SUMS"]
 
 #: Columns of :func:`pem_step_sums`' per-output sums (after the n_types variances).
@@ -169,39 +169,44 @@ def wheel_forces(lam, half, inv_g0, out):  # pragma: no cover (compiled)
 
 # ----------------------------------------------------------------------------- integrator
 @njit(cache=True, nogil=True)
-def predict(a, x, v, nx, nv, dt, dt2):  # pragma: no cover (compiled)
-    """Newmark predictors of the next step: nx = x + dt v + dt2 a, nv = v + dt a (2-D arrays,
-    x~ and v~ of the last step; dt, dt2 = dt^2 as scalars of the arrays' dtype)."""
-    n, C = a.shape
-    for i in range(n):
-        ai, xi, vi, nxi, nvi = a[i], x[i], v[i], nx[i], nv[i]
-        for k in range(C):
-            nxi[k] = xi[k] + dt * vi[k] + dt2 * ai[k]
-        for k in range(C):
-            nvi[k] = vi[k] + dt * ai[k]
+def predict_rows(Z, Zn, zx, zv, dt, dt2):  # pragma: no cover (compiled)
+    """Newmark predictors of the next step from the work rows (the start-up): with a = Z[i],
+    x = Z[zx[i]], v = Z[zv[i]] (x~ and v~ of this step), Zn[zx[i]] = x + dt v + dt2 a and
+    Zn[zv[i]] = v + dt a; Z, Zn (rows, U, C); dt, dt2 = dt^2 as scalars of the arrays' dtype."""
+    _, U, C = Z.shape
+    for i in range(zx.shape[0]):
+        for u in range(U):
+            a, x, v = Z[i, u], Z[zx[i], u], Z[zv[i], u]
+            nx, nv = Zn[zx[i], u], Zn[zv[i], u]
+            for k in range(C):
+                nx[k] = x[k] + dt * v[k] + dt2 * a[k]
+            for k in range(C):
+                nv[k] = v[k] + dt * a[k]
 
 
 @njit(cache=True, nogil=True)
-def vehicle_finish(O, T, n_p, n_axles_unit, x, v, a, nx, nv, lam, dt, dt2):  # pragma: no cover (compiled)
+def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2):  # pragma: no cover (compiled)
     """End of a step for the vehicle rows (see :mod:`pem.system`).
 
-    O, T : (n_p + n_f, U, C): [R_p; y_f] and [Shat A; -W A];
-    x, v : (n_f, U, C) predictors x~, v~ of this step; a : (n_f, U, C) out, a_f = y_f - W A;
-    nx, nv : (n_f, U, C) out, the next step's predictors;
-    lam : (U * n_axles_unit, 3, C) out, lambda = Shat A - R_p (row p of unit u goes to
-    wheelset u * n_axles_unit + p // 3, component p % 3).
+    O, T : (n_p + n_f, U, C): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed coordinate
+    p and oy[i] for free coordinate i; Z : (rows, U, C) this step's work rows: out a_f = y_f - W A
+    in rows 0 .. n_f - 1, reads x~, v~ in rows zx[i], zv[i]; Zn: the next step's work rows, out
+    its predictors x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a in the same rows;
+    lam : (U * n_axles_unit, 3, C) out, lambda = Shat A - R_p (prescribed coordinate p of unit u
+    goes to wheelset u * n_axles_unit + p // 3, component p % 3).
     """
-    n_e, U, C = O.shape
-    for p in range(n_p):
+    _, U, C = O.shape
+    for p in range(oR.shape[0]):
         for u in range(U):
-            src_t, src_o = T[p, u], O[p, u]
+            src_t, src_o = T[oR[p], u], O[oR[p], u]
             dst = lam[u * n_axles_unit + p // 3, p % 3]
             for k in range(C):
                 dst[k] = src_t[k] - src_o[k]
-    for i in range(n_e - n_p):
+    for i in range(oy.shape[0]):
         for u in range(U):
-            yo, wt = O[n_p + i, u], T[n_p + i, u]
-            ai, xi, vi, nxi, nvi = a[i, u], x[i, u], v[i, u], nx[i, u], nv[i, u]
+            yo, wt = O[oy[i], u], T[oy[i], u]
+            ai, xi, vi = Z[i, u], Z[zx[i], u], Z[zv[i], u]
+            nxi, nvi = Zn[zx[i], u], Zn[zv[i], u]
             for k in range(C):
                 ai[k] = yo[k] + wt[k]
             for k in range(C):
@@ -233,12 +238,13 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, d0, dt, dt2):  # pragma: no cover (comp
 
 
 @njit(cache=True, nogil=True)
-def harmonic_rows(ZX, ZV, ZS, mask, comp, col, omega, base, t, phase):  # pragma: no cover (compiled)
+def harmonic_rows(Z, zX, zV, zS, mask, comp, col, omega, base, t, phase):  # pragma: no cover (compiled)
     """Write the pseudo-excitations of step time t into the excited work rows.
 
-    ZX, ZV, ZS : (n_p, U, C) rows X~, V~ and s'' (row 3 j + component of wheelset j of a unit);
-    X~ and V~ get s and s' added to what is there times ``mask`` (1 on the bridge, where the
-    rows hold Gamma x~_q, Gamma v~_q; 0 on rigid track), s'' is overwritten.
+    Z : (rows, U, C) work rows; zX, zV, zS : (n_p,) rows of X~, V~ and s'' of prescribed
+    coordinate p = 3 j + component of wheelset j of a unit. X~ and V~ get s and s' added to what
+    is there times ``mask`` (1 on the bridge, where the rows hold Gamma x~_q, Gamma v~_q; 0 on
+    rigid track), s'' is overwritten.
     mask : (n_axles_unit, U); comp, col : (K,) component and real-part column of pair k;
     omega : (K,) rad/s; base : (n_axles_unit, U, K) complex128, s_j(0) of pair k;
     phase : (K,) complex128 work array.
@@ -252,13 +258,14 @@ def harmonic_rows(ZX, ZV, ZS, mask, comp, col, omega, base, t, phase):  # pragma
             m = mask[j, u]
             b = base[j, u]
             for k in range(K):
-                row = 3 * j + comp[k]
+                p = 3 * j + comp[k]
+                rx, rv, rs = zX[p], zV[p], zS[p]
                 c = col[k]
                 s = b[k] * phase[k]
                 w = omega[k]
-                ZX[row, u, c] = m * ZX[row, u, c] + s.real
-                ZX[row, u, c + 1] = m * ZX[row, u, c + 1] + s.imag
-                ZV[row, u, c] = m * ZV[row, u, c] - w * s.imag
-                ZV[row, u, c + 1] = m * ZV[row, u, c + 1] + w * s.real
-                ZS[row, u, c] = -w * w * s.real
-                ZS[row, u, c + 1] = -w * w * s.imag
+                Z[rx, u, c] = m * Z[rx, u, c] + s.real
+                Z[rx, u, c + 1] = m * Z[rx, u, c + 1] + s.imag
+                Z[rv, u, c] = m * Z[rv, u, c] - w * s.imag
+                Z[rv, u, c + 1] = m * Z[rv, u, c + 1] + w * s.real
+                Z[rs, u, c] = -w * w * s.real
+                Z[rs, u, c + 1] = -w * w * s.imag

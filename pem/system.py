@@ -68,7 +68,9 @@ passes over the (rows, n_units, n_columns) arrays are fused in compiled kernels,
   V~ = Gamma v~_q + s' at every wheelset, g the gravity weight) sit in one of two buffers
   that alternate between steps; the predictors [x~_f; v~_f] of a step were written by the
   step before (see the last item);
-* the right-hand side and the elimination of a_f are one product, [R_p; y_f] = L z;
+* the right-hand side and the elimination of a_f are one product, [R_p; y_f] = L z, per group
+  of uncoupled planes of the unit (vertical; lateral and roll: L and [Shat; -W] are
+  block-diagonal over them, so the rows are kept grouped, :class:`_PlaneLayout`);
 * the bridge solve gives a_q = S^-1 D d0 + S^-1 Gamma^T R_p, with d0 = -D^-1 (c v~_q + w^2 x~_q)
   from the step before, and A = Gamma a_q;
 * one product [Shat; -W] A, then one pass (kernels.vehicle_finish) gives a_f = y_f - W A, the
@@ -182,7 +184,8 @@ class StepState:
     generalized contact forces [P_L + P_R (N), (g0/2)(P_L - P_R) (N m), 2 Q (N)] of Eq. (V.3).
 
     The integrator keeps the Newmark predictors (x~, v~) and the accelerations; displacements
-    and velocities, x = x~ + dt^2/4 a and v = v~ + dt/2 a, are formed when first asked for.
+    and velocities, x = x~ + dt^2/4 a and v = v~ + dt/2 a, are formed when first asked for
+    (the vehicle's from its work rows, ``pred_f = (Z, (rows of x~, rows of v~))``).
     The arrays are reused by the next step: copy what you keep.
     """
 
@@ -197,7 +200,11 @@ class StepState:
     def _corrected(self, part: str, which: int) -> np.ndarray:
         key = (part, which)
         if key not in self._cache:
-            base = self._pred[part][which]
+            if part == "f":  # (work rows, (rows of x~, rows of v~)): see _PlaneLayout
+                Z, rows = self._pred["f"]
+                base = Z[rows[which]]
+            else:
+                base = self._pred[part][which]
             self._cache[key] = base + self._coef[which] * self._acc[part]
         return self._cache[key]
 
@@ -238,6 +245,99 @@ class _StepOps:
     H: np.ndarray | None = None
     W1: np.ndarray | None = None
     GtD: np.ndarray | None = None
+
+
+class _PlaneLayout:
+    """The work rows of a unit grouped by uncoupled planes (vertical; lateral and roll).
+
+    A unit whose coordinates split into groups that no mass, damping or stiffness term couples
+    (the symmetric car: car body and bogies' z and pitch with the wheels' z; the rest) has L and
+    B block-diagonal over the groups, so the vehicle products run group by group on contiguous
+    rows, 44 % fewer operations for the paper's car. Internally the work rows are
+    [a_f (unit order); then per group: x~, v~, X~, V~ (, g), s''] and the products' rows
+    [per group: R_p, y_f]; the index arrays map the logical coordinates to them:
+
+    * ``zx``, ``zv`` (n_free,): rows of x~_f, v~_f; ``zX``, ``zV``, ``zS`` (n_p,): rows of X~, V~,
+      s'' of prescribed coordinate p (= 3 axle + component); ``zg``: the gravity row;
+    * ``oR`` (n_p,), ``oy`` (n_free,): rows of R_p and y_f in [R_p; y_f] (and of [Shat A; -W A]);
+    * ``aP`` (n_p,): row of p in the rail accelerations A (grouped);
+    * ``groups``: per group (L, L without its s'' columns, B, Z rows, Z rows without s'',
+      product rows, A rows) as slices.
+
+    A unit without such a split is one group.
+    """
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+    @classmethod
+    def of(cls, unit, L, B, lay, tol: float = 1e-9):
+        nf, npu = unit.n_free, unit.n_prescribed
+        E = np.abs(unit.M) + np.abs(unit.C) + np.abs(unit.K)
+        adj = E > tol * E.max(initial=0.0)
+        from scipy.sparse.csgraph import connected_components
+
+        n_comp, label = connected_components(adj, directed=False)
+        reaction = np.abs(np.asarray(unit.static_reaction, dtype=float))
+        comps = [(np.nonzero(label[:nf] == c)[0], np.nonzero(label[nf:] == c)[0]) for c in range(n_comp)]
+        comps = [c for c in comps if c[0].size or c[1].size]
+        g_of = [float(reaction[P].max(initial=0.0)) for _, P in comps]
+        gmax = max(g_of, default=0.0)
+        heavy = [k for k, gk in enumerate(g_of) if gk > tol * gmax]
+        if len(heavy) > 1 or not comps or any(F.size == 0 for F, _ in comps):  # no split
+            comps = [(np.arange(nf), np.arange(npu))]
+            g_group = 0
+        else:
+            g_group = heavy[0] if heavy else 0
+        col_x, col_v = np.arange(nf), nf + np.arange(nf)
+        col_X, col_V = 2 * nf + np.arange(npu), 2 * nf + npu + np.arange(npu)
+        col_g, col_S = 2 * nf + 2 * npu, 2 * nf + 2 * npu + 1 + np.arange(npu)
+        zx, zv = np.zeros(nf, int), np.zeros(nf, int)
+        zX, zV, zS = (np.zeros(npu, int) for _ in range(3))
+        oR, oy, aP = np.zeros(npu, int), np.zeros(nf, int), np.zeros(npu, int)
+        groups, cols_all, outs_all = [], [], []
+        z, o, a = nf, 0, 0
+        for k, (F, P) in enumerate(comps):
+            z0, o0, a0 = z, o, a
+            cols = []
+            for rows, zmap, colmap in ((F, zx, col_x), (F, zv, col_v), (P, zX, col_X), (P, zV, col_V)):
+                zmap[rows] = z + np.arange(rows.size)
+                cols.append(colmap[rows])
+                z += rows.size
+            zg = None
+            if k == g_group:
+                zg = z
+                cols.append(np.array([col_g]))
+                z += 1
+            z_plain = z
+            zS[P] = z + np.arange(P.size)
+            cols.append(col_S[P])
+            z += P.size
+            oR[P] = o + np.arange(P.size)
+            oy[F] = o + P.size + np.arange(F.size)
+            out = np.concatenate([P, npu + F])
+            o += out.size
+            aP[P] = a + np.arange(P.size)
+            a += P.size
+            cols = np.concatenate(cols)
+            Lg = L[np.ix_(out, cols)]
+            groups.append(dict(L=np.ascontiguousarray(Lg), L_plain=np.ascontiguousarray(Lg[:, :z_plain - z0]),
+                               B=np.ascontiguousarray(B[np.ix_(out, P)]), z=slice(z0, z), z_plain=slice(z0, z_plain),
+                               o=slice(o0, o), a=slice(a0, a)))
+            if zg is not None:
+                z_g = zg
+            cols_all.append(cols)
+            outs_all.append(out)
+        # the groups must carry all of L and B (what they drop is round-off)
+        Lk, Bk = np.zeros_like(L), np.zeros_like(B)
+        for gk, cols, out, (F, P) in zip(groups, cols_all, outs_all, comps):
+            Lk[np.ix_(out, cols)] = gk["L"]
+            Bk[np.ix_(out, P)] = gk["B"]
+        for full, kept, name in ((L, Lk, "L"), (B, Bk, "B")):
+            if np.abs(full - kept).max(initial=0.0) > 1e-9 * np.abs(full).max(initial=1.0):
+                raise RuntimeError(f"plane groups drop a coupling of {name}")  # pragma: no cover
+        return cls(zx=zx, zv=zv, zX=zX, zV=zV, zS=zS, zg=z_g, oR=oR, oy=oy, aP=aP, groups=groups,
+                   n_rows=z, n_products=o)
 
 
 class TrainBridgeSystem:
@@ -361,12 +461,9 @@ class TrainBridgeSystem:
         A[:, lay["sdd"]] = -u.M[:, nf:]
         A[nf:, lay["g"]] = -np.asarray(u.static_reaction, dtype=float)[:, None]
         Yf = Mff_inv @ A[:nf]
-        L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])
-        self._lay = lay
-        # L on the rows after a_f: with s'' (any excitation) and without (smooth track)
-        self._L = {"excited": np.ascontiguousarray(L[:, nf:]),
-                   "plain": np.ascontiguousarray(L[:, nf:lay["sdd"].start])}
-        self._B = np.ascontiguousarray(np.vstack([Shat, -W]))
+        L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])[:, nf:]  # over the logical rows after a_f
+        B = np.vstack([Shat, -W])
+        self._layout = _PlaneLayout.of(u, L, B, lay)
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
@@ -489,95 +586,97 @@ class TrainBridgeSystem:
         # ---- start-up (double precision): M(0) a = F(0) - C(0) v - K(0) x with the dense matrices
         xf, vf, af, xq, vq, aq, lam_start = self._start(C, excitation, gw, x0, v0)
 
-        # ---- work arrays (see the module docstring and _prepare for the layout)
-        lay = self._lay
-        L = self._L["plain" if excitation is None else "excited"].astype(dtype)
-        n_work = L.shape[1]
-        Zb = [np.zeros((nf + n_work, U, C), dtype) for _ in range(2)]  # [a_f; x~_f; v~_f; X~; V~; g; s'']
+        # ---- work arrays (see the module docstring and _PlaneLayout for the layout)
+        lay = self._layout
+        plain = excitation is None
+        groups = [(g["L_plain" if plain else "L"].astype(dtype), g["z_plain" if plain else "z"], g["o"],
+                   g["B"].astype(dtype), g["a"]) for g in lay.groups]
+        Zb = [np.zeros((lay.n_rows, U, C), dtype) for _ in range(2)]  # see _PlaneLayout
         for Z in Zb:
-            Z[lay["g"]] = gw[None, None, :]
+            Z[lay.zg] = gw[None, :]
         Qb = [np.zeros((3, nm, C), dtype) for _ in range(2)]  # [a_q; x~_q; v~_q]
         Z, Qz = Zb[0], Qb[0]
-        Z[lay["a"]], Z[lay["x"]], Z[lay["v"]] = af, xf - bdt2 * af, vf - gdt * af
+        Z[:nf], Z[lay.zx], Z[lay.zv] = af, xf - bdt2 * af, vf - gdt * af
         Qz[0], Qz[1], Qz[2] = aq, xq - bdt2 * aq, vq - gdt * aq
         lam_axles = np.empty((self.n_axles, 3, C), dtype)  # contact forces of the yielded states
         lam_axles[...] = lam_start
-        yield StepState(0, 0.0, Z[lay["a"]], Qz[0], lam_axles, (Z[lay["x"]], Z[lay["v"]]),
-                        (Qz[1], Qz[2]), bdt2, gdt)
+        rows_f = (lay.zx, lay.zv)
+        yield StepState(0, 0.0, Z[:nf], Qz[0], lam_axles, (Z, rows_f), (Qz[1], Qz[2]), bdt2, gdt)
 
         steps = range(1, n_steps + 1)
         if progress:
             from tqdm.auto import tqdm
 
             steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
-        Bm = self._B.astype(dtype)
         cb, w2 = self._cb.astype(dtype), self._omega2.astype(dtype)
         inv_db = (1.0 / self._Db).astype(dtype)
         sdt, sdt2 = dtype.type(dt), dtype.type(dt * dt)
         n_rail = npu * U  # prescribed rows of the train (component-major: row * U + unit)
-        O = np.empty((ne, U, C), dtype)  # [R_p; y_f]
-        Rp = O[:npu].reshape(n_rail, C)
-        T = np.empty((ne, U, C), dtype)  # [Shat A; -W A]
+        O = np.empty((ne, U, C), dtype)  # [R_p; y_f] per group
+        Of = O.reshape(ne * U, C)
+        T = np.empty((ne, U, C), dtype)  # [Shat A; -W A] per group
         RQ = np.empty((nm + n_rail, C), dtype)  # [d0; R_p of the wheels on the bridge] (full solve)
         d0 = RQ[:nm]  # -D^-1 (c v~_q + w^2 x~_q), from the last step (kernels.bridge_finish)
         RU = np.empty((2 * n_rail, C), dtype)  # [R_p; Gamma d0] (low-rank solve)
         tq = np.empty((nm, C), dtype)
         P2 = np.empty((2, n_rail, C), dtype)
-        Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels (rows off the bridge stay 0)
+        Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels, grouped (rows off the bridge stay 0)
         if harmonic is not None:
             comp, col, omega, base = self._harmonic_columns(harmonic)
             phase = np.empty(omega.size, np.complex128)
             on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
         # predictors of step 1 (later steps get theirs at the end of the step before)
-        nxt, qnxt = Zb[1], Qb[1]
-        kernels.predict(*(Z[lay[k]].reshape(nf * U, C) for k in "axv"),
-                        *(nxt[lay[k]].reshape(nf * U, C) for k in "xv"), sdt, sdt2)
-        kernels.bridge_finish(Qz, qnxt, cb, w2, inv_db, d0, sdt, sdt2)
+        kernels.predict_rows(Z, Zb[1], lay.zx, lay.zv, sdt, sdt2)
+        kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, sdt, sdt2)
         on_prev = None
         for n in steps:
             t = n * dt
             cur, nxt = Zb[n % 2], Zb[(n + 1) % 2]
+            curf = cur.reshape(lay.n_rows * U, C)
             qcur, qnxt = Qb[n % 2], Qb[(n + 1) % 2]
             ops = self._step_operators(n, dtype)
             rows, idx, Gc = ops.rows, ops.idx, ops.G
             r = rows.size
             if on_prev is None or not np.array_equal(on_prev, idx):
                 for Zk in Zb:  # rows of wheels off the bridge stay zero
-                    Zk[lay["X"]] = 0.0
-                    Zk[lay["V"]] = 0.0
+                    Zk[lay.zX] = 0.0
+                    Zk[lay.zV] = 0.0
                 Acc.fill(0.0)
                 on_prev = idx
+                # the wheels on the bridge (component-major p U + u) in the grouped layouts
+                p_on, u_on = idx // U, idx % U
+                zX_on, zV_on = lay.zX[p_on] * U + u_on, lay.zV[p_on] * U + u_on
+                oR_on, aP_on = lay.oR[p_on] * U + u_on, lay.aP[p_on] * U + u_on
                 if harmonic is not None:
                     on_mask.fill(0.0)
                     on_mask.reshape(-1)[np.unique(self._axle_in_unit[rows] * U + self._p_unit[rows])] = 1.0
-            ZX, ZV = cur[lay["X"]].reshape(n_rail, C), cur[lay["V"]].reshape(n_rail, C)
             if generic:  # X~ = s + Gamma x~_q, V~ = s' + Gamma v~_q, and s''
                 s, sd, sdd = excitation(t, self.axle_positions(t))
-                for key, a in (("X", s), ("V", sd), ("sdd", sdd)):
-                    np.copyto(cur[lay[key]], a.reshape(U, npu, C).transpose(1, 0, 2), casting="same_kind")
+                for zr, a in ((lay.zX, s), (lay.zV, sd), (lay.zS, sdd)):
+                    cur[zr] = a.reshape(U, npu, C).transpose(1, 0, 2)
             if r:  # rail under the wheels: Gamma x~_q, Gamma v~_q
                 Pr = P2[:, :r]
                 np.matmul(Gc, qcur[1:], out=Pr)
                 if generic:
-                    ZX[idx] += Pr[0]
-                    ZV[idx] += Pr[1]
+                    curf[zX_on] += Pr[0]
+                    curf[zV_on] += Pr[1]
                 else:
-                    ZX[idx] = Pr[0]
-                    ZV[idx] = Pr[1]
+                    curf[zX_on] = Pr[0]
+                    curf[zV_on] = Pr[1]
             if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
-                kernels.harmonic_rows(cur[lay["X"]], cur[lay["V"]], cur[lay["sdd"]], on_mask, comp, col,
-                                      omega, base, t, phase)
-            # vehicle elimination: [R_p; y_f] = L z, one product (see _prepare)
-            np.matmul(L, cur[nf:].reshape(n_work, UC), out=O.reshape(ne, UC))
+                kernels.harmonic_rows(cur, lay.zX, lay.zV, lay.zS, on_mask, comp, col, omega, base, t, phase)
+            # vehicle elimination: [R_p; y_f] = L z, one product per plane group (see _prepare)
+            for Lg, zr, orows, _, _ in groups:
+                np.matmul(Lg, cur[zr].reshape(-1, UC), out=O[orows].reshape(-1, UC))
             if nm:  # bridge: a_q = S^-1 D d0 + S^-1 Gamma^T R_p (_step_operators)
                 Ar = P2[0, :r]
                 if r and ops.SG is not None:
-                    np.take(Rp, idx, axis=0, out=RQ[nm:nm + r])
+                    np.take(Of, oR_on, axis=0, out=RQ[nm:nm + r])
                     np.matmul(ops.SG, RQ[:nm + r], out=qcur[0])
                     np.matmul(Gc, qcur[0], out=Ar)
                 elif r:
                     Ru, u_r = RU[:2 * r], RU[r:2 * r]
-                    np.take(Rp, idx, axis=0, out=RU[:r])
+                    np.take(Of, oR_on, axis=0, out=RU[:r])
                     np.matmul(Gc, d0, out=u_r)
                     E = P2[1, :r]
                     np.matmul(ops.W1, Ru, out=E)
@@ -588,15 +687,15 @@ class TrainBridgeSystem:
                 else:
                     np.copyto(qcur[0], d0)
                 if r:
-                    Acc[idx] = Ar
-            # [Shat A; -W A]; then in one pass lambda = Shat A - R_p, a_f = y_f - W A and the
-            # next step's predictors (vehicle and bridge) and modal right-hand side
-            np.matmul(Bm, Acc.reshape(npu, UC), out=T.reshape(ne, UC))
-            kernels.vehicle_finish(O, T, npu, u.n_axles, cur[lay["x"]], cur[lay["v"]], cur[lay["a"]],
-                                   nxt[lay["x"]], nxt[lay["v"]], lam_axles, sdt, sdt2)
+                    Acc[aP_on] = Ar
+            # [Shat A; -W A] per group; then in one pass lambda = Shat A - R_p, a_f = y_f - W A and
+            # the next step's predictors (vehicle and bridge) and modal right-hand side
+            for _, _, orows, Bg, arows in groups:
+                np.matmul(Bg, Acc[arows.start * U:arows.stop * U].reshape(-1, UC), out=T[orows].reshape(-1, UC))
+            kernels.vehicle_finish(O, T, lay.oR, lay.oy, u.n_axles, cur, nxt, lay.zx, lay.zv, lam_axles,
+                                   sdt, sdt2)
             kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, sdt, sdt2)
-            yield StepState(n, t, cur[lay["a"]], qcur[0], lam_axles, (cur[lay["x"]], cur[lay["v"]]),
-                            (qcur[1], qcur[2]), bdt2, gdt)
+            yield StepState(n, t, cur[:nf], qcur[0], lam_axles, (cur, rows_f), (qcur[1], qcur[2]), bdt2, gdt)
 
     def _step_operators(self, n: int, dtype) -> "_StepOps":
         """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).

@@ -210,3 +210,18 @@ def test_wheel_loads_sum_to_train_weight_on_rigid_track():
 
 def test_closed_form_beam_frequency_helper():
     assert ss_beam_frequency(1, L, EI, M_BAR) == pytest.approx(np.pi / (2 * L**2) * np.sqrt(EI / M_BAR))
+
+
+def test_car_work_rows_split_into_vertical_and_lateral_planes():
+    """The symmetric car's L and [Shat; -W] are block-diagonal over its vertical (z, pitch; wheel z)
+    and lateral (y, roll, yaw; wheel roll and lateral) coordinates: the integrator runs the two
+    blocks apart (the dense-Newmark test above checks the result)."""
+    V = 60.0
+    unit = car_unit(VehicleParameters(), V)
+    lay = TrainBridgeSystem(unit, [0.0], V, 2e-3, _beam(8, 0.02))._layout
+    shapes = sorted((g["L"].shape, g["B"].shape) for g in lay.groups)
+    assert shapes == [((10, 25), (10, 4)), ((21, 50), (21, 8))]
+    # every logical work row has exactly one place (the a_f rows first)
+    rows = np.concatenate([np.arange(unit.n_free), lay.zx, lay.zv, lay.zX, lay.zV, [lay.zg], lay.zS])
+    assert np.array_equal(np.sort(rows), np.arange(lay.n_rows))
+    assert np.array_equal(np.sort(np.concatenate([lay.oR, lay.oy])), np.arange(unit.n_free + unit.n_prescribed))
