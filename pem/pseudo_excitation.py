@@ -284,7 +284,6 @@ class _Block:
         self.dw = 2 * np.pi * sys_.speed * grid.dn[points]
         self.w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * n, 2), 3)
         n_out = len(outs.names)
-        self.n_pk = 6 * self.np_pts  # pseudo columns (type-major, then point, then real/imaginary)
         # the last three outputs, in the columns' precision (zeros: the lagged sums of the first
         # two steps, which the rates do not use, stay finite)
         self.ring = [np.zeros((n_out, self.C), dtype) for _ in range(3)]
@@ -318,8 +317,7 @@ def _first_force_row(outs, n_ax: int) -> int:
 
 
 def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
-                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None,
-                 blas_threads: int | None = 1) -> dict:
+                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None) -> dict:
     """Integrate one chunk of grid points (all three types) and reduce it to partial sums.
 
     The chunk runs as blocks of about ``block_columns`` columns advanced in lockstep. Per step
@@ -355,8 +353,7 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
                      psd_idx, psd_every, dtype) for a in range(0, len(points), per_block)]
     t0 = time.perf_counter()
     runs = [sys_.integrate(model.n_steps, n_columns=b.C, excitation=b.exc, gravity_weights=b.gw,
-                           progress=progress and k == 0, dtype=dtype, blas_threads=blas_threads)
-            for k, b in enumerate(blocks)]
+                           progress=progress and k == 0, dtype=dtype) for k, b in enumerate(blocks)]
     for states in zip(*runs):  # one step of every block in turn
         for b, st in zip(blocks, states):
             b.step(st)

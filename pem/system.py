@@ -271,7 +271,7 @@ class _PlaneLayout:
         self.__dict__.update(kw)
 
     @classmethod
-    def of(cls, unit, L, B, lay, tol: float = 1e-9):
+    def of(cls, unit, L, B, tol: float = 1e-9):
         nf, npu = unit.n_free, unit.n_prescribed
         E = np.abs(unit.M) + np.abs(unit.C) + np.abs(unit.K)
         adj = E > tol * E.max(initial=0.0)
@@ -463,7 +463,7 @@ class TrainBridgeSystem:
         Yf = Mff_inv @ A[:nf]
         L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])[:, nf:]  # over the logical rows after a_f
         B = np.vstack([Shat, -W])
-        self._layout = _PlaneLayout.of(u, L, B, lay)
+        self._layout = _PlaneLayout.of(u, L, B)
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
