@@ -295,7 +295,8 @@ class _PlaneLayout:
         zx, zv = np.zeros(nf, int), np.zeros(nf, int)
         zX, zV, zS = (np.zeros(npu, int) for _ in range(3))
         oR, oy, aP = np.zeros(npu, int), np.zeros(nf, int), np.zeros(npu, int)
-        groups, cols_all, outs_all = [], [], []
+        groups = []
+        Lk, Bk = np.zeros_like(L), np.zeros_like(B)  # what the groups keep of L and B
         z, o, a = nf, 0, 0
         for k, (F, P) in enumerate(comps):
             z0, o0, a0 = z, o, a
@@ -304,9 +305,8 @@ class _PlaneLayout:
                 zmap[rows] = z + np.arange(rows.size)
                 cols.append(colmap[rows])
                 z += rows.size
-            zg = None
             if k == g_group:
-                zg = z
+                z_g = z
                 cols.append(np.array([col_g]))
                 z += 1
             z_plain = z
@@ -324,20 +324,14 @@ class _PlaneLayout:
             groups.append(dict(L=np.ascontiguousarray(Lg), L_plain=np.ascontiguousarray(Lg[:, :z_plain - z0]),
                                B=np.ascontiguousarray(B[np.ix_(out, P)]), z=slice(z0, z), z_plain=slice(z0, z_plain),
                                o=slice(o0, o), a=slice(a0, a)))
-            if zg is not None:
-                z_g = zg
-            cols_all.append(cols)
-            outs_all.append(out)
+            Lk[np.ix_(out, cols)] = Lg
+            Bk[np.ix_(out, P)] = B[np.ix_(out, P)]
         # the groups must carry all of L and B (what they drop is round-off)
-        Lk, Bk = np.zeros_like(L), np.zeros_like(B)
-        for gk, cols, out, (F, P) in zip(groups, cols_all, outs_all, comps):
-            Lk[np.ix_(out, cols)] = gk["L"]
-            Bk[np.ix_(out, P)] = gk["B"]
         for full, kept, name in ((L, Lk, "L"), (B, Bk, "B")):
             if np.abs(full - kept).max(initial=0.0) > 1e-9 * np.abs(full).max(initial=1.0):
                 raise RuntimeError(f"plane groups drop a coupling of {name}")  # pragma: no cover
         return cls(zx=zx, zv=zv, zX=zX, zV=zV, zS=zS, zg=z_g, oR=oR, oy=oy, aP=aP, groups=groups,
-                   n_rows=z, n_products=o)
+                   n_rows=z)
 
 
 class TrainBridgeSystem:
