@@ -38,7 +38,7 @@ from pem.spectra import frequency_grid, track_spectra
 from .excitation import SampleColumns
 from .hsm import HarmonicSuperposition
 
-__all__ = ["BLOCK", "MCResult", "run_mc", "DEFAULT_HISTORY_OUTPUTS"]
+__all__ = ["BLOCK", "MCResult", "MCPlan", "plan_mc", "run_mc", "DEFAULT_HISTORY_OUTPUTS"]
 
 BLOCK = 16
 
@@ -172,26 +172,71 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     }
 
 
-def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
-           backend: str = "loky", out_dir=None, resume: bool = False,
-           history_outputs=None, random_offsets: bool = False, progress: bool = False) -> MCResult:
-    """Monte Carlo statistics of a validated case over ``n_samples`` HSM samples.
+def _batch_task(case, seed, history_outputs, random_offsets, b, first, count, path, model):
+    """Batch b of a Monte Carlo run (:meth:`MCPlan.tasks`), written atomically to ``path``."""
+    res = _run_batch(case, seed, first, count, tuple(history_outputs), random_offsets, model)
+    if path is not None:
+        atomic_save_npz(path, **res)
+    return b, res
 
-    Parameters
-    ----------
-    batch_size : int, optional
-        Samples per integration (rounded up to a multiple of :data:`BLOCK`; default: the samples
-        split evenly over the jobs, at most 256).
-    n_jobs, backend
-        joblib workers and backend ("loky" or "dask" with a running dask.distributed Client).
-    out_dir : path, optional
-        Folder for the manifest and the batch files (atomic); required for ``resume``.
-    resume : bool
-        Read finished batches from ``out_dir`` instead of recomputing them.
-    """
+
+@dataclass(frozen=True)
+class MCPlan:
+    """A Monte Carlo run cut into batch tasks (:func:`plan_mc`): ``tasks()`` lists the batches
+    still to compute as ``(function, arguments)`` for :func:`pem.parallel.run_tasks`;
+    ``combine(results)`` reduces them, with the batches read back on resume, into the
+    :class:`MCResult`. ``loaded``: the finished batches found in the output folder."""
+
+    case: dict
+    model: object
+    n_samples: int
+    seed: int
+    history_outputs: tuple
+    random_offsets: bool
+    starts: tuple
+    todo: tuple  # (batch, first sample, count, path or None) still to compute
+    loaded: dict
+    started: float
+
+    def tasks(self) -> list:
+        return [(_batch_task, (self.case, self.seed, self.history_outputs, self.random_offsets, *t, self.model))
+                for t in self.todo]
+
+    def combine(self, results) -> MCResult:
+        """The statistics over every sample; ``results``: the (batch, result) pairs of the tasks."""
+        parts = dict(self.loaded)
+        for b, res in results:
+            parts[b] = res
+        missing = [b for b in range(len(self.starts)) if b not in parts]
+        if missing:
+            raise ValueError(f"Monte Carlo batches {missing} have no result")
+        ordered = [parts[b] for b in range(len(self.starts))]
+        blocks = [(int(n), p["block_mean"][i], p["block_m2"][i])
+                  for p in ordered for i, n in enumerate(p["block_n"])]
+        n, mean, m2 = _combine(blocks)
+        std = np.sqrt(m2 / (n - 1)) if n > 1 else np.zeros_like(mean)
+        outs = self.model.outputs
+        return MCResult(
+            time=self.model.times, names=outs.names, units=outs.units, n_samples=self.n_samples,
+            seed=self.seed, mean=mean, std=std,
+            extremes=np.concatenate([p["extremes"] for p in ordered]),
+            history_names=self.history_outputs,
+            histories=np.concatenate([p["histories"] for p in ordered]),
+            timings={"wall_s": round(time.perf_counter() - self.started, 3), "batches": len(self.starts),
+                     "computed": len(self.todo)},
+        )
+
+
+def plan_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
+            out_dir=None, resume: bool = False, history_outputs=None,
+            random_offsets: bool = False, model=None) -> MCPlan:
+    """The batches of a Monte Carlo run (arguments as :func:`run_mc`): writes the manifest and
+    reads the finished batches back on resume. ``model``: ``build_model(case)`` if already built
+    (the report shares the PEM's)."""
     from pem.model import build_model
     from pem import __version__
 
+    t0 = time.perf_counter()
     if n_samples < 1:
         raise ValueError(f"n_samples = {n_samples}: must be >= 1")
     if batch_size is None:
@@ -199,7 +244,8 @@ def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None 
     if batch_size < 1:
         raise ValueError(f"batch_size = {batch_size}: must be >= 1")
     batch_size = -(-batch_size // BLOCK) * BLOCK
-    model = build_model(case)
+    if model is None:
+        model = build_model(case)
     outs = model.outputs
     if history_outputs is None:
         history_outputs = [h for h in DEFAULT_HISTORY_OUTPUTS if h in outs.names]
@@ -221,48 +267,40 @@ def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None 
         atomic_write_text(mpath, json.dumps(manifest, indent=2) + "\n")
     elif resume:
         raise ValueError("resume needs out_dir")
-    starts = list(range(0, n_samples, batch_size))
-    tasks, parts = [], {}
+    starts = tuple(range(0, n_samples, batch_size))
+    todo, loaded = [], {}
     for b, first in enumerate(starts):
         count = min(batch_size, n_samples - first)
         path = out / f"batch_{b:05d}.npz" if out is not None else None
         if resume and path is not None and path.exists():
             with np.load(path) as z:
-                parts[b] = {k: z[k] for k in z.files}
+                loaded[b] = {k: z[k] for k in z.files}
         else:
-            tasks.append((b, first, count, path))
-    t0 = time.perf_counter()
+            todo.append((b, first, count, path))
+    return MCPlan(case, model, int(n_samples), int(seed), tuple(history_outputs), bool(random_offsets),
+                  starts, tuple(todo), loaded, t0)
 
-    def work(b, first, count, path, model):
-        res = _run_batch(case, seed, first, count, tuple(history_outputs), random_offsets, model)
-        if path is not None:
-            atomic_save_npz(path, **res)
-        return b, res
 
-    if n_jobs <= 1 and backend == "loky":
-        results = (work(*t, model) for t in tasks)
-    else:
-        from joblib import Parallel, delayed, parallel_config
+def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
+           backend: str = "loky", out_dir=None, resume: bool = False,
+           history_outputs=None, random_offsets: bool = False, progress: bool = False) -> MCResult:
+    """Monte Carlo statistics of a validated case over ``n_samples`` HSM samples.
 
-        with parallel_config(backend=backend, n_jobs=n_jobs):
-            results = list(Parallel(return_as="generator")(delayed(work)(*t, model) for t in tasks))
-    if progress:
-        from tqdm.auto import tqdm
+    Parameters
+    ----------
+    batch_size : int, optional
+        Samples per integration (rounded up to a multiple of :data:`BLOCK`; default: the samples
+        split evenly over the jobs, at most 256).
+    n_jobs, backend
+        joblib workers and backend ("loky" or "dask" with a running dask.distributed Client).
+    out_dir : path, optional
+        Folder for the manifest and the batch files (atomic); required for ``resume``.
+    resume : bool
+        Read finished batches from ``out_dir`` instead of recomputing them.
+    """
+    from pem.parallel import run_tasks
 
-        results = tqdm(results, total=len(tasks), desc="MC batches", unit="batch", delay=2.0)
-    for b, res in results:
-        parts[b] = res
-    ordered = [parts[b] for b in range(len(starts))]
-    blocks = [(int(n), p["block_mean"][i], p["block_m2"][i])
-              for p in ordered for i, n in enumerate(p["block_n"])]
-    n, mean, m2 = _combine(blocks)
-    std = np.sqrt(m2 / (n - 1)) if n > 1 else np.zeros_like(mean)
-    return MCResult(
-        time=model.times, names=outs.names, units=outs.units, n_samples=int(n_samples), seed=int(seed),
-        mean=mean, std=std,
-        extremes=np.concatenate([p["extremes"] for p in ordered]),
-        history_names=tuple(history_outputs),
-        histories=np.concatenate([p["histories"] for p in ordered]),
-        timings={"wall_s": round(time.perf_counter() - t0, 3), "batches": len(starts),
-                 "computed": len(tasks)},
-    )
+    plan = plan_mc(case, n_samples, seed, batch_size=batch_size, n_jobs=n_jobs, out_dir=out_dir,
+                   resume=resume, history_outputs=history_outputs, random_offsets=random_offsets)
+    return plan.combine(run_tasks(plan.tasks(), n_jobs, backend, progress=progress,
+                                  desc="MC batches", unit="batch"))

@@ -1,15 +1,55 @@
-"""joblib backends for chunked work (PEM frequency chunks, Monte Carlo batches).
+"""joblib backends for chunked work (PEM frequency chunks, Monte Carlo batches, sweep speeds).
 
 ``loky`` (default) runs tasks in local worker processes. ``dask`` runs them on a
 dask.distributed cluster through joblib's dask backend; :func:`dask_client` connects to
 ``address`` or starts a local cluster when none is given.
+
+:func:`run_tasks` is the one way the package runs a list of tasks: in this process when
+``n_jobs <= 1`` on loky, else through joblib, yielding results in task order as they finish (the
+workers go on with the next tasks while the caller consumes a result, so a caller can reduce or
+write what has finished while the rest computes).
 """
 
 from __future__ import annotations
 
 from contextlib import contextmanager
+from typing import Callable, Iterable, Iterator
 
-__all__ = ["dask_client"]
+__all__ = ["dask_client", "run_tasks"]
+
+
+def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend: str = "loky",
+              progress: bool = False, desc: str = "tasks", unit: str = "task") -> Iterator:
+    """Results of ``fn(*args)`` for each ``(fn, args)`` of ``tasks``, in task order.
+
+    Parameters
+    ----------
+    tasks : iterable of (callable, tuple)
+    n_jobs : int
+        joblib workers; ``n_jobs <= 1`` with loky runs the tasks here, one after the other.
+    backend : {"loky", "dask"}
+        joblib backend ("dask" needs a running dask.distributed Client).
+    progress : bool
+        tqdm bar over the tasks (after 2 s).
+    """
+    tasks = list(tasks)
+
+    def results():
+        if n_jobs <= 1 and backend == "loky":
+            yield from (fn(*args) for fn, args in tasks)
+            return
+        from joblib import Parallel, delayed, parallel_config
+
+        # parallel_config registers joblib's external "dask" backend on first use
+        with parallel_config(backend=backend, n_jobs=n_jobs):
+            yield from Parallel(return_as="generator")(delayed(fn)(*args) for fn, args in tasks)
+
+    out = results()
+    if progress:
+        from tqdm.auto import tqdm
+
+        out = tqdm(out, total=len(tasks), desc=desc, unit=unit, delay=2.0)
+    yield from out
 
 
 @contextmanager

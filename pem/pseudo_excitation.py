@@ -59,7 +59,7 @@ from .kernels import OUTPUT_SUMS, WHEEL_SUMS, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
-__all__ = ["PseudoExcitation", "PEMResult", "run_pem", "DEFAULT_PSD_OUTPUTS"]
+__all__ = ["PseudoExcitation", "PEMResult", "PEMPlan", "plan_pem", "run_pem", "DEFAULT_PSD_OUTPUTS"]
 
 #: Outputs whose evolutionary PSD is kept (the paper's Figs. 12-15).
 DEFAULT_PSD_OUTPUTS = (
@@ -416,6 +416,79 @@ def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:
             mr[:, n] = (m[:, n] - m[:, n - 1]) / dt
 
 
+@dataclass(frozen=True)
+class PEMPlan:
+    """A PEM run cut into chunk tasks (:func:`plan_pem`): ``tasks()`` lists them as
+    ``(function, arguments)`` for :func:`pem.parallel.run_tasks` (or any executor), and
+    ``combine(parts)`` adds their partial sums, in chunk order, into the :class:`PEMResult`."""
+
+    case: dict
+    model: object
+    grid: FrequencyGrid
+    chunks: tuple
+    psd_outputs: tuple
+    psd_every: int
+    block_columns: int
+    started: float
+
+    def tasks(self, progress: bool = False) -> list:
+        """One task per chunk; ``progress``: a step bar in the first chunk (serial runs)."""
+        return [(_chunk_stats, (self.case, pts, i == 0, self.psd_outputs, self.psd_every,
+                                progress and i == 0, self.block_columns, self.model))
+                for i, pts in enumerate(self.chunks)]
+
+    def combine(self, parts) -> PEMResult:
+        """The PEM result from the chunks' partial sums (``parts`` in chunk order)."""
+        parts = list(parts)
+        if len(parts) != len(self.chunks):
+            raise ValueError(f"{len(parts)} chunk results for {len(self.chunks)} chunks")
+        tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate",
+                                                "pq_cov", "pq_rate_cov", "spectral_moments")}
+        for p in parts[1:]:
+            for k in ("var_type", "var_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
+                tot[k] += p[k]
+        outs, times = self.model.outputs, self.model.times
+        return PEMResult(
+            time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
+            mean=tot["mean"], std=np.sqrt(tot["var_type"].sum(axis=1)), std_by_type=np.sqrt(tot["var_type"]),
+            std_rate=np.sqrt(tot["var_rate"]), cov_rate=tot["cov_rate"], mean_rate=tot["mean_rate"],
+            psd_names=self.psd_outputs, psd=np.concatenate([p["psd"] for p in parts], axis=1),
+            psd_time=times[::self.psd_every], pq_cov=tot["pq_cov"], pq_rate_cov=tot["pq_rate_cov"],
+            spectral_moments=tot["spectral_moments"], grid=self.grid, speed=self.model.system.speed,
+            case=self.case,
+            timings={"wall_s": round(time.perf_counter() - self.started, 3),
+                     "integration_s": [round(p["wall_s"], 3) for p in parts],
+                     "columns": [p["n_columns"] for p in parts]},
+        )
+
+
+def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
+             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS) -> PEMPlan:
+    """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once."""
+    from .model import build_model
+
+    t0 = time.perf_counter()
+    if psd_every < 1:
+        raise ValueError(f"psd_every = {psd_every}: must be >= 1")
+    if block_columns < 1:
+        raise ValueError(f"block_columns = {block_columns}: must be >= 1")
+    model = build_model(case)
+    outs = model.outputs
+    grid = frequency_grid(case)
+    N = len(grid)
+    if chunk_size is None:
+        chunk_size = N if n_jobs <= 1 else int(np.ceil(N / n_jobs))
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size = {chunk_size}: must be >= 1")
+    if psd_outputs is None:
+        psd_outputs = [p for p in DEFAULT_PSD_OUTPUTS if p in outs.names]
+    unknown = [p for p in psd_outputs if p not in outs.names]
+    if unknown:
+        raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
+    chunks = tuple(np.arange(a, min(a + chunk_size, N)) for a in range(0, N, chunk_size))
+    return PEMPlan(case, model, grid, chunks, tuple(psd_outputs), int(psd_every), int(block_columns), t0)
+
+
 def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
             psd_outputs=None, psd_every: int = 1, progress: bool = False,
             block_columns: int = BLOCK_COLUMNS) -> PEMResult:
@@ -441,63 +514,11 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only, results equal
         to round-off).
     """
-    from .model import build_model
+    from .parallel import run_tasks
 
-    t0 = time.perf_counter()
-    model = build_model(case)
-    outs = model.outputs
-    grid = frequency_grid(case)
-    N = len(grid)
-    if chunk_size is None:
-        chunk_size = N if n_jobs <= 1 else int(np.ceil(N / n_jobs))
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size = {chunk_size}: must be >= 1")
-    if psd_every < 1:
-        raise ValueError(f"psd_every = {psd_every}: must be >= 1")
-    if psd_outputs is None:
-        psd_outputs = [p for p in DEFAULT_PSD_OUTPUTS if p in outs.names]
-    unknown = [p for p in psd_outputs if p not in outs.names]
-    if unknown:
-        raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
-    chunks = [np.arange(a, min(a + chunk_size, N)) for a in range(0, N, chunk_size)]
-    if block_columns < 1:
-        raise ValueError(f"block_columns = {block_columns}: must be >= 1")
-    tasks = [(case, pts, i == 0, tuple(psd_outputs), psd_every, False, block_columns, model)
-             for i, pts in enumerate(chunks)]
-    if n_jobs <= 1 and backend == "loky":
-        parts = [_chunk_stats(*t[:5], progress=progress, block_columns=block_columns, model=model) for t in tasks]
-    else:
-        from joblib import Parallel, delayed, parallel_config
-
-        # parallel_config registers joblib's external "dask" backend on first use
-        with parallel_config(backend=backend, n_jobs=n_jobs):
-            results = Parallel(return_as="generator")(delayed(_chunk_stats)(*t) for t in tasks)
-            if progress:
-                from tqdm.auto import tqdm
-
-                results = tqdm(results, total=len(tasks), desc="PEM chunks", unit="chunk", delay=2.0)
-            parts = list(results)
-    # add partial sums in chunk order (independent of n_jobs)
-    tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov",
-                                            "pq_rate_cov", "spectral_moments")}
-    for p in parts[1:]:
-        for k in ("var_type", "var_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
-            tot[k] += p[k]
-    psd = np.concatenate([p["psd"] for p in parts], axis=1)
-    var = tot["var_type"].sum(axis=1)
-    std = np.sqrt(var)
-    std_rate = np.sqrt(tot["var_rate"])
-    times = model.times
-    res = PEMResult(
-        time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
-        mean=tot["mean"], std=std, std_by_type=np.sqrt(tot["var_type"]), std_rate=std_rate,
-        cov_rate=tot["cov_rate"], mean_rate=tot["mean_rate"], psd_names=tuple(psd_outputs), psd=psd,
-        psd_time=times[::psd_every], pq_cov=tot["pq_cov"], pq_rate_cov=tot["pq_rate_cov"],
-        spectral_moments=tot["spectral_moments"], grid=grid,
-        speed=model.system.speed,
-        case=case,
-        timings={"wall_s": round(time.perf_counter() - t0, 3),
-                 "integration_s": [round(p["wall_s"], 3) for p in parts],
-                 "columns": [p["n_columns"] for p in parts]},
-    )
-    return res
+    plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
+                    psd_every=psd_every, block_columns=block_columns)
+    serial = n_jobs <= 1 and backend == "loky"
+    parts = run_tasks(plan.tasks(progress=progress and serial), n_jobs, backend,
+                      progress=progress and not serial, desc="PEM chunks", unit="chunk")
+    return plan.combine(parts)

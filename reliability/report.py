@@ -18,6 +18,13 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
 
 With ``resume`` a speed whose ``pem.nc`` belongs to the same case is read back, and finished
 Monte Carlo batches are kept; every file is written atomically.
+
+Scheduling: the PEM chunks (:func:`pem.pseudo_excitation.plan_pem`) and Monte Carlo batches
+(:func:`montecarlo.runner.plan_mc`) of every speed go to the joblib workers as one queue
+(:func:`pem.parallel.run_tasks`), the reference speed first. Each speed's results are combined,
+written, analysed and drawn in this process as soon as its tasks are done, while the workers go on
+with the next speeds; so no worker waits for another job's chunk, for the analysis or for the
+figures. Results do not depend on the order (each task is deterministic).
 """
 
 from __future__ import annotations
@@ -83,34 +90,65 @@ def _psd_outputs(case):
     return names
 
 
-def _pem_for(case, folder: Path, n_jobs, backend, resume, progress):
+def _load_pem(case, folder: Path):
+    """The PEM result kept in ``folder/pem.nc`` if it belongs to ``case``, else None."""
     import xarray as xr
 
-    from pem.io import atomic_save_netcdf, write_csv
-    from pem.pseudo_excitation import PEMResult, run_pem
+    from pem.pseudo_excitation import PEMResult
 
     path = folder / "pem.nc"
-    if resume and path.exists():
+    if path.exists():
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             if ds.attrs.get("case_hash") == case_mod.case_hash(case):
-                return PEMResult.from_dataset(ds.load()), True
-    res = run_pem(case, n_jobs=n_jobs, backend=backend, psd_outputs=_psd_outputs(case), progress=progress)
-    df = res.to_dataframe()
-    write_csv(folder / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    atomic_save_netcdf(path, res.to_dataset())
-    return res, False
+                return PEMResult.from_dataset(ds.load())
+    return None
 
 
-def _mc_for(case, folder: Path, n_samples, seed, n_jobs, backend, resume, progress):
-    from montecarlo.runner import run_mc
+def _save_pem(res, folder: Path) -> None:
     from pem.io import atomic_save_netcdf, write_csv
 
-    res = run_mc(case, n_samples, seed, n_jobs=n_jobs, backend=backend, out_dir=folder / "mc",
-                 resume=resume, history_outputs=history_outputs_for(case), progress=progress)
+    df = res.to_dataframe()
+    write_csv(folder / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
+    atomic_save_netcdf(folder / "pem.nc", res.to_dataset())
+
+
+def _save_mc(res, case, folder: Path) -> None:
+    from pem.io import atomic_save_netcdf, write_csv
+
     df = res.to_dataframe()
     write_csv(folder / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
     atomic_save_netcdf(folder / "mc.nc", res.to_dataset(case))
-    return res
+
+
+@dataclass
+class _SpeedRun:
+    """What one speed of the report computes: the PEM (read back, or a plan) and the MC plan."""
+
+    index: int
+    speed_kmh: float
+    case: dict
+    folder: Path
+    pem: object  # PEMResult read back on resume, else None
+    pem_plan: object
+    mc_plan: object
+
+    @property
+    def n_pem_tasks(self) -> int:
+        return 0 if self.pem_plan is None else len(self.pem_plan.chunks)
+
+
+def _plan_speed(i, v, cv, out: Path, n_samples, seed, n_jobs, resume) -> _SpeedRun:
+    from montecarlo.runner import plan_mc
+    from pem.io import ensure_dir
+    from pem.pseudo_excitation import plan_pem
+
+    folder = Path(ensure_dir(out / speed_folder(v)))
+    pem = _load_pem(cv, folder) if resume else None
+    pem_plan = None if pem is not None else plan_pem(cv, n_jobs=n_jobs, psd_outputs=_psd_outputs(cv))
+    mc_plan = plan_mc(cv, n_samples, seed, n_jobs=n_jobs, out_dir=folder / "mc", resume=resume,
+                      history_outputs=history_outputs_for(cv),
+                      model=None if pem_plan is None else pem_plan.model)
+    return _SpeedRun(i, v, cv, folder, pem, pem_plan, mc_plan)
 
 
 def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: int = 0, n_jobs: int = 1,
@@ -120,6 +158,7 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     with ``sweep_speeds`` also the speed sweep (:mod:`reliability.sweep`) into ``out_dir/sweep``,
     linked from the page."""
     from pem.io import ensure_dir
+    from pem.parallel import run_tasks
 
     speeds_kmh = [float(v) for v in speeds_kmh]
     if not speeds_kmh:
@@ -132,23 +171,45 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     out = Path(ensure_dir(out_dir))
     fig_dir = Path(ensure_dir(out / "figures"))
     t_start = time.perf_counter()
-    analyses, timings = [], {}
-    for v, cv in zip(speeds_kmh, cases):
-        folder = Path(ensure_dir(out / speed_folder(v)))
+    # Every speed's PEM chunks and Monte Carlo batches go to the workers as one queue, the
+    # reference speed (the paper's Figs. 4-15) first; each speed is analysed, written and drawn
+    # here as soon as its tasks are done, while the workers go on with the next speeds.
+    ref = _reference_index(speeds_kmh, case)
+    order = [ref] + [i for i in range(len(cases)) if i != ref]
+    runs = [_plan_speed(i, speeds_kmh[i], cases[i], out, n_samples, seed, n_jobs, resume) for i in order]
+    serial = n_jobs <= 1 and backend == "loky"
+    tasks = []
+    for run in runs:
+        if run.pem_plan is not None:
+            tasks += run.pem_plan.tasks(progress=progress and serial)
+        tasks += run.mc_plan.tasks()
+    results = run_tasks(tasks, n_jobs, backend, progress=progress and not serial, desc="report tasks")
+    by_index, timings, figures = {}, {}, {}
+    t_fig = 0.0
+    for run in runs:
         t0 = time.perf_counter()
-        pem, loaded = _pem_for(cv, folder, n_jobs, backend, resume, progress)
+        pem = run.pem
+        if pem is None:
+            pem = run.pem_plan.combine([next(results) for _ in range(run.n_pem_tasks)])
+            _save_pem(pem, run.folder)
         t1 = time.perf_counter()
-        mc = _mc_for(cv, folder, n_samples, seed, n_jobs, backend, resume, progress)
+        mc = run.mc_plan.combine([next(results) for _ in run.mc_plan.todo])
+        _save_mc(mc, run.case, run.folder)
         t2 = time.perf_counter()
-        a = analyse_speed(cv, pem, mc)
+        a = analyse_speed(run.case, pem, mc)
         t3 = time.perf_counter()
-        a.timings = {"pem_s": round(t1 - t0, 2), "pem_loaded": loaded, "mc_s": round(t2 - t1, 2),
+        # waiting for the workers counts to the stage whose results were awaited
+        a.timings = {"pem_s": round(t1 - t0, 2), "pem_loaded": run.pem is not None, "mc_s": round(t2 - t1, 2),
                      "mc_batches_computed": mc.timings.get("computed"), "analysis_s": round(t3 - t2, 2)}
-        timings[f"{v:g} km/h"] = a.timings
-        analyses.append(a)
-    t_fig = time.perf_counter()
-    figures = _write_figures(analyses, case, fig_dir)
-    timings["figures_s"] = round(time.perf_counter() - t_fig, 2)
+        timings[f"{run.speed_kmh:g} km/h"] = a.timings
+        by_index[run.index] = a
+        figures[run.index] = _speed_figures(a, fig_dir, reference=run.index == ref)
+        t_fig += time.perf_counter() - t3
+    analyses = [by_index[i] for i in range(len(cases))]
+    t4 = time.perf_counter()
+    final = _final_figures(analyses, by_index[ref], fig_dir)
+    timings["figures_s"] = round(t_fig + time.perf_counter() - t4, 2)
+    figures = _figure_order(figures, final, len(cases))
     tables = _write_tables(analyses, out)
     sweep_dir = None
     if sweep_speeds is not None:
@@ -216,48 +277,68 @@ def _write_tables(analyses, out: Path) -> dict:
 # --------------------------------------------------------------------------- figures
 
 
-def _reference(analyses, case):
+def _reference_index(speeds_kmh, case) -> int:
+    """The speed whose time histories and PSDs are drawn (Figs. 4-15): the case's own speed if it
+    is one of the report's, else the highest."""
     v = float(case["analysis"]["speed_kmh"])
-    for a in analyses:
-        if a.speed_kmh == v:
-            return a
-    return max(analyses, key=lambda a: a.speed)
+    if v in speeds_kmh:
+        return speeds_kmh.index(v)
+    return int(np.argmax(speeds_kmh))
 
 
-def _write_figures(analyses, case, fig_dir: Path) -> list[tuple[str, str]]:
-    """Save every figure; returns (file name, caption) in page order."""
-    ref = _reference(analyses, case)
-    w = ref.wheelset
+def _figure_groups(a: SpeedAnalysis):
+    w = a.wheelset
     c = (w - 1) // 4 + 1
-    v = f"{ref.speed_kmh:g} km/h"
     groups = []
-    if "bridge_disp_z" in ref.pem.names:
+    if "bridge_disp_z" in a.pem.names:
         groups += [("bridge_disp", ["bridge_disp_z", "bridge_disp_y", "bridge_rot_x"], "mid-span displacements", 4),
                    ("bridge_acc", ["bridge_acc_z", "bridge_acc_y", "bridge_acc_rx"], "mid-span accelerations", 6)]
     groups += [("car_acc", [f"car{c}_acc_z", f"car{c}_acc_y", f"car{c}_acc_rx"], f"car-body accelerations (car {c})", 8),
                ("wheel_force", [f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y"],
                 f"wheel-rail forces (wheelset {w})", 10)]
-    figs = []
+    return groups
 
-    def save(fig, name, caption):
-        plots.save_figure(fig, fig_dir / name)
-        figs.append((f"figures/{name}", caption))
 
-    for key, outs, what, num in groups:
-        for k, stat in enumerate(("mean", "std")):
-            label = "Mean values" if stat == "mean" else "Standard deviations"
-            cap = f"Fig. {num + k}: {label} of the {what}, {v} (black: PEM; red: Monte Carlo)"
-            save(plots.plot_statistics(ref.pem, ref.mc, outs, stat, cap), f"fig{num + k:02d}_{key}_{stat}.png", cap)
-    psd_num = {"bridge_disp": 12, "bridge_acc": 13, "car_acc": 14, "wheel_force": 15}
-    for key, outs, what, _ in groups:
-        outs = [o for o in outs if o in ref.pem.psd_names]
-        if outs:
-            cap = f"Fig. {psd_num[key]}: evolutionary PSD of the {what}, {v}"
-            save(plots.plot_psd(ref.pem, outs, cap), f"fig{psd_num[key]}_{key}_psd.png", cap)
-    for a in analyses:  # the paper's Figs. 16-18 are one figure per speed
-        cap = (f"Figs. 16-18: distributions of the safety factors (Table 6 bins), {a.speed_kmh:g} km/h, "
-               f"wheelset {a.wheelset}, {a.mc.n_samples} samples x {int(a.window.sum())} steps")
-        save(plots.plot_table6(a.table6, cap), f"fig16_table6_{speed_folder(a.speed_kmh)}.png", cap)
+def _save(fig_dir: Path, fig, name, caption) -> tuple[str, str]:
+    plots.save_figure(fig, fig_dir / name)
+    return (f"figures/{name}", caption)
+
+
+def _speed_figures(a: SpeedAnalysis, fig_dir: Path, reference: bool) -> dict:
+    """The figures of one speed, as lists of (file, caption): ``"reference"`` the time histories
+    and PSDs (Figs. 4-15; only for the reference speed), ``"table6"`` its Table 6 distributions
+    (the paper's Figs. 16-18, one figure per speed) and ``"maxima"``."""
+    figs = {"reference": [], "table6": [], "maxima": []}
+    v = f"{a.speed_kmh:g} km/h"
+    if reference:
+        groups = _figure_groups(a)
+        for key, outs, what, num in groups:
+            for k, stat in enumerate(("mean", "std")):
+                label = "Mean values" if stat == "mean" else "Standard deviations"
+                cap = f"Fig. {num + k}: {label} of the {what}, {v} (black: PEM; red: Monte Carlo)"
+                figs["reference"].append(_save(fig_dir, plots.plot_statistics(a.pem, a.mc, outs, stat, cap),
+                                               f"fig{num + k:02d}_{key}_{stat}.png", cap))
+        psd_num = {"bridge_disp": 12, "bridge_acc": 13, "car_acc": 14, "wheel_force": 15}
+        for key, outs, what, _ in groups:
+            outs = [o for o in outs if o in a.pem.psd_names]
+            if outs:
+                cap = f"Fig. {psd_num[key]}: evolutionary PSD of the {what}, {v}"
+                figs["reference"].append(_save(fig_dir, plots.plot_psd(a.pem, outs, cap),
+                                               f"fig{psd_num[key]}_{key}_psd.png", cap))
+    cap = (f"Figs. 16-18: distributions of the safety factors (Table 6 bins), {v}, "
+           f"wheelset {a.wheelset}, {a.mc.n_samples} samples x {int(a.window.sum())} steps")
+    figs["table6"].append(_save(fig_dir, plots.plot_table6(a.table6, cap),
+                                f"fig16_table6_{speed_folder(a.speed_kmh)}.png", cap))
+    cap = (f"Distribution of the maximum over the crossing, wheelset {a.wheelset}, {v}: "
+           f"PEM (Rice, Poisson) against {a.mc.n_samples} MC maxima")
+    figs["maxima"].append(_save(fig_dir, plots.plot_maxima(a.maxima, cap),
+                                f"maxima_{speed_folder(a.speed_kmh)}.png", cap))
+    return figs
+
+
+def _final_figures(analyses, ref: SpeedAnalysis, fig_dir: Path) -> dict:
+    """The figures over all speeds: ``"envelopes"`` (Figs. 19-23) and ``"exceedance"``."""
+    figs = {"envelopes": [], "exceedance": []}
     speeds = [a.speed_kmh for a in analyses]
     num = 19
     for name, (sym, units, sides, _, label) in FACTORS.items():
@@ -265,16 +346,20 @@ def _write_figures(analyses, case, fig_dir: Path) -> list[tuple[str, str]]:
             cap = (f"Fig. {num}: three-sigma limits of the {label}" + (f", {side} wheel" if side != "axle" else "")
                    + f" of wheelset {ref.wheelset} (black: PEM; blue: MC max/min; red: MC mean ± 3σ)")
             env = [a.envelopes[(name, side)] for a in analyses]
-            save(plots.plot_envelopes(env, speeds, f"{sym}", units, cap),
-                 f"fig{num:02d}_envelope_{sym}_{side}.png", cap)
+            figs["envelopes"].append(_save(fig_dir, plots.plot_envelopes(env, speeds, f"{sym}", units, cap),
+                                           f"fig{num:02d}_envelope_{sym}_{side}.png", cap))
             num += 1
-    for a in analyses:
-        cap = (f"Distribution of the maximum over the crossing, wheelset {a.wheelset}, {a.speed_kmh:g} km/h: "
-               f"PEM (Rice, Poisson) against {a.mc.n_samples} MC maxima")
-        save(plots.plot_maxima(a.maxima, cap), f"maxima_{speed_folder(a.speed_kmh)}.png", cap)
     cap = "Pointwise probability of exceeding the limits, largest over wheelsets (cars) and sides"
-    save(plots.plot_exceedance(analyses, cap), "exceedance.png", cap)
+    figs["exceedance"].append(_save(fig_dir, plots.plot_exceedance(analyses, cap), "exceedance.png", cap))
     return figs
+
+
+def _figure_order(per_speed: dict, final: dict, n_speeds: int) -> list[tuple[str, str]]:
+    """(file, caption) in page order: Figs. 4-15, Table 6 per speed, envelopes, maxima per speed,
+    exceedance (``per_speed``: speed index -> :func:`_speed_figures`)."""
+    speeds = [per_speed[i] for i in range(n_speeds)]
+    return ([f for s in speeds for f in s["reference"]] + [f for s in speeds for f in s["table6"]]
+            + final["envelopes"] + [f for s in speeds for f in s["maxima"]] + final["exceedance"])
 
 
 # --------------------------------------------------------------------------- HTML

@@ -91,6 +91,7 @@ def run_sweep(case: dict, speeds_kmh, out_dir, *, n_jobs: int = 1, backend: str 
               resume: bool = False, progress: bool = True) -> pd.DataFrame:
     """Run the sweep (module docstring); returns the summary table (scope "max" rows)."""
     from pem.io import atomic_write_text, ensure_dir
+    from pem.parallel import run_tasks
 
     from .report import case_at_speed, speed_folder
 
@@ -100,21 +101,8 @@ def run_sweep(case: dict, speeds_kmh, out_dir, *, n_jobs: int = 1, backend: str 
     cases = [case_at_speed(case, v) for v in speeds_kmh]
     out = Path(ensure_dir(out_dir))
     t0 = time.perf_counter()
-    tasks = [(c, out / speed_folder(v), resume) for v, c in zip(speeds_kmh, cases)]
-    def finished():
-        if n_jobs <= 1 and backend == "loky":
-            yield from (sweep_speed(*t) for t in tasks)
-            return
-        from joblib import Parallel, delayed, parallel_config
-
-        with parallel_config(backend=backend, n_jobs=n_jobs):
-            yield from Parallel(return_as="generator")(delayed(sweep_speed)(*t) for t in tasks)
-
-    results = finished()
-    if progress:
-        from tqdm.auto import tqdm
-
-        results = tqdm(results, total=len(tasks), desc="sweep speeds", unit="speed")
+    tasks = [(sweep_speed, (c, out / speed_folder(v), resume)) for v, c in zip(speeds_kmh, cases)]
+    results = run_tasks(tasks, n_jobs, backend, progress=progress, desc="sweep speeds", unit="speed")
     tables = list(results)
     full = pd.concat(tables, ignore_index=True)
     summary = full[full["scope"] == "max"].drop(columns="scope").reset_index(drop=True)

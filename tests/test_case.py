@@ -399,6 +399,26 @@ def test_atomic_save_npz_and_write_csv(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["r.csv", "r.npz"]
 
 
+def test_write_csv_numeric_fast_path_matches_pandas(tmp_path):
+    """Numeric columns take a per-row format path: the file must be byte for byte what pandas
+    writes (and NaN, text and booleans, which take pandas' path, stay as before)."""
+    import pandas as pd
+
+    rng = np.random.default_rng(3)
+    cols = {"time": np.arange(50) * 1e-3, "n": np.arange(50, dtype=np.int64) - 7,
+            "u8": np.arange(50, dtype=np.uint8), "f32": rng.standard_normal(50).astype(np.float32)}
+    for k in range(6):
+        cols[f"c{k}"] = rng.standard_normal(50) * 10.0 ** rng.integers(-300, 300)
+    cols["inf"] = np.where(np.arange(50) % 2, np.inf, -np.inf)
+    cols["zero"] = np.zeros(50) * -1.0
+    pio.write_csv(tmp_path / "a.csv", cols)
+    frame = pd.DataFrame({k: (v if v.dtype.kind in "iu" else v.astype(float)) for k, v in cols.items()})
+    assert (tmp_path / "a.csv").read_text() == frame.to_csv(index=False, float_format=pio.CSV_FORMAT,
+                                                            lineterminator="\n")
+    pio.write_csv(tmp_path / "b.csv", {"x": np.array([1.0, np.nan, 2.5]), "b": np.array([True, False, True])})
+    assert (tmp_path / "b.csv").read_text() == "x,b\n1,True\n,False\n2.5,True\n"
+
+
 def test_write_csv_rejects_bad_columns(tmp_path):
     with pytest.raises(ValueError, match="unequal"):
         pio.write_csv(tmp_path / "x.csv", {"a": np.zeros(3), "b": np.zeros(4)})

@@ -95,11 +95,31 @@ def test_every_figure_has_data():
                 continue
             data = [np.asarray(ln.get_ydata(), float) for ln in ax.lines]
             data += [np.ravel(c.get_array()).astype(float) for c in ax.collections if c.get_array() is not None]
+            data += [np.ravel(im.get_array()).astype(float) for im in ax.images]
             data += [np.array([p.get_height() for p in ax.patches], float)] if ax.patches else []
             assert data and all(d.size > 1 and np.isfinite(d).all() for d in data), ax.get_title()
             if fig not in figs:
                 continue  # exceedance probabilities may be ~0 throughout (flat at the floor)
             assert any(np.ptp(d) > 0 for d in data), ax.get_title()
+
+
+@pytest.mark.parametrize("spacing", ["log", "uniform"])
+def test_psd_map_cells_are_the_grid_cells(spacing):
+    """The PSD map is an image whose pixels are the grid's cells: on a log grid its frequency
+    axis is log10(f) with the band's edges at the ends, labelled in Hz."""
+    pem = run_pem(load_case("paper", SMALL + [f"track.frequency_spacing={spacing}"]))
+    fig = plots.plot_psd(pem, ["ws1_force_z_left"])
+    (im,) = fig.axes[0].images
+    lo, hi = (pem.speed * b for b in pem.grid.band)  # Hz
+    y0, y1 = im.get_extent()[2:]
+    if spacing == "log":
+        np.testing.assert_allclose([10**y0, 10**y1], [lo, hi], rtol=1e-12)
+        fig.canvas.draw()
+        labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+        assert labels and all(float(x) >= lo and float(x) <= hi for x in labels)
+    else:
+        np.testing.assert_allclose([y0, y1], [lo, hi], rtol=1e-12)
+    assert im.get_array().shape[0] == len(pem.grid)
 
 
 @pytest.mark.parametrize("args, needle", [

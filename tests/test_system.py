@@ -4,6 +4,8 @@ The bridge here is the exact modal model of a simply supported span
 (:class:`pem.closed_forms.SimplySupportedModes`), independent of the finite-element bridge.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -92,14 +94,27 @@ def _dense_newmark(system, n_steps, excitation, gw, C):
     return np.array(xs)
 
 
+@functools.lru_cache(maxsize=1)
+def _fe_bridge():
+    """The paper's FE bridge cut to two spans (vertical and lateral-torsional modes)."""
+    from pem.case import load_case
+    from pem.model import build_model
+
+    return build_model(load_case("paper", ["train.n_cars=1", "bridge.n_spans=2"])).system.bridge
+
+
+@pytest.mark.parametrize("bridge", ["beam", "fe"])
 @pytest.mark.parametrize("low_rank_limit", [0.0, np.inf, TrainBridgeSystem.low_rank_limit],
                          ids=["full-solve", "low-rank-solve", "default"])
-def test_structured_solver_equals_dense_newmark(low_rank_limit):
+def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge):
     """Schur-complement solve (S.4) with many columns == dense Newmark, to round-off, with the
-    bridge solve in its full form, in its low-rank (Woodbury) form at every step, and mixed."""
+    bridge solve in its full form, in its low-rank (Woodbury) form at every step, and mixed;
+    on a vertical beam and on the FE bridge (vertical and lateral-torsional modes, all three
+    contact components coupled)."""
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
-    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=_beam(8, 0.02))
+    b = _beam(8, 0.02) if bridge == "beam" else _fe_bridge()
+    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=b)
     sys_.low_rank_limit = low_rank_limit
     exc = MovingSine(V, [0.5, 1.3, 0.9, 2.0], [0, 1, 2, 0])
     C = 4
