@@ -252,8 +252,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "wavelength_max": _pos("m", "longest irregularity wavelength"),
         # a frequency band needs at least its two end points
         "n_frequencies": _count("points of the shared spatial-frequency grid", lo=2),
-        "frequency_spacing": Field("str", "-", "spacing of the spatial-frequency grid",
-                                   choices=("log", "uniform")),
+        "frequency_spacing": Field("str", "-", "spacing of the spatial-frequency grid (loglinear: log cells above the knee wavelength, equal cells in n below it)",
+                                   choices=("log", "uniform", "loglinear")),
+        "wavelength_knee": _pos("m", "knee of the loglinear grid: wavelength where the log cells turn into equal cells in n"),
         "profile_psd_file": Field("path", "-", 'CSV table (n in 1/m, S in m^2/(1/m)) replacing the TB/T 3352 profile spectrum; "" = the standard'),
         "cross_level_psd_file": Field("path", "-", 'CSV table (n, S of the cross-level c in m^2/(1/m)) replacing the standard; ""= the standard'),
         "alignment_psd_file": Field("path", "-", 'CSV table (n, S in m^2/(1/m)) replacing the TB/T 3352 alignment spectrum; "" = the standard'),
@@ -541,6 +542,11 @@ def _check_consistency(c: dict) -> None:
         raise CaseError(
             f"track.wavelength_min = {_fmt(tr['wavelength_min'])}, track.wavelength_max = "
             f"{_fmt(tr['wavelength_max'])}: wavelength_min must be < wavelength_max (m)")
+    if tr["frequency_spacing"] == "loglinear" and not tr["wavelength_min"] < tr["wavelength_knee"] < tr["wavelength_max"]:
+        raise CaseError(
+            f"track.wavelength_knee = {_fmt(tr['wavelength_knee'])}: must lie between track.wavelength_min = "
+            f"{_fmt(tr['wavelength_min'])} and track.wavelength_max = {_fmt(tr['wavelength_max'])} (m) "
+            f"for the loglinear grid")
 
     reach = veh["half_bogie_spacing"] + veh["half_wheelbase"]
     if not reach < trn["car_length"] / 2:

@@ -224,6 +224,7 @@ class PEMResult:
                 "case_toml": case_mod.render_case(self.case) if self.case else "",
                 "case_hash": case_mod.case_hash(self.case) if self.case else "",
                 "grid_spacing": self.grid.spacing,
+                "grid_knee_m-1": float(self.grid.knee) if self.grid.knee is not None else np.nan,
                 "timings_s": str(self.timings),
             },
         )
@@ -236,8 +237,9 @@ class PEMResult:
     def from_dataset(cls, ds) -> "PEMResult":
         """The result back from :meth:`to_dataset` (e.g. ``xarray.open_dataset("pem.nc")``)."""
         f = ds["spatial_frequency"].values
+        knee = float(ds.attrs.get("grid_knee_m-1", np.nan))
         grid = FrequencyGrid(np.asarray(f, float), np.asarray(ds["spatial_frequency_weight"].values, float),
-                             str(ds.attrs.get("grid_spacing", "log")))
+                             str(ds.attrs.get("grid_spacing", "log")), None if np.isnan(knee) else knee)
         text = ds.attrs.get("case_toml", "")
         case = case_mod.loads_case(text, name="pem.nc") if text else {}
         arr = lambda k: np.asarray(ds[k].values)

@@ -132,21 +132,53 @@ TBT3352 = {
 }
 
 
+def _loglinear(knee: float):
+    """The coordinate u(n) of the log-linear grid and its inverse: u = ln n below the knee n_c,
+    u = ln n_c + (n - n_c) / n_c above (continuous, with continuous slope 1/n)."""
+    lk = np.log(knee)
+
+    def u(n):
+        n = np.asarray(n, float)
+        return np.where(n <= knee, np.log(np.minimum(n, knee)), lk + (n - knee) / knee)
+
+    def inv(v):
+        v = np.asarray(v, float)
+        return np.where(v <= lk, np.exp(np.minimum(v, lk)), knee * (1.0 + v - lk))
+
+    return u, inv
+
+
+SPACINGS = ("log", "uniform", "loglinear")
+
+
 @dataclass(frozen=True)
 class FrequencyGrid:
     """Spatial-frequency points n_k (cycles/m) with integration weights dn_k (1/m).
 
-    The band [n_min, n_max] is cut into ``len(n)`` cells, equal in log n (``"log"``) or in n
-    (``"uniform"``); n_k is the cell's midpoint (geometric for log) and dn_k its width, so that
-    sum dn_k = n_max - n_min and sum S(n_k) dn_k is the midpoint rule for sigma^2.
+    The band [n_min, n_max] is cut into ``len(n)`` cells, equal in log n (``"log"``), in n
+    (``"uniform"``), or in the log-linear coordinate u(n) = ln n below the knee n_c and
+    ln n_c + (n - n_c)/n_c above it (``"loglinear"``: log cells at long wavelengths, equal cells
+    of width n_c du at short ones); n_k is the cell's midpoint in that coordinate (geometric for
+    log) and dn_k its width, so that sum dn_k = n_max - n_min and sum S(n_k) dn_k is the
+    midpoint rule for sigma^2.
+
+    Why log-linear: at short wavelengths the integrand |y~(n, t)|^2 S(n) of the bridge's
+    accelerations oscillates in n on a scale of about 0.01 1/m on the paper case (the
+    contributions of the wheelsets on the bridge interfere), a scale fixed in n, where a log
+    grid's cells (dn = 0.011 n at 400 points) are too wide; at long wavelengths the car-body
+    resonances need cells narrow in log n. The measured convergence is in the README (Accuracy).
     """
 
     n: np.ndarray
     dn: np.ndarray
     spacing: str
+    knee: float | None = None
 
     @classmethod
-    def make(cls, n_min: float, n_max: float, n_points: int, spacing: str = "log") -> "FrequencyGrid":
+    def make(cls, n_min: float, n_max: float, n_points: int, spacing: str = "log",
+             knee: float | None = None) -> "FrequencyGrid":
+        """Grid of ``n_points`` cells over [n_min, n_max] (1/m); ``knee`` (1/m, inside the band)
+        is n_c of the log-linear spacing."""
         if not 0 < n_min < n_max:
             raise ValueError(f"band [{n_min}, {n_max}]: need 0 < n_min < n_max (1/m)")
         if n_points < 1:
@@ -157,9 +189,17 @@ class FrequencyGrid:
         elif spacing == "uniform":
             edges = np.linspace(n_min, n_max, n_points + 1)
             n = 0.5 * (edges[:-1] + edges[1:])
+        elif spacing == "loglinear":
+            if knee is None or not n_min < knee < n_max:
+                raise ValueError(f"knee = {knee}: the log-linear spacing needs n_min < knee < n_max (1/m)")
+            u, inv = _loglinear(float(knee))
+            ue = np.linspace(u(n_min), u(n_max), n_points + 1)
+            edges = inv(ue)
+            edges[0], edges[-1] = n_min, n_max
+            n = inv(0.5 * (ue[:-1] + ue[1:]))
         else:
-            raise ValueError(f"spacing = {spacing!r}: must be 'log' or 'uniform'")
-        return cls(n, np.diff(edges), spacing)
+            raise ValueError(f"spacing = {spacing!r}: must be one of {', '.join(map(repr, SPACINGS))}")
+        return cls(n, np.diff(edges), spacing, None if spacing != "loglinear" else float(knee))
 
     def __len__(self) -> int:
         return len(self.n)
@@ -171,7 +211,7 @@ class FrequencyGrid:
     def refined(self, factor: int) -> "FrequencyGrid":
         """The same band with ``factor`` times as many cells (for convergence studies)."""
         lo, hi = self.band
-        return FrequencyGrid.make(lo, hi, factor * len(self), self.spacing)
+        return FrequencyGrid.make(lo, hi, factor * len(self), self.spacing, self.knee)
 
     @property
     def band(self) -> tuple[float, float]:
@@ -182,7 +222,7 @@ class FrequencyGrid:
         n, dn = np.asarray(self.n, float), np.asarray(self.dn, float)
         object.__setattr__(self, "n", n)
         object.__setattr__(self, "dn", dn)
-        if self.spacing == "uniform":
+        if self.spacing == "uniform" or (self.spacing == "loglinear" and n[0] > self.knee):
             lo = n[0] - 0.5 * dn[0]
         else:
             # geometric midpoint n = sqrt(e0 e1) and width dn = e1 - e0  ->  e0 = (-dn + sqrt(dn^2 + 4 n^2)) / 2
@@ -220,7 +260,8 @@ class _Scaled:
 
 def frequency_grid(case: dict) -> FrequencyGrid:
     """The case's shared grid: band [1/wavelength_max, 1/wavelength_min], ``track.n_frequencies``
-    points, ``track.frequency_spacing``."""
+    points, ``track.frequency_spacing`` (log-linear: knee at 1/``track.wavelength_knee``)."""
     tr = case["track"]
     return FrequencyGrid.make(1.0 / float(tr["wavelength_max"]), 1.0 / float(tr["wavelength_min"]),
-                              int(tr["n_frequencies"]), str(tr["frequency_spacing"]))
+                              int(tr["n_frequencies"]), str(tr["frequency_spacing"]),
+                              knee=1.0 / float(tr["wavelength_knee"]))

@@ -74,7 +74,7 @@ def plot_psd(pem, outputs, title: str = ""):
             t = t[:n].reshape(-1, step).mean(axis=1)
         with np.errstate(divide="ignore"):
             L = np.log10(np.maximum(S, S.max() * 1e-8 if S.max() > 0 else 1e-300))
-        m = _frequency_map(ax, t, f, L, pem.grid.spacing)
+        m = _frequency_map(ax, t, f, L, pem.grid)
         ax.set_ylabel("f [Hz]")
         ax.set_title(lab, fontsize=8)
         fig.colorbar(m, ax=ax, label="log10 PSD [unit²/Hz]", pad=0.01)
@@ -84,32 +84,42 @@ def plot_psd(pem, outputs, title: str = ""):
     return fig
 
 
-def _frequency_map(ax, t, f, values, spacing: str):
-    """values (len(f), len(t)) as a time-frequency image; log frequency axis for a log grid.
+def _frequency_map(ax, t, f, values, grid):
+    """values (len(f), len(t)) as a time-frequency image on the grid's cells (f = V n, Hz).
 
-    The grid's cells are equal in log f (or in f), so the map is an image with equal pixels on
-    that axis (``imshow``, ten times faster to draw than a mesh of quadrilaterals); on a log grid
-    the image sits on a log10(f) axis labelled in Hz."""
+    The cells are equal in the grid's coordinate (log f, f, or the log-linear u(f)), so the map
+    is an image with equal pixels on that axis (``imshow``, several times faster to draw than a
+    mesh of quadrilaterals), labelled in Hz at 1, 2, 5 x 10^k (log and log-linear grids)."""
     from matplotlib.ticker import FixedLocator, FuncFormatter
 
-    if len(f) < 2 or len(t) < 2 or spacing not in ("log", "uniform"):
+    from pem.spectra import _loglinear
+
+    if len(f) < 2 or len(t) < 2 or grid.spacing not in ("log", "uniform", "loglinear"):
         m = ax.pcolormesh(t, f, values, shading="nearest", cmap="viridis", rasterized=True)
         ax.set_yscale("log")
         return m
+    V = f[0] / grid.n[0]
+    if grid.spacing == "uniform":
+        coord = inv = None
+    elif grid.spacing == "log":
+        coord, inv = np.log10, lambda y: 10.0**y
+    else:
+        u, u_inv = _loglinear(grid.knee * V)  # the same coordinate in f (Hz)
+        coord, inv = u, u_inv
+    y = np.asarray(f, float) if coord is None else coord(f)
     dt = (t[-1] - t[0]) / (len(t) - 1)
-    y = np.log10(f) if spacing == "log" else np.asarray(f, float)
     dy = (y[-1] - y[0]) / (len(y) - 1)
+    lo, hi = y[0] - dy / 2, y[-1] + dy / 2
     m = ax.imshow(values, origin="lower", aspect="auto", cmap="viridis", interpolation="nearest",
-                  extent=(t[0] - dt / 2, t[-1] + dt / 2, y[0] - dy / 2, y[-1] + dy / 2))
-    if spacing == "log":
-        lo, hi = y[0] - dy / 2, y[-1] + dy / 2
-        decades = np.arange(np.floor(lo), np.ceil(hi) + 1)
-        ticks = [(d + np.log10(k), k in (1, 2, 5)) for d in decades for k in range(1, 10)]
-        major = [v for v, labelled in ticks if labelled and lo <= v <= hi]  # 1, 2, 5 x 10^d Hz
-        minor = [v for v, labelled in ticks if not labelled and lo <= v <= hi]
-        ax.yaxis.set_major_locator(FixedLocator(major))
-        ax.yaxis.set_minor_locator(FixedLocator(minor))
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{10 ** v:.3g}"))
+                  extent=(t[0] - dt / 2, t[-1] + dt / 2, lo, hi))
+    if coord is not None:
+        f_lo, f_hi = inv(lo), inv(hi)
+        decades = np.arange(np.floor(np.log10(f_lo)), np.ceil(np.log10(f_hi)) + 1)
+        ticks = [(k * 10.0**d, k in (1, 2, 5)) for d in decades for k in range(1, 10)]
+        ticks = [(float(coord(ft)), lab) for ft, lab in ticks if f_lo <= ft <= f_hi]
+        ax.yaxis.set_major_locator(FixedLocator([v for v, lab in ticks if lab]))
+        ax.yaxis.set_minor_locator(FixedLocator([v for v, lab in ticks if not lab]))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{float(inv(v)):.3g}"))
     return m
 
 

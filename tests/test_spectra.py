@@ -36,22 +36,48 @@ def test_paper_table4_misprints_would_be_discontinuous():
     assert abs(765.33e-6 / b**2.8171 / seg2 - 1) > 10 * abs(756.33e-6 / b**2.8171 / seg2 - 1)
 
 
-@pytest.mark.parametrize("spacing", ["log", "uniform"])
+@pytest.mark.parametrize("spacing", ["log", "uniform", "loglinear"])
 def test_grid_integrates_variance(spacing):
     """sigma^2 = sum S(n_k) dn_k converges to the exact integral (midpoint rule, O(N^-2))."""
     S = TBT3352["profile"]
     exact = S.variance(1 / 80, 1.0)
     errs = []
     for N in (100, 200, 400):
-        g = FrequencyGrid.make(1 / 80, 1.0, N, spacing)
+        g = FrequencyGrid.make(1 / 80, 1.0, N, spacing, knee=0.2)
         assert g.dn.sum() == pytest.approx(1.0 - 1 / 80, rel=1e-12)
         assert g.band == pytest.approx((1 / 80, 1.0), rel=1e-12)
         errs.append(abs(g.variance(S) / exact - 1))
     assert errs[0] > errs[1] > errs[2]
     if spacing == "log":  # the breakpoint kinks limit the order; the error is tiny anyway
         assert errs[0] < 2e-4
+    elif spacing == "loglinear":  # log cells 2.8 times wider at N = 100; still second order
+        assert errs[0] < 1e-3 and errs[0] / errs[1] > 3
     else:  # a uniform grid under-resolves the steep low-n end (midpoint rule, O(N^-2))
         assert errs[0] / errs[1] > 3
+
+
+def test_loglinear_grid_cells():
+    """Log-linear cells: equal in log n below the knee, equal in n above it, the same width on
+    both sides of the knee (continuous slope of u(n)), midpoints in that coordinate; refined()
+    keeps the knee; a knee outside the band is refused."""
+    lo, hi, knee, N = 1 / 80, 1.0, 0.2, 300
+    g = FrequencyGrid.make(lo, hi, N, "loglinear", knee=knee)
+    assert len(g) == N and g.knee == knee
+    assert g.band == pytest.approx((lo, hi), rel=1e-12)
+    assert g.dn.sum() == pytest.approx(hi - lo, rel=1e-12)
+    below, above = g.n < knee, g.n > knee
+    edges = np.concatenate([[lo], lo + np.cumsum(g.dn)])
+    ratio = edges[1:] / edges[:-1]
+    du = np.log(ratio[below][0])
+    np.testing.assert_allclose(ratio[below][:-1], np.exp(du), rtol=1e-12)
+    np.testing.assert_allclose(g.dn[above][1:], knee * du, rtol=1e-10)  # equal cells of n_c du
+    np.testing.assert_allclose(g.n[below][:-1], np.sqrt(edges[:-1] * edges[1:])[below][:-1], rtol=1e-12)
+    np.testing.assert_allclose(g.n[above][1:], 0.5 * (edges[:-1] + edges[1:])[above][1:], rtol=1e-12)
+    fine = g.refined(4)
+    assert len(fine) == 4 * N and fine.knee == knee and fine.band == pytest.approx(g.band, rel=1e-12)
+    for bad in (None, lo, 2.0):
+        with pytest.raises(ValueError, match="knee"):
+            FrequencyGrid.make(lo, hi, N, "loglinear", knee=bad)
 
 
 def test_case_grid_and_roll_conversion():
