@@ -131,6 +131,7 @@ def _spd_inverse(S: np.ndarray) -> np.ndarray:
 #: chunks in threads share the system and reuse each other's operators while they stay within
 #: this many steps of each other.
 _OPS_KEPT = 32
+_OPS_BATCH = 16
 _OPS_LOCK = threading.Lock()
 
 
@@ -715,10 +716,13 @@ class TrainBridgeSystem:
         with _OPS_LOCK:  # integrations in threads of one process may share one system
             out = self._op_cache.get(key)
             if out is None:
-                out = self._make_step_operators(n, dtype)
-                self._op_cache[key] = out
+                # the next few steps' operators at once: their small matrices stay in cache
+                # (between the steps' passes over the columns they would be evicted)
+                for m in range(n, n + _OPS_BATCH):
+                    self._op_cache[(m, key[1])] = self._make_step_operators(m, dtype)
                 while len(self._op_cache) > _OPS_KEPT:
                     self._op_cache.popitem(last=False)
+                out = self._op_cache[key]
         return out
 
     def _make_step_operators(self, n: int, dtype) -> "_StepOps":

@@ -103,22 +103,29 @@ def test_every_figure_has_data():
             assert any(np.ptp(d) > 0 for d in data), ax.get_title()
 
 
-@pytest.mark.parametrize("spacing", ["log", "uniform"])
+@pytest.mark.parametrize("spacing", ["log", "uniform", "loglinear"])
 def test_psd_map_cells_are_the_grid_cells(spacing):
-    """The PSD map is an image whose pixels are the grid's cells: on a log grid its frequency
-    axis is log10(f) with the band's edges at the ends, labelled in Hz."""
+    """The PSD map is an image whose pixels are the grid's cells: its frequency axis is the
+    grid's coordinate (log10 f, f, or the log-linear u(f)) with the band's edges at the ends,
+    labelled in Hz."""
+    from pem.spectra import _loglinear
+
     pem = run_pem(load_case("paper", SMALL + [f"track.frequency_spacing={spacing}"]))
     fig = plots.plot_psd(pem, ["ws1_force_z_left"])
     (im,) = fig.axes[0].images
     lo, hi = (pem.speed * b for b in pem.grid.band)  # Hz
     y0, y1 = im.get_extent()[2:]
-    if spacing == "log":
-        np.testing.assert_allclose([10**y0, 10**y1], [lo, hi], rtol=1e-12)
+    if spacing == "uniform":
+        np.testing.assert_allclose([y0, y1], [lo, hi], rtol=1e-12)
+    else:
+        inv = (lambda y: 10.0**y) if spacing == "log" else _loglinear(pem.grid.knee * pem.speed)[1]
+        np.testing.assert_allclose([inv(y0), inv(y1)], [lo, hi], rtol=1e-12)
         fig.canvas.draw()
         labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
-        assert labels and all(float(x) >= lo and float(x) <= hi for x in labels)
-    else:
-        np.testing.assert_allclose([y0, y1], [lo, hi], rtol=1e-12)
+        assert labels and all(lo <= float(x) <= hi for x in labels)
+        # each labelled tick sits where its frequency is on the axis
+        for tick, text in zip(fig.axes[0].get_yticks(), labels):
+            assert float(inv(tick)) == pytest.approx(float(text), rel=2e-3)
     assert im.get_array().shape[0] == len(pem.grid)
 
 
