@@ -710,7 +710,9 @@ class TrainBridgeSystem:
 
         The operators of the last few steps are kept (thread-safe), so that integrations of
         column blocks advanced in lockstep (pem.pseudo_excitation), or in threads of one process
-        (a dask worker with several threads), factorise once per step.
+        (a dask worker with several threads), factorise once per step. They are computed
+        ``_OPS_BATCH`` steps at a time: between two steps' passes over the columns their small
+        matrices would be evicted from the cache, computed together they stay in it.
         """
         key = (n, np.dtype(dtype).str)
         with _OPS_LOCK:  # integrations in threads of one process may share one system
