@@ -89,7 +89,9 @@ class RailShapes:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Gamma at positions x (inside the table): (len(x), 3, n_modes), order [z, rx, y_rail]."""
-        u = (np.asarray(x, dtype=float) - self.x0) / self.dx
-        i = np.clip(np.floor(u).astype(int), 0, len(self.table) - 2)
-        f = (u - i)[:, None, None]
-        return (1.0 - f) * self.table[i] + f * self.table[i + 1]
+        from .kernels import rail_interp
+
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1)
+        out = np.empty((x.size,) + self.table.shape[1:])
+        rail_interp(self.table, self.x0, self.dx, x, out)
+        return out

@@ -30,7 +30,9 @@ The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
 * :func:`predict_rows`: the predictors alone (the start-up);
 * :func:`harmonic_rows`: the PEM's pseudo-excitations (Eq. (P.1) of :mod:`pem.pseudo_excitation`)
   written into the excited work rows: s = base_k exp(i omega_k t), s' = i omega_k s,
-  s'' = -omega_k^2 s, with the phase evaluated in double precision.
+  s'' = -omega_k^2 s, with the phase evaluated in double precision;
+* :func:`rail_interp`: the rail shapes Gamma at the wheels, interpolated in the table of
+  :class:`pem.coupling.RailShapes` (per step; numpy's version is a dozen small passes).
 
 Loops index slices from 0 so that numba can prove the indices non-negative (a possibly
 negative index costs a wrap-around branch that stops vectorisation). Kernels are compiled on
@@ -44,7 +46,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["pem_step_sums", "psd_step", "wheel_forces", "vehicle_finish", "bridge_finish", "predict_rows",
-           "harmonic_rows", "OUTPUT_SUMS", "WHEEL_SUMS"]
+           "harmonic_rows", "rail_interp", "OUTPUT_SUMS", "WHEEL_SUMS"]
 
 #: Columns of :func:`pem_step_sums`' per-output sums (after the n_types variances).
 OUTPUT_SUMS = ("lambda1", "lambda2", "c1", "c2")
@@ -269,3 +271,23 @@ def harmonic_rows(Z, zX, zV, zS, mask, comp, col, omega, base, t, phase):  # pra
                 Z[rv, u, c + 1] = m * Z[rv, u, c + 1] + w * s.real
                 Z[rs, u, c] = -w * w * s.real
                 Z[rs, u, c + 1] = -w * w * s.imag
+
+
+@njit(cache=True)
+def rail_interp(table, x0, dx, x, out):  # pragma: no cover - compiled
+    """Linear interpolation of the rail shape table (n, 3, n_modes) at positions x (m):
+    out[j] = (1 - f) table[i] + f table[i + 1] with i + f = (x_j - x0) / dx, i clipped to the
+    table (:class:`pem.coupling.RailShapes`)."""
+    n = table.shape[0]
+    for j in range(x.shape[0]):
+        u = (x[j] - x0) / dx
+        i = int(np.floor(u))
+        if i < 0:
+            i = 0
+        if i > n - 2:
+            i = n - 2
+        f = u - i
+        g = 1.0 - f
+        for c in range(table.shape[1]):
+            for m in range(table.shape[2]):
+                out[j, c, m] = g * table[i, c, m] + f * table[i + 1, c, m]

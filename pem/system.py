@@ -436,6 +436,7 @@ class TrainBridgeSystem:
             raise ValueError("the unit mass matrix must be diagonal (lumped rigid bodies)")
         self._m = np.diag(u.M).copy()
         self._op_cache = OrderedDict()  # the recent steps' operators (_step_operators)
+        self._rows_cache = {}  # per set of wheels on the bridge (_wheel_rows)
         self._Db = 1.0 + gamma * dt * self._cb + beta * dt**2 * self._omega2
         # Work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] per unit and column (X~ = Gamma x~_q + s,
         # V~ = Gamma v~_q + s' at the wheelsets, g the gravity weight). The right-hand side of
@@ -728,15 +729,12 @@ class TrainBridgeSystem:
         return out
 
     def _make_step_operators(self, n: int, dtype) -> "_StepOps":
-        nm, U = self.n_modes, self.n_units
+        nm = self.n_modes
         G, rows = self.rail_map(n * self.dt)
         r = rows.size
         if r:
-            cm = self._p_row[rows] * U + self._p_unit[rows]
-            order = np.argsort(cm, kind="stable")
-            idx = cm[order]
+            order, idx, Shat = self._wheel_rows(rows)
             G64 = G[order]
-            Shat = self._Shat[np.ix_(rows[order], rows[order])]
             if r * r < self.low_rank_limit * nm * nm:
                 GtD = G64.T / self._Db[:, None]
                 H = G64 @ GtD
@@ -755,6 +753,20 @@ class TrainBridgeSystem:
         else:
             out = _StepOps(rows, np.zeros(0, dtype=int))
         return out
+
+    def _wheel_rows(self, rows: np.ndarray):
+        """For the prescribed rows of the wheels on the bridge (unit-major, from :meth:`rail_map`):
+        their order by the component-major numbering, that numbering (p U + u) and the inner
+        matrix Shat of (S.4) over them; kept per set of wheels (a few dozen sets per crossing)."""
+        key = rows.tobytes()
+        hit = self._rows_cache.get(key)
+        if hit is None:
+            U = self.n_units
+            cm = self._p_row[rows] * U + self._p_unit[rows]
+            order = np.argsort(cm, kind="stable")
+            hit = (order, cm[order], self._Shat[np.ix_(rows[order], rows[order])])
+            self._rows_cache[key] = hit
+        return hit
 
     def _start(self, C, excitation, gw, x0, v0):
         """Initial state (double precision): x, v from x0, v0, the accelerations from Eq. (S.2) with

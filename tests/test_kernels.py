@@ -7,7 +7,7 @@ round-off (bound: 1e-12 relative to the sum of absolute terms)."""
 import numpy as np
 import pytest
 
-from pem.kernels import OUTPUT_SUMS, WHEEL_SUMS, pem_step_sums, psd_step, wheel_forces
+from pem.kernels import OUTPUT_SUMS, WHEEL_SUMS, pem_step_sums, psd_step, rail_interp, wheel_forces
 
 RTOL = 1e-12
 
@@ -80,3 +80,19 @@ def test_wheel_forces_invert_the_generalized_forces(dtype):
     eps = np.finfo(dtype).eps
     np.testing.assert_allclose(out, ref, rtol=0, atol=8 * eps * 8e4)
     assert out.dtype == dtype
+
+
+def test_rail_interp_matches_numpy():
+    """Linear interpolation of the rail table, the indices clipped to the table at both ends."""
+    rng = np.random.default_rng(9)
+    table = rng.normal(size=(40, 3, 7))
+    table.setflags(write=False)  # as RailShapes keeps it
+    x0, dx = -1.5, 0.25
+    x = np.concatenate([rng.uniform(x0, x0 + 39 * dx, 25), [x0, x0 + 39 * dx, x0 - 0.1, x0 + 40 * dx]])
+    out = np.empty((x.size, 3, 7))
+    rail_interp(table, x0, dx, x, out)
+    u = (x - x0) / dx
+    i = np.clip(np.floor(u).astype(int), 0, len(table) - 2)
+    f = (u - i)[:, None, None]
+    ref = (1.0 - f) * table[i] + f * table[i + 1]
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-14 * np.abs(table).max())
