@@ -56,7 +56,7 @@ eliminating the vehicle's accelerations leaves the bridge Schur complement
 
 whose inner matrix is constant per unit. Per step either S (n_modes square) is inverted
 (Cholesky, in double precision), or, when few wheels are on the bridge (r prescribed rows,
-r^2 < n_modes^2 / 3), the Woodbury identity turns the solve into products with Gamma and an
+r^2 < 0.6 n_modes^2), the Woodbury identity turns the solve into products with Gamma and an
 r x r solve (:meth:`TrainBridgeSystem._step_operators`). Per column and step the work is a few
 products with Gamma and with the units' small constant matrices.
 
@@ -340,7 +340,9 @@ class TrainBridgeSystem:
 
     ``low_rank_limit``: the bridge solve of a step takes the low-rank (Woodbury) form when
     r^2 < low_rank_limit * n_modes^2, r the number of prescribed rows on the bridge
-    (:meth:`_step_operators`; 1/3 balances the two forms' operation counts).
+    (:meth:`_step_operators`). Per column the two forms cost the same at r^2 = n_modes^2 / 3;
+    the full form's per-step inverse moves the balance up: with 0.6 a 1200-column chunk of the
+    paper case ran in 13.2-14.7 s against 14.8-16.3 s with 1/3 (four alternating pairs).
 
     Parameters
     ----------
@@ -359,7 +361,7 @@ class TrainBridgeSystem:
         0 for the paper's point load.
     """
 
-    low_rank_limit = 1.0 / 3.0
+    low_rank_limit = 0.6
 
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
                  load_spread: float = 0.0):
