@@ -780,7 +780,9 @@ def case_summary(case: Mapping) -> list[tuple[str, str]]:
         ("time steps", f"{n_steps(case)} (dt = {an['dt']:g} s)"),
         ("excitation band", f"{f_lo:.4g} - {f_hi:.4g} Hz (wavelengths {tr['wavelength_min']:g} - "
                             f"{tr['wavelength_max']:g} m, {tr['n_frequencies']} frequencies, "
-                            f"{tr['frequency_spacing']})"),
+                            f"{tr['frequency_spacing']}"
+                            + (f", knee {tr['wavelength_knee']:g} m" if tr["frequency_spacing"] == "loglinear" else "")
+                            + ")"),
         ("limits", case["limits"]["name"]),
     ]
 
