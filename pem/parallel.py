@@ -15,7 +15,13 @@ from __future__ import annotations
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator
 
-__all__ = ["dask_client", "run_tasks"]
+__all__ = ["dask_client", "run_tasks", "runs_here"]
+
+
+def runs_here(n_jobs: int, backend: str = "loky") -> bool:
+    """True when :func:`run_tasks` runs the tasks in this process, one after the other (a task
+    may then show its own progress bar)."""
+    return n_jobs <= 1 and backend == "loky"
 
 
 def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend: str = "loky",
@@ -35,7 +41,7 @@ def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend:
     tasks = list(tasks)
 
     def results():
-        if n_jobs <= 1 and backend == "loky":
+        if runs_here(n_jobs, backend):
             yield from (fn(*args) for fn, args in tasks)
             return
         from joblib import Parallel, delayed, parallel_config

@@ -516,11 +516,11 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only, results equal
         to round-off).
     """
-    from .parallel import run_tasks
+    from .parallel import run_tasks, runs_here
 
     plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
                     psd_every=psd_every, block_columns=block_columns)
-    serial = n_jobs <= 1 and backend == "loky"
+    serial = runs_here(n_jobs, backend)
     parts = run_tasks(plan.tasks(progress=progress and serial), n_jobs, backend,
                       progress=progress and not serial, desc="PEM chunks", unit="chunk")
     return plan.combine(parts)

@@ -720,9 +720,7 @@ class TrainBridgeSystem:
         key = (n, np.dtype(dtype).str)
         with _OPS_LOCK:  # integrations in threads of one process may share one system
             out = self._op_cache.get(key)
-            if out is None:
-                # the next few steps' operators at once: their small matrices stay in cache
-                # (between the steps' passes over the columns they would be evicted)
+            if out is None:  # this step and the next few (see above)
                 for m in range(n, n + _OPS_BATCH):
                     self._op_cache[(m, key[1])] = self._make_step_operators(m, dtype)
                 while len(self._op_cache) > _OPS_KEPT:

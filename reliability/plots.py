@@ -74,7 +74,7 @@ def plot_psd(pem, outputs, title: str = ""):
             t = t[:n].reshape(-1, step).mean(axis=1)
         with np.errstate(divide="ignore"):
             L = np.log10(np.maximum(S, S.max() * 1e-8 if S.max() > 0 else 1e-300))
-        m = _frequency_map(ax, t, f, L, pem.grid)
+        m = _frequency_map(ax, t, f, L, pem.grid, pem.speed)
         ax.set_ylabel("f [Hz]")
         ax.set_title(lab, fontsize=8)
         fig.colorbar(m, ax=ax, label="log10 PSD [unit²/Hz]", pad=0.01)
@@ -84,8 +84,8 @@ def plot_psd(pem, outputs, title: str = ""):
     return fig
 
 
-def _frequency_map(ax, t, f, values, grid):
-    """values (len(f), len(t)) as a time-frequency image on the grid's cells (f = V n, Hz).
+def _frequency_map(ax, t, f, values, grid, speed: float):
+    """values (len(f), len(t)) as a time-frequency image on the grid's cells (f = speed n, Hz; speed in m/s).
 
     The cells are equal in the grid's coordinate (log f, f, or the log-linear u(f)), so the map
     is an image with equal pixels on that axis (``imshow``, several times faster to draw than a
@@ -98,13 +98,12 @@ def _frequency_map(ax, t, f, values, grid):
         m = ax.pcolormesh(t, f, values, shading="nearest", cmap="viridis", rasterized=True)
         ax.set_yscale("log")
         return m
-    V = f[0] / grid.n[0]
     if grid.spacing == "uniform":
         coord = inv = None
     elif grid.spacing == "log":
         coord, inv = np.log10, lambda y: 10.0**y
     else:
-        u, u_inv = _loglinear(grid.knee * V)  # the same coordinate in f (Hz)
+        u, u_inv = _loglinear(grid.knee * speed)  # the same coordinate in f (Hz)
         coord, inv = u, u_inv
     y = np.asarray(f, float) if coord is None else coord(f)
     dt = (t[-1] - t[0]) / (len(t) - 1)

@@ -158,7 +158,7 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     with ``sweep_speeds`` also the speed sweep (:mod:`reliability.sweep`) into ``out_dir/sweep``,
     linked from the page."""
     from pem.io import ensure_dir
-    from pem.parallel import run_tasks
+    from pem.parallel import run_tasks, runs_here
 
     speeds_kmh = [float(v) for v in speeds_kmh]
     if not speeds_kmh:
@@ -177,7 +177,7 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     ref = _reference_index(speeds_kmh, case)
     order = [ref] + [i for i in range(len(cases)) if i != ref]
     runs = [_plan_speed(i, speeds_kmh[i], cases[i], out, n_samples, seed, n_jobs, resume) for i in order]
-    serial = n_jobs <= 1 and backend == "loky"
+    serial = runs_here(n_jobs, backend)
     tasks = []
     for run in runs:
         if run.pem_plan is not None:
