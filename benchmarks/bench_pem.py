@@ -46,16 +46,19 @@ def loop_flops(model, n_columns):
     column the bridge's gathers Gamma x~, Gamma v~ and the solve, in the form the step takes (TrainBridgeSystem._step_operators): full, [S^-1 D | S^-1 Gamma^T] and
     Gamma a (2 n_m^2 + 4 r n_m), or low rank, Gamma d0, [I - MH | -M], D^-1 Gamma^T and H
     (4 r n_m + 6 r^2); per step the operators (Schur complement and inverse, or H and the
-    r x r solve)."""
+    r x r solve). The vehicle's work counts the units the step advances (the others, not yet
+    on the bridge, mirror one: TrainBridgeSystem.mirror_units)."""
     s, u = model.system, model.system.unit
     nf, nm, U = u.n_free, s.n_modes, s.n_units
     # the vehicle products L and B, per plane group of the unit (pem.system._PlaneLayout)
     per_col_unit = 2 * sum(g["L"].size + g["B"].size for g in s._layout.groups) + 12 * nf
     total = 0.0
+    n_act = 1 if s.mirror_units else U
     for n in range(1, model.n_steps + 1):
         _, rows = s.rail_map(n * s.dt)
         r = rows.size
-        per_col = U * per_col_unit + 12 * nm
+        n_act = max(n_act, s.units_needed(rows))
+        per_col = n_act * per_col_unit + 12 * nm
         if r and r * r < s.low_rank_limit * nm * nm:
             per_col += 4 * r * nm + 4 * r * nm + 6 * r * r
             total += 2 * r * r * nm + 2 * r * nm + 6 * r**3

@@ -25,12 +25,15 @@ The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
   a_f = y_f - W A, the contact forces lambda = Shat A - R_p (into the wheelset-major layout of
   the yielded state) and the next step's predictors x~' = x~ + dt v~ + dt^2 a,
   v~' = v~ + dt a;
-* :func:`bridge_finish`: the same predictors for the modal coordinates, and the next step's
-  modal accelerations without the wheels, d0 = -(c v~' + omega^2 x~') / D;
+* :func:`bridge_finish`: the modal accelerations (the low-rank solve's last sum), the same
+  predictors for the modal coordinates, and the next step's modal accelerations without the
+  wheels, d0 = -(c v~' + omega^2 x~') / D;
 * :func:`predict_rows`: the predictors alone (the start-up);
 * :func:`harmonic_rows`: the PEM's pseudo-excitations (Eq. (P.1) of :mod:`pem.pseudo_excitation`)
   written into the excited work rows: s = base_k exp(i omega_k t), s' = i omega_k s,
   s'' = -omega_k^2 s, with the phase evaluated in double precision;
+* :func:`mirror_units`: the states of the units that have not yet reached the bridge, from the
+  one unit of them that is integrated (the PEM's units on rigid track differ by a phase only);
 * :func:`rail_interp`: the rail shapes Gamma at the wheels, interpolated in the table of
   :class:`pem.coupling.RailShapes` (per step; numpy's version is a dozen small passes).
 
@@ -46,7 +49,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["pem_step_sums", "psd_step", "wheel_forces", "vehicle_finish", "bridge_finish", "predict_rows",
-           "harmonic_rows", "rail_interp", "OUTPUT_SUMS", "WHEEL_SUMS"]
+           "harmonic_rows", "mirror_units", "rail_interp", "OUTPUT_SUMS", "WHEEL_SUMS"]
 
 #: Columns of :func:`pem_step_sums`' per-output sums (after the n_types variances).
 OUTPUT_SUMS = ("lambda1", "lambda2", "c1", "c2")
@@ -187,7 +190,7 @@ def predict_rows(Z, Zn, zx, zv, dt, dt2):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True)
-def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2):  # pragma: no cover (compiled)
+def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2, n_units):  # pragma: no cover (compiled)
     """End of a step for the vehicle rows (see :mod:`pem.system`).
 
     O, T : (n_p + n_f, U, C): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed coordinate
@@ -195,9 +198,11 @@ def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2):  # 
     in rows 0 .. n_f - 1, reads x~, v~ in rows zx[i], zv[i]; Zn: the next step's work rows, out
     its predictors x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a in the same rows;
     lam : (U * n_axles_unit, 3, C) out, lambda = Shat A - R_p (prescribed coordinate p of unit u
-    goes to wheelset u * n_axles_unit + p // 3, component p % 3).
+    goes to wheelset u * n_axles_unit + p // 3, component p % 3);
+    n_units : the units 0 .. n_units - 1 are advanced (the others mirror one, see mirror_units).
     """
-    _, U, C = O.shape
+    C = O.shape[2]
+    U = n_units
     for p in range(oR.shape[0]):
         for u in range(U):
             src_t, src_o = T[oR[p], u], O[oR[p], u]
@@ -218,19 +223,30 @@ def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2):  # 
 
 
 @njit(cache=True, nogil=True)
-def bridge_finish(Q, Qn, cb, w2, inv_db, d0, dt, dt2):  # pragma: no cover (compiled)
-    """Next step's modal predictors and the bridge's acceleration without the wheels.
+def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2):  # pragma: no cover (compiled)
+    """The modal accelerations of a step, the next step's modal predictors and its modal
+    accelerations without the wheels.
 
     Q, Qn : (3, n_modes, C) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the next;
     cb, w2, inv_db : (n_modes,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i + dt^2/4
-    omega_i^2) (the arrays' dtype); d0 : (n_modes, C) out, -(c v~' + omega^2 x~') / D_i of the
-    next step (the modal accelerations with no wheel on the bridge, Eq. (S.3)).
+    omega_i^2) (the arrays' dtype); d0 : (n_modes, C) in: this step's -(c v~ + omega^2 x~) / D_i,
+    out: the next step's, -(c v~' + omega^2 x~') / D_i (the modal accelerations with no wheel on
+    the bridge, Eq. (S.3)); mode: a_q = Q[0] as given (0), a_q = d0 + tq written to Q[0] (1,
+    the low-rank solve's a_q = d0 + D^-1 Gamma^T E with tq its second term), a_q = d0 (2, no
+    wheel on the bridge); tq : (n_modes, C), read in mode 1 only.
     """
     _, nm, C = Q.shape
     for m in range(nm):
         a, x, v = Q[0, m], Q[1, m], Q[2, m]
         nx, nv, r = Qn[1, m], Qn[2, m], d0[m]
         c, s, g = cb[m], w2[m], inv_db[m]
+        if mode == 1:
+            t = tq[m]
+            for k in range(C):
+                a[k] = r[k] + t[k]
+        elif mode == 2:
+            for k in range(C):
+                a[k] = r[k]
         for k in range(C):
             nx[k] = x[k] + dt * v[k] + dt2 * a[k]
         for k in range(C):
@@ -240,40 +256,77 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, d0, dt, dt2):  # pragma: no cover (comp
 
 
 @njit(cache=True, nogil=True)
-def harmonic_rows(Z, zX, zV, zS, mask, comp, col, omega, base, t, phase):  # pragma: no cover (compiled)
+def harmonic_rows(Z, zX, zV, zS, mask, runs, omega, base, t, phase, n_units):  # pragma: no cover (compiled)
     """Write the pseudo-excitations of step time t into the excited work rows.
 
     Z : (rows, U, C) work rows; zX, zV, zS : (n_p,) rows of X~, V~ and s'' of prescribed
     coordinate p = 3 j + component of wheelset j of a unit. X~ and V~ get s and s' added to what
     is there times ``mask`` (1 on the bridge, where the rows hold Gamma x~_q, Gamma v~_q; 0 on
     rigid track), s'' is overwritten.
-    mask : (n_axles_unit, U); comp, col : (K,) component and real-part column of pair k;
-    omega : (K,) rad/s; base : (n_axles_unit, U, K) complex128, s_j(0) of pair k;
-    phase : (K,) complex128 work array.
+    mask : (n_axles_unit, U); runs : (n_runs, 4) int, [k0, k1, component, column of k0]: pairs
+    k0 .. k1 - 1 excite one component and have their real parts in columns c0, c0 + 2, ...
+    (imaginary parts in the next column); omega : (K,) rad/s; base : (n_axles_unit, U, K)
+    complex128, s_j(0) of pair k; phase : (K,) complex128 work array; n_units: the rows of units
+    0 .. n_units - 1 are written.
     """
     K = omega.shape[0]
-    n_a, U = mask.shape
+    n_a = mask.shape[0]
     for k in range(K):
         phase[k] = complex(np.cos(omega[k] * t), np.sin(omega[k] * t))
     for j in range(n_a):
-        for u in range(U):
+        for u in range(n_units):
             m = mask[j, u]
             b = base[j, u]
+            for q in range(runs.shape[0]):
+                k0, k1, cmp, c0 = runs[q, 0], runs[q, 1], runs[q, 2], runs[q, 3]
+                p = 3 * j + cmp
+                rx, rv, rs = Z[zX[p], u], Z[zV[p], u], Z[zS[p], u]
+                for i in range(k1 - k0):
+                    k = k0 + i
+                    c = c0 + 2 * i
+                    s = b[k] * phase[k]
+                    w = omega[k]
+                    sr, si = s.real, s.imag
+                    rx[c] = m * rx[c] + sr
+                    rx[c + 1] = m * rx[c + 1] + si
+                    rv[c] = m * rv[c] - w * si
+                    rv[c + 1] = m * rv[c + 1] + w * sr
+                    rs[c] = -w * w * sr
+                    rs[c + 1] = -w * w * si
+
+
+@njit(cache=True, nogil=True)
+def mirror_units(A, rows, ref, first, stop, phase, c0, other):  # pragma: no cover (compiled)
+    """Units first .. stop - 1 of A as the mirror image of unit ``ref`` (see :mod:`pem.system`):
+    on every pair k of columns (c0 + 2 k, c0 + 2 k + 1) = (real, imaginary part)
+    A[r, u] = rho A[r, ref] with rho = phase[u, k] conj(phase[ref, k]) (a complex product; rho
+    formed in double precision, applied in A's), and A[r, u, c] = A[r, ref, c] on the ``other``
+    columns.
+
+    A : (R, U, C) (any strides); rows : row indices; phase : (U, K) complex128."""
+    K = phase.shape[1]
+    rr = np.empty(K, A.dtype)
+    ri = np.empty(K, A.dtype)
+    for u in range(first, stop):
+        for k in range(K):
+            rho = phase[u, k] * np.conj(phase[ref, k])
+            rr[k] = rho.real
+            ri[k] = rho.imag
+        for i in range(rows.shape[0]):
+            src = A[rows[i], ref]
+            dst = A[rows[i], u]
             for k in range(K):
-                p = 3 * j + comp[k]
-                rx, rv, rs = zX[p], zV[p], zS[p]
-                c = col[k]
-                s = b[k] * phase[k]
-                w = omega[k]
-                Z[rx, u, c] = m * Z[rx, u, c] + s.real
-                Z[rx, u, c + 1] = m * Z[rx, u, c + 1] + s.imag
-                Z[rv, u, c] = m * Z[rv, u, c] - w * s.imag
-                Z[rv, u, c + 1] = m * Z[rv, u, c + 1] + w * s.real
-                Z[rs, u, c] = -w * w * s.real
-                Z[rs, u, c + 1] = -w * w * s.imag
+                re = src[c0 + 2 * k]
+                im = src[c0 + 2 * k + 1]
+                a = rr[k]
+                b = ri[k]
+                dst[c0 + 2 * k] = a * re - b * im
+                dst[c0 + 2 * k + 1] = b * re + a * im
+            for c in other:
+                dst[c] = src[c]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rail_interp(table, x0, dx, x, out):  # pragma: no cover - compiled
     """Linear interpolation of the rail shape table (n, 3, n_modes) at positions x (m):
     out[j] = (1 - f) table[i] + f table[i + 1] with i + f = (x_j - x0) / dx, i clipped to the

@@ -72,10 +72,11 @@ class OutputSet:
             out[3:6] = shapes @ st.aq
             i = 6
         if self.car_dofs.size:
-            n_u = st.af.shape[1]
+            af = st.af_rows(self.car_dofs)
+            n_u = af.shape[1]
             cars = out[i:i + 3 * n_u].reshape(n_u, 3, C)
             for d, dof in enumerate(self.car_dofs):
-                cars[:, d] = st.af[dof]
+                cars[:, d] = af[dof]
             i += 3 * n_u
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
         n_ax = st.lam.shape[0]

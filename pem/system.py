@@ -86,6 +86,18 @@ precision) and updates of the excited entries only (a third of the rows, kernels
 instead of evaluating the trigonometric functions of every column and copying full
 irregularity arrays.
 
+Units before the bridge (harmonic columns): the units are identical, start from rest and, until
+they reach the bridge, run on rigid track, each an uncoupled time-invariant system. Under pair k
+unit u sees s_j = base_jk exp(i omega_k t) with base_j,u,k = base_j,v,k exp(i kappa_k (x_u - x_v)),
+x_u the units' positions, so its complex response is unit v's times that phase. The integrator
+therefore advances only the units up to the last one on the bridge and one more (the front-most
+unit still off it, :meth:`TrainBridgeSystem.units_needed`); the rows of the units behind are the
+mirror image of that one (:func:`pem.kernels.mirror_units`: a complex product per column pair,
+copies on the other columns), written when a reader asks for them (:class:`_Mirror`), and a unit
+starts to be advanced from its mirrored predictors. For the paper case a third of the vehicle's
+unit-steps are mirrored. Exact up to round-off (tests/test_pem.py); Monte Carlo columns (random
+irregularity, not a phase) and runs from a given initial state advance every unit.
+
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
 of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache);
 the rail map and the Schur inverse of the last step are kept, so each step is factorised once.
@@ -190,23 +202,46 @@ class StepState:
     The arrays are reused by the next step: copy what you keep.
     """
 
-    def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt):
+    def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt, mirror=None):
         self.step, self.t = step, t
-        self.af, self.aq, self.lam = af, aq, lam
+        self._af, self.aq, self._lam = af, aq, lam
         self._pred = {"f": pred_f, "q": pred_q}  # (x~, v~) per part
-        self._acc = {"f": af, "q": aq}
         self._coef = (beta_dt2, gamma_dt)
         self._cache = {}
+        self._mirror = mirror  # fills the mirrored units' rows when first asked for (_Mirror)
+
+    @property
+    def af(self) -> np.ndarray:
+        if self._mirror is not None:
+            self._mirror("af")
+        return self._af
+
+    def af_rows(self, rows) -> np.ndarray:
+        """``af`` with at least the free coordinates ``rows`` (of a unit) complete: the cheaper
+        read when a few are needed."""
+        if self._mirror is not None:
+            self._mirror("af", rows)
+        return self._af
+
+    @property
+    def lam(self) -> np.ndarray:
+        if self._mirror is not None:
+            self._mirror("lam")
+        return self._lam
 
     def _corrected(self, part: str, which: int) -> np.ndarray:
         key = (part, which)
         if key not in self._cache:
             if part == "f":  # (work rows, (rows of x~, rows of v~)): see _PlaneLayout
+                if self._mirror is not None:
+                    self._mirror("pred")
                 Z, rows = self._pred["f"]
                 base = Z[rows[which]]
+                acc = self.af
             else:
                 base = self._pred[part][which]
-            self._cache[key] = base + self._coef[which] * self._acc[part]
+                acc = self.aq
+            self._cache[key] = base + self._coef[which] * acc
         return self._cache[key]
 
     def project_xq(self, matrix: np.ndarray) -> np.ndarray:
@@ -230,6 +265,39 @@ class StepState:
     @property
     def vq(self) -> np.ndarray:
         return self._corrected("q", 1)
+
+
+class _Mirror:
+    """The rows of the units ``first`` .. U - 1 of one step, as the mirror image of unit
+    ``first - 1`` (:func:`pem.kernels.mirror_units`), written when a reader first asks for them:
+    "af" (accelerations: all, or the given free coordinates), "lam" (contact forces) or "pred"
+    (predictors)."""
+
+    def __init__(self, first, Z, rows_f, lam, U, phase, c0, other):
+        self.first, self.Z, self.rows_f, self.lam, self.U = first, Z, rows_f, lam, U
+        self.phase, self.c0, self.other = phase, c0, other
+        self.done = set()  # parts, and ("af", row) for the rows of af written
+
+    def __call__(self, part: str, rows=None) -> None:
+        if part in self.done:
+            return
+        if part == "af":
+            want = range(len(self.rows_f[0])) if rows is None else (int(i) for i in rows)
+            todo = [i for i in want if ("af", i) not in self.done]
+            if not todo:
+                return
+            self.done.update(("af", i) for i in todo)
+            if rows is None:
+                self.done.add(part)
+            A, rows = self.Z, self.rows_f[0][todo]
+        elif part == "pred":
+            A, rows = self.Z, self.rows_f[1]
+            self.done.add(part)
+        else:  # (U n_axles_unit, 3, C) -> (3 n_axles_unit, U, C) view
+            A = self.lam.reshape(self.U, -1, self.lam.shape[-1]).transpose(1, 0, 2)
+            rows = np.arange(A.shape[0])
+            self.done.add(part)
+        kernels.mirror_units(A, rows, self.first - 1, self.first, self.U, self.phase, self.c0, self.other)
 
 
 @dataclass(frozen=True)
@@ -338,6 +406,10 @@ class _PlaneLayout:
 class TrainBridgeSystem:
     """A train of identical units crossing a modal bridge at constant speed.
 
+    ``mirror_units``: under harmonic columns, advance only the units that have met the bridge
+    and the first one that has not, the others mirroring it (see the module docstring; exact,
+    so on by default; False advances every unit, for checks).
+
     ``low_rank_limit``: the bridge solve of a step takes the low-rank (Woodbury) form when
     r^2 < low_rank_limit * n_modes^2, r the number of prescribed rows on the bridge
     (:meth:`_step_operators`). Per column the two forms cost the same at r^2 = n_modes^2 / 3;
@@ -362,6 +434,7 @@ class TrainBridgeSystem:
     """
 
     low_rank_limit = 0.6
+    mirror_units = True
 
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
                  load_spread: float = 0.0):
@@ -421,6 +494,13 @@ class TrainBridgeSystem:
         rows = (3 * on[:, None] + np.arange(3)[None, :]).ravel()
         return G, rows
 
+    def units_needed(self, rows: np.ndarray) -> int:
+        """Units the integrator must advance when the prescribed rows ``rows`` (of
+        :meth:`rail_map`) are on the bridge, while the others mirror one (``mirror_units``):
+        every unit up to the last one on the bridge, and the next (the mirror's source, which
+        has not met the bridge yet). Units enter front first, so this only grows."""
+        return min(self.n_units, 2 + (int(self._p_unit[rows[-1]]) if rows.size else -1))
+
     # ------------------------------------------------------------------ operators
     def _prepare(self) -> None:
         u = self.unit
@@ -470,8 +550,10 @@ class TrainBridgeSystem:
     def _harmonic_columns(self, h: HarmonicColumns):
         """The pairs of ``h`` for :func:`pem.kernels.harmonic_rows`.
 
-        Returns (component, column, omega, base): per pair k its contact component, the column
-        of its real part, omega_k = kappa_k V (rad/s), and base (n_axles per unit, n_units, K)
+        Returns (component, column, runs, omega, base): per pair k its contact component, the
+        column of its real part; the runs of consecutive pairs of one component (rows
+        [k0, k1, component, column of k0], for :func:`pem.kernels.harmonic_rows`); omega_k =
+        kappa_k V (rad/s), and base (n_axles per unit, n_units, K)
         = A_k exp(i kappa_k (x_j(0) - x_ref)), so that at step time t the pair's irregularity is
         s = base exp(i omega t), s' = i omega s, s'' = -omega^2 s (real part in the pair's first
         column, imaginary part in the second)."""
@@ -481,7 +563,17 @@ class TrainBridgeSystem:
         base = np.exp(1j * kappa[None, None, :] * x0[:, :, None]) * np.asarray(h.amplitude, float)
         comp = np.asarray(h.component, dtype=np.int64)
         col = h.first + 2 * np.arange(kappa.size, dtype=np.int64)
-        return comp, col, kappa * self.speed, np.ascontiguousarray(base)
+        cut = np.flatnonzero(np.diff(comp)) + 1  # runs of pairs exciting one component
+        k0 = np.concatenate([[0], cut]).astype(np.int64)
+        k1 = np.concatenate([cut, [kappa.size]]).astype(np.int64)
+        runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0], col[k0]], axis=1)) if kappa.size else np.zeros((0, 4), np.int64)
+        return comp, col, runs, kappa * self.speed, np.ascontiguousarray(base)
+
+    def _unit_phases(self, h: HarmonicColumns) -> np.ndarray:
+        """(n_units, K) exp(i kappa_k (x_u - x_0)), x_u the units' positions: on rigid track from
+        rest, unit u's response to pair k is unit v's times phase[u, k] conj(phase[v, k])."""
+        dx = self.unit_positions - self.unit_positions[0]
+        return np.ascontiguousarray(np.exp(1j * dx[:, None] * np.asarray(h.kappa, float)[None, :]))
 
     def dense_matrices(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full M(t), C(t), K(t) of Eq. (S.2) over x = [x_f (unit-major); q] (for checks and start-up)."""
@@ -620,12 +712,25 @@ class TrainBridgeSystem:
         P2 = np.empty((2, n_rail, C), dtype)
         Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels, grouped (rows off the bridge stay 0)
         if harmonic is not None:
-            comp, col, omega, base = self._harmonic_columns(harmonic)
+            comp, col, runs, omega, base = self._harmonic_columns(harmonic)
             phase = np.empty(omega.size, np.complex128)
             on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
+        # Units that have not reached the bridge yet, from rest, under harmonic columns, differ by
+        # a phase only: they are integrated as one (the first of them, "ref"); the others' rows
+        # are its mirror image (_Mirror). Units 0 .. n_act - 1 are advanced.
+        mirror = (self.mirror_units and harmonic is not None and x0 is None and v0 is None and U > 1)
+        n_act = 1 if mirror else U
+        if mirror:
+            unit_phase = self._unit_phases(harmonic)
+            c0 = int(harmonic.first)
+            pair_cols = np.concatenate([col, col + 1])
+            other_cols = np.setdiff1d(np.arange(C), pair_cols).astype(np.int64)
+            rows_mirror = (np.arange(nf), np.concatenate([lay.zx, lay.zv]))
+        Zflat = [Zk.reshape(lay.n_rows, UC) for Zk in Zb]  # unit-major within a row: units 0 .. n_act - 1
+        Oflat, Tflat = O.reshape(ne, UC), T.reshape(ne, UC)  # are the first n_act C entries
         # predictors of step 1 (later steps get theirs at the end of the step before)
         kernels.predict_rows(Z, Zb[1], lay.zx, lay.zv, sdt, sdt2)
-        kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, sdt, sdt2)
+        kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, tq, 0, sdt, sdt2)
         on_prev = None
         for n in steps:
             t = n * dt
@@ -635,6 +740,13 @@ class TrainBridgeSystem:
             ops = self._step_operators(n, dtype)
             rows, idx, Gc = ops.rows, ops.idx, ops.G
             r = rows.size
+            if n_act < U:
+                need = self.units_needed(rows)
+                while n_act < need:  # the new unit starts from the mirror image of the last one
+                    kernels.mirror_units(cur, rows_mirror[1], n_act - 1, n_act, n_act + 1, unit_phase, c0,
+                                         other_cols)
+                    n_act += 1
+            nC = n_act * C
             if on_prev is None or not np.array_equal(on_prev, idx):
                 for Zk in Zb:  # rows of wheels off the bridge stay zero
                     Zk[lay.zX] = 0.0
@@ -662,10 +774,12 @@ class TrainBridgeSystem:
                     curf[zX_on] = Pr[0]
                     curf[zV_on] = Pr[1]
             if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
-                kernels.harmonic_rows(cur, lay.zX, lay.zV, lay.zS, on_mask, comp, col, omega, base, t, phase)
+                kernels.harmonic_rows(cur, lay.zX, lay.zV, lay.zS, on_mask, runs, omega, base, t, phase, n_act)
             # vehicle elimination: [R_p; y_f] = L z, one product per plane group (see _prepare)
+            zcur = Zflat[n % 2]
             for Lg, zr, orows, _, _ in groups:
-                np.matmul(Lg, cur[zr].reshape(-1, UC), out=O[orows].reshape(-1, UC))
+                np.matmul(Lg, zcur[zr, :nC], out=Oflat[orows, :nC])
+            a_mode = 0  # how kernels.bridge_finish completes a_q (0: done here)
             if nm:  # bridge: a_q = S^-1 D d0 + S^-1 Gamma^T R_p (_step_operators)
                 Ar = P2[0, :r]
                 if r and ops.SG is not None:
@@ -678,22 +792,24 @@ class TrainBridgeSystem:
                     np.matmul(Gc, d0, out=u_r)
                     E = P2[1, :r]
                     np.matmul(ops.W1, Ru, out=E)
-                    np.matmul(ops.GtD, E, out=tq)
-                    np.add(d0, tq, out=qcur[0])
+                    np.matmul(ops.GtD, E, out=tq)  # a_q = d0 + tq, in kernels.bridge_finish
+                    a_mode = 1
                     np.matmul(ops.H, E, out=Ar)
                     Ar += u_r
                 else:
-                    np.copyto(qcur[0], d0)
+                    a_mode = 2  # a_q = d0
                 if r:
                     Acc[aP_on] = Ar
             # [Shat A; -W A] per group; then in one pass lambda = Shat A - R_p, a_f = y_f - W A and
             # the next step's predictors (vehicle and bridge) and modal right-hand side
             for _, _, orows, Bg, arows in groups:
-                np.matmul(Bg, Acc[arows.start * U:arows.stop * U].reshape(-1, UC), out=T[orows].reshape(-1, UC))
+                np.matmul(Bg, Acc[arows.start * U:arows.stop * U].reshape(-1, UC)[:, :nC], out=Tflat[orows, :nC])
             kernels.vehicle_finish(O, T, lay.oR, lay.oy, u.n_axles, cur, nxt, lay.zx, lay.zv, lam_axles,
-                                   sdt, sdt2)
-            kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, sdt, sdt2)
-            yield StepState(n, t, cur[:nf], qcur[0], lam_axles, (cur, rows_f), (qcur[1], qcur[2]), bdt2, gdt)
+                                   sdt, sdt2, n_act)
+            kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, tq, a_mode, sdt, sdt2)
+            fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam_axles, U, unit_phase, c0, other_cols)
+            yield StepState(n, t, cur[:nf], qcur[0], lam_axles, (cur, rows_f), (qcur[1], qcur[2]), bdt2, gdt,
+                            fill)
 
     def _step_operators(self, n: int, dtype) -> "_StepOps":
         """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).

@@ -7,7 +7,7 @@ round-off (bound: 1e-12 relative to the sum of absolute terms)."""
 import numpy as np
 import pytest
 
-from pem.kernels import OUTPUT_SUMS, WHEEL_SUMS, pem_step_sums, psd_step, rail_interp, wheel_forces
+from pem.kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step, rail_interp, wheel_forces
 
 RTOL = 1e-12
 
@@ -96,3 +96,29 @@ def test_rail_interp_matches_numpy():
     f = (u - i)[:, None, None]
     ref = (1.0 - f) * table[i] + f * table[i + 1]
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-14 * np.abs(table).max())
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_mirror_units_matches_numpy(dtype):
+    """Units first..stop-1 become rho * unit ref on the column pairs (complex product with
+    rho = phase[u] conj(phase[ref])) and copies of it on the other columns; other units and rows
+    stay as they were. A is a strided view, as the integrator passes the contact forces."""
+    rng = np.random.default_rng(4)
+    R, U, K, c0 = 5, 6, 7, 2
+    C = c0 + 2 * K + 1  # columns 0, 1 and the last are not pairs
+    base = rng.normal(size=(U, R, C)).astype(dtype)
+    A = base.copy().transpose(1, 0, 2)  # (R, U, C), not contiguous
+    phase = np.exp(1j * rng.uniform(0, 2 * np.pi, size=(U, K)))
+    rows, ref, first, stop = np.array([0, 2, 3]), 1, 3, 5
+    other = np.array([0, 1, C - 1])
+    ref_out = base.transpose(1, 0, 2).astype(np.float64).copy()
+    src = ref_out[rows, ref]
+    z = src[:, c0:c0 + 2 * K:2] + 1j * src[:, c0 + 1:c0 + 2 * K:2]
+    for u in range(first, stop):
+        w = z * (phase[u] * np.conj(phase[ref]))[None, :]
+        ref_out[rows, u, c0:c0 + 2 * K:2] = w.real
+        ref_out[rows, u, c0 + 1:c0 + 2 * K:2] = w.imag
+        ref_out[rows[:, None], u, other[None, :]] = src[:, other]
+    mirror_units(A, rows, ref, first, stop, phase, c0, other)
+    eps = np.finfo(dtype).eps
+    np.testing.assert_allclose(A, ref_out, rtol=0, atol=4 * eps * np.abs(base).max())

@@ -264,3 +264,43 @@ def test_dask_backend_equals_loky():
         dask = run_pem(case, chunk_size=5, n_jobs=2, backend="dask")
     for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "psd"):
         assert np.array_equal(getattr(dask, a), getattr(loky, a)), a
+
+
+@pytest.mark.parametrize("rigid", [False, True])
+def test_units_before_the_bridge_are_integrated_as_one(rigid):
+    """Under the PEM's harmonic columns, units that have not reached the bridge respond alike up
+    to a phase (identical units, from rest, rigid track): the integrator advances one of them and
+    mirrors the others (TrainBridgeSystem.mirror_units). Every array of every step state equals
+    the full integration's to round-off, while units enter the bridge one after another (and on
+    rigid track, where one unit stands for the whole run)."""
+    case = load_case("paper", ["train.n_cars=3", "bridge.n_spans=2", "analysis.approach_length=30",
+                               "analysis.duration=1.2", "track.n_frequencies=6", f"bridge.rigid={str(rigid).lower()}"])
+    model = build_model(case)
+    sys_ = model.system
+    grid, spectra = frequency_grid(case), track_spectra(case)
+    amp = np.array([np.sqrt(spectra[r](grid.n) * grid.dn) for r in IRREGULARITY_TYPES])
+    pe = PseudoExcitation(np.tile(grid.n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
+                          sys_.axle_positions0[0], sys_.speed, deterministic=True)
+    gw = np.zeros(pe.n_columns)
+    gw[0] = 1.0
+
+    def states(mirror):
+        sys_.mirror_units = mirror
+        try:
+            return [(st._mirror is not None, [np.array(a) for a in (st.af, st.lam, st.xf, st.vf, st.aq, st.xq)])
+                    for st in sys_.integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe,
+                                             gravity_weights=gw)]
+        finally:
+            del sys_.mirror_units  # back to the class default
+
+    mirrored = []
+    for (m, a), (_, b) in zip(states(True), states(False)):
+        mirrored.append(m)
+        for x, y in zip(a, b):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * np.abs(y).max(initial=1e-300))
+    mirrored = np.array(mirrored)
+    assert len(mirrored) == model.n_steps + 1
+    if rigid:
+        assert mirrored[1:].all()
+    else:  # mirrored until the last unit meets the bridge, then all units advanced
+        assert mirrored[1] and not mirrored[-1]
