@@ -784,6 +784,19 @@ class _DeckSegments:
     values: np.ndarray    # (n_seg, 12, n_modes): the 6 DOFs of the start node then of the end node
 
 
+def _per_segment(W: np.ndarray, s: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """out[p] = W[p] @ values[s[p]] for weights W (P, k, 12) on segments s (P,), values
+    (n_seg, 12, n_modes): one product per segment present, without gathering a (P, 12, n_modes)
+    copy of the nodal values (the rail table asks for 10^5 points)."""
+    P, k = W.shape[:2]
+    out = np.empty((P, k, values.shape[-1]))
+    order = np.argsort(s, kind="stable")
+    for idx in np.split(order, np.flatnonzero(np.diff(s[order])) + 1):
+        if idx.size:
+            out[idx] = (W[idx].reshape(-1, 12) @ values[s[idx[0]]]).reshape(idx.size, k, -1)
+    return out
+
+
 def _section_weights(xi: np.ndarray, Le: np.ndarray, herm: np.ndarray) -> np.ndarray:
     """(P, 6, 12) weights mapping the 12 nodal values of a segment (6 DOFs of its start node, then
     of its end node) to ux, uy, uz, rx, ry, rz at local coordinate xi ∈ [0, 1].
@@ -872,7 +885,7 @@ class BridgeModes:
         seg = self._segments
         W = _section_weights(xi, seg.length[s], seg.hermite[s])
         W[~inside] = 0.0
-        return np.matmul(W, seg.values[s]).transpose(1, 0, 2)
+        return _per_segment(W, s, seg.values).transpose(1, 0, 2)
 
     def track_shapes(self, x) -> np.ndarray:
         """Mode shapes at the track above deck position(s) x: array (3, len(x), n_modes):
@@ -892,7 +905,7 @@ class BridgeModes:
         Wt[:, 1] = W[:, 1] - h * W[:, 3]
         Wt[:, 2] = W[:, 3]
         Wt[~inside] = 0.0
-        return np.matmul(Wt, seg.values[s]).transpose(1, 0, 2)
+        return _per_segment(Wt, s, seg.values).transpose(1, 0, 2)
 
     def midspan(self, span: int) -> float:
         """x of mid-span of ``span`` (1-based)."""

@@ -54,8 +54,11 @@ def _table(bridge, spread: float, dx: float):
     x = x0 + step * np.arange(n)
     shapes = None
     for xk, wk in zip(xi, w):
-        sh = bridge.track_shapes(x + xk)  # (3, n, n_modes)
-        shapes = wk * sh if shapes is None else shapes + wk * sh
+        sh = wk * bridge.track_shapes(x + xk)  # (3, n, n_modes), a new array
+        if shapes is None:
+            shapes = sh
+        else:
+            shapes += sh
     # stored as (n, 3, n_modes) in the contact order [z, rx, y_rail], read-only (shared)
     table = np.ascontiguousarray(shapes[[0, 2, 1]].transpose(1, 0, 2))
     table.setflags(write=False)

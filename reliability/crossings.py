@@ -258,7 +258,9 @@ def derailment_first_passage(pem, case, level, window=None, method: str = "poiss
 
 def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, window=None,
                                 rtol: float = 1e-6) -> np.ndarray:
-    """Level y of every wheel with P(max_t |DR| <= y) = probability (bisection), (n_ws, 2)."""
+    """Level y of every wheel with P(max_t |DR| <= y) = probability, (n_ws, 2): bracketed by
+    doubling from the largest pointwise quantile, then :func:`reliability.first_passage.increasing_root`
+    to ``rtol`` of the level."""
     win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
     dist = factor_distributions(pem, case)["derailment_coefficient"]
     forces = _wheel_forces(pem, case, win, None)
@@ -271,13 +273,11 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
         if not short.any():
             break
         hi = np.where(short, 2.0 * hi, hi)
-    for _ in range(60):
-        if np.all(hi - lo <= rtol * hi):
-            break
-        mid = 0.5 * (lo + hi)
-        below = 1.0 - derailment_first_passage(pem, case, mid, forces=forces) < probability
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    return hi
+    def gap(y):  # fp.gumbel_gap of the maximum's CDF 1 - P_f, with -ln(1 - P_f) = -log1p(-P_f)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.log(-np.log(probability)) - np.log(-np.log1p(-derailment_first_passage(pem, case, y, forces=forces)))
+
+    return fp.increasing_root(gap, lo, hi, rtol * hi, 60)
 
 
 def crossing_windows(case, time) -> dict[str, np.ndarray]:

@@ -142,6 +142,8 @@ __all__ = [
     "first_passage_probability",
     "maximum_cdf",
     "maximum_quantile",
+    "increasing_root",
+    "gumbel_gap",
     "EmpiricalCDF",
     "QuantileInterval",
     "empirical_maximum_cdf",
@@ -567,12 +569,12 @@ def maximum_quantile(probability, time, mean, std, mean_rate, std_rate, corr_rat
                      rtol=1e-10, max_iter=200):
     r"""Level y with P(max_t X <= y) = ``probability`` (e.g. 0.9985), for many outputs at once.
 
-    Bracketing then vectorised bisection on y ↦ :func:`maximum_cdf` (y) − p: the bracket starts
-    at [max_t μ, max_t μ + max_t σ] (two-sided: [0, max_t |μ| + max_t σ]) and is widened by
-    doubling until the CDF changes sign across it; bisection then halves every output's bracket
-    at once until its width is below ``rtol`` · max_t σ.  The CDF estimates are monotone in y
-    above the mean path (the case of interest, p > 0.5), and bisection returns a root inside the
-    bracket in any case.
+    Bracketing then a vectorised bracketed root (:func:`increasing_root`) of y ↦
+    :func:`maximum_cdf` (y) − p: the bracket starts at [max_t μ, max_t μ + max_t σ] (two-sided:
+    [0, max_t |μ| + max_t σ]) and is widened by doubling until the CDF changes sign across it;
+    it is then narrowed for every output at once until its width is below ``rtol`` · max_t σ.
+    The CDF estimates are monotone in y above the mean path (the case of interest, p > 0.5), and
+    the root finder returns a root inside the bracket in any case.
 
     Parameters
     ----------
@@ -633,15 +635,53 @@ def maximum_quantile(probability, time, mean, std, mean_rate, std_rate, corr_rat
         raise ValueError(f"probability = {_fmt(p.min())}: no level found with a CDF that low "
                          f"within {max_iter} doublings")
     if two_sided:
-        hi = np.where((lo == 0) & (cdf(lo) >= p), 0.0, hi)
-    tol = rtol * scale
-    for _ in range(max_iter):
-        if ((hi - lo) <= tol).all():
+        hi = np.where((lo == 0) & (cdf(lo) >= p), 0.0, hi)   # the root is 0: a closed bracket
+    return increasing_root(lambda y: gumbel_gap(cdf(y), p), lo, hi, rtol * scale, max_iter)
+
+
+def gumbel_gap(cdf, p):
+    """ln(-ln p) - ln(-ln cdf): increasing in cdf, zero at cdf = p, and for a maximum's CDF
+    exp(-E(y)) (E the expected exceedances) the difference of ln E, nearly quadratic in the level
+    where cdf itself is a double exponential: the scale on which :func:`increasing_root` finds
+    quantiles of a maximum in a few steps. -inf at cdf = 0, +inf at cdf = 1."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log(-np.log(p)) - np.log(-np.log(cdf))
+
+
+def increasing_root(g, lo, hi, tol, max_iter=200):
+    """Vectorised bracketed root of a function increasing in y: a y with g(y) = 0 per element.
+
+    ``g(lo) < 0 <= g(hi)`` elementwise on entry. Illinois false position (the end kept twice
+    in a row has its value halved), with a bisection step wherever a bracket has not halved in
+    three iterations, so the work is at most three times bisection's; the new point stays tol/4
+    inside the bracket, so a converged estimate closes it. Returns ``hi`` once every bracket is
+    at most ``tol`` wide: g(hi) >= 0 and the root lies in [hi - tol, hi].
+    """
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), lo.shape)
+    glo, ghi = g(lo), g(hi)
+    side = np.zeros(lo.shape, dtype=np.int8)  # -1: lo moved last, +1: hi moved last
+    width = hi - lo
+    for it in range(max_iter):
+        open_ = (hi - lo) > tol
+        if not open_.any():
             break
-        mid = 0.5 * (lo + hi)
-        below = cdf(mid) < p
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = hi - ghi * (hi - lo) / (ghi - glo)
+        x = np.where(np.isfinite(x) & np.isfinite(glo) & np.isfinite(ghi), x, 0.5 * (lo + hi))
+        if it % 3 == 2:  # bisect where three steps did not halve the bracket
+            slow = (hi - lo) > 0.5 * width
+            x = np.where(slow, 0.5 * (lo + hi), x)
+            width = hi - lo
+        x = np.minimum(np.maximum(x, lo + 0.25 * tol), hi - 0.25 * tol)
+        gx = g(x)
+        below = open_ & (gx < 0)
+        above = open_ & ~(gx < 0)
+        ghi = np.where(below & (side == -1), 0.5 * ghi, ghi)
+        glo = np.where(above & (side == 1), 0.5 * glo, glo)
+        lo, glo = np.where(below, x, lo), np.where(below, gx, glo)
+        hi, ghi = np.where(above, x, hi), np.where(above, gx, ghi)
+        side = np.where(below, -1, np.where(above, 1, side)).astype(np.int8)
     return hi
 
 

@@ -20,6 +20,8 @@ from reliability.first_passage import (
     empirical_maximum_cdf,
     empirical_quantile_ci,
     first_passage_probability,
+    gumbel_gap,
+    increasing_root,
     maximum_cdf,
     maximum_quantile,
     rate_correlation,
@@ -438,13 +440,59 @@ def test_maximum_quantile_inverts_maximum_cdf():
         y = maximum_quantile(p, t, mean, sx, mean_rate, sv, rho, **kw)
         assert y.shape == (3, 3)
         cdf = maximum_cdf(y, t, mean, sx, mean_rate, sv, rho, **kw)
-        # bisection to 1e-10 σ: |ΔF| <= pdf · 1e-10 σ, far below 1e-9
+        # root to 1e-10 σ: |ΔF| <= pdf · 1e-10 σ, far below 1e-9
         np.testing.assert_allclose(cdf, np.broadcast_to(p, (3, 3)), atol=1e-9)
         assert (np.diff(y, axis=0) > 0).all()                                   # increasing in p
     # stationary one-sided closed form: F(y) = Φ(y) exp(−ν0 T e^{−y²/2}) at the returned y
     y = maximum_quantile(0.9985, t, 0.0, 1.0, 0.0, 3.0, 0.0)
     np.testing.assert_allclose(stats.norm.cdf(y) * np.exp(-5.0 * 3.0 / (2 * np.pi)
                                                            * np.exp(-y**2 / 2)), 0.9985, atol=1e-9)
+
+
+def _counted(g):
+    calls = []
+
+    def f(y):
+        calls.append(1)
+        return g(y)
+    return f, calls
+
+
+@pytest.mark.parametrize("kind", ["linear", "steep", "step", "gumbel"])
+def test_increasing_root_brackets_every_root(kind):
+    """Per element: g(hi) >= 0 and the root in [hi - tol, hi], for smooth, steep and step-like
+    increasing functions, all at once; never more than three times bisection's evaluations, and
+    at most half of them where g is smooth, as on the Gumbel scale of a maximum's CDF (the case
+    it serves)."""
+    a = np.array([-3.0, 0.1, 0.77, 2.5, 4.0 - 1e-9])                 # the roots
+    lo, hi, tol = np.full(5, -5.0), np.full(5, 4.0), 1e-8
+    funcs = {
+        "linear": lambda y: 2.0 * (y - a),
+        "steep": lambda y: np.tanh(1e3 * (y - a)),
+        "step": lambda y: np.where(y >= a, 1.0, -1.0),
+        # P(max <= y) = exp(-N exp(-y^2/2)), the stationary Poisson form on y > 0, at p = 0.9985
+        "gumbel": lambda y: gumbel_gap(np.exp(-N * np.exp(-0.5 * y**2)), 0.9985),
+    }
+    if kind == "gumbel":  # roots 1 .. 5 on the bracket [0.5, 6]
+        a = np.arange(1.0, 6.0)
+        N = -np.log(0.9985) * np.exp(0.5 * a**2)
+        lo, hi = np.full(5, 0.5), np.full(5, 6.0)
+    g, calls = _counted(funcs[kind])
+    y = increasing_root(g, lo, hi, tol)
+    assert (g(y) >= 0).all()
+    assert ((y - tol <= a + 1e-12) & (a <= y + 1e-12)).all()
+    bisection = np.ceil(np.log2((hi - lo).max() / tol))
+    assert len(calls) - 1 <= 3 * bisection + 2
+    if kind in ("linear", "gumbel"):  # superlinear: at most half of bisection's steps
+        assert len(calls) - 2 <= bisection / 2, len(calls)
+
+
+def test_gumbel_gap_is_zero_at_p_and_increasing():
+    p = 0.9985
+    c = np.array([0.0, 1e-300, 0.3, p, 0.99999, 1.0])
+    g = gumbel_gap(c, p)
+    assert g[3] == 0.0 and g[0] == -np.inf and g[-1] == np.inf
+    assert (np.diff(g) > 0).all()
 
 
 def test_maximum_quantile_against_mc_order_statistics(wide_band):
