@@ -856,6 +856,14 @@ class BridgeModes:
     calibration: dict = field(default=None, repr=False)
     _segments: _DeckSegments = field(default=None, repr=False)
 
+    def __getstate__(self):
+        """Pickled without ``fe`` (None after unpickling; ``bridge_modes(parameters)`` has it):
+        its dense FE matrices are two thirds of a model sent to a worker process, which uses the
+        modes only."""
+        state = dict(self.__dict__)
+        state["fe"] = None
+        return state
+
     @property
     def n_modes(self) -> int:
         return len(self.frequencies_hz)

@@ -25,7 +25,8 @@ def runs_here(n_jobs: int, backend: str = "loky") -> bool:
 
 
 def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend: str = "loky",
-              progress: bool = False, desc: str = "tasks", unit: str = "task") -> Iterator:
+              progress: bool = False, desc: str = "tasks", unit: str = "task",
+              here_first: bool = False) -> Iterator:
     """Results of ``fn(*args)`` for each ``(fn, args)`` of ``tasks``, in task order.
 
     Parameters
@@ -37,12 +38,19 @@ def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend:
         joblib backend ("dask" needs a running dask.distributed Client).
     progress : bool
         tqdm bar over the tasks (after 2 s).
+    here_first : bool
+        With loky and ``n_jobs >= 2``: run the first task in this process while the others run
+        on ``n_jobs - 1`` worker processes (for a caller that would only wait: one worker fewer
+        to start, one result fewer to send back). The results are the same.
     """
     tasks = list(tasks)
 
     def results():
         if runs_here(n_jobs, backend):
             yield from (fn(*args) for fn, args in tasks)
+            return
+        if here_first and backend == "loky" and len(tasks) > 1:
+            yield from _here_and_on_workers(tasks, n_jobs - 1)
             return
         from joblib import Parallel, delayed, parallel_config
 
@@ -56,6 +64,26 @@ def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend:
 
         out = tqdm(out, total=len(tasks), desc=desc, unit=unit, delay=2.0)
     yield from out
+
+
+def _here_and_on_workers(tasks, n_workers: int) -> Iterator:
+    """The first task here, the others on a pool of ``n_workers`` loky processes of its own (not
+    joblib's shared one, whose size and settings joblib manages; one BLAS thread each, as joblib
+    sets for its workers), results in task order."""
+    from joblib.externals.loky import ProcessPoolExecutor
+
+    threads = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    executor = ProcessPoolExecutor(max_workers=n_workers, env=threads)
+    futures = [executor.submit(fn, *args) for fn, args in tasks[1:]]
+    try:
+        fn, args = tasks[0]
+        yield fn(*args)
+        for f in futures:
+            yield f.result()
+    finally:
+        for f in futures:
+            f.cancel()
+        executor.shutdown(wait=False)
 
 
 @contextmanager

@@ -465,9 +465,18 @@ class PEMPlan:
         )
 
 
+#: With the default split on loky, the parent integrates the first chunk while n_jobs - 1 workers
+#: take the others; its chunk is larger by what a worker spends starting and sending its result
+#: back (about 1.1 s, some 8 % of a chunk of the paper case's 100 points on 2 cores, measured),
+#: so that all end together.
+PARENT_SHARE_EXTRA = 0.04
+
+
 def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
-             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS) -> PEMPlan:
-    """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once."""
+             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_chunk: int | None = None) -> PEMPlan:
+    """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once.
+    ``first_chunk``: points of the first chunk, the rest split by ``chunk_size`` (default: into
+    ``n_jobs - 1`` equal chunks)."""
     from .model import build_model
 
     t0 = time.perf_counter()
@@ -479,8 +488,15 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     outs = model.outputs
     grid = frequency_grid(case)
     N = len(grid)
+    first = 0
+    if first_chunk is not None:
+        first = min(int(first_chunk), N)
+        if first < 1:
+            raise ValueError(f"first_chunk = {first_chunk}: must be >= 1")
+    rest = N - first
     if chunk_size is None:
-        chunk_size = N if n_jobs <= 1 else int(np.ceil(N / n_jobs))
+        k = max(n_jobs - (1 if first else 0), 1)
+        chunk_size = max(int(np.ceil(rest / k)), 1)
     if chunk_size < 1:
         raise ValueError(f"chunk_size = {chunk_size}: must be >= 1")
     if psd_outputs is None:
@@ -488,7 +504,8 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     unknown = [p for p in psd_outputs if p not in outs.names]
     if unknown:
         raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
-    chunks = tuple(np.arange(a, min(a + chunk_size, N)) for a in range(0, N, chunk_size))
+    chunks = (((np.arange(first),) if first else ())
+              + tuple(np.arange(a, min(a + chunk_size, N)) for a in range(first, N, chunk_size)))
     return PEMPlan(case, model, grid, chunks, tuple(psd_outputs), int(psd_every), int(block_columns), t0)
 
 
@@ -503,9 +520,11 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         A validated case (:func:`pem.case.load_case`).
     chunk_size : int, optional
         Grid points per integration (all three types each); default: all in one pass when
-        ``n_jobs == 1``, else split evenly into ``n_jobs`` chunks.
+        ``n_jobs == 1``; else on loky a first chunk of N (1/n_jobs + :data:`PARENT_SHARE_EXTRA`)
+        points for this process and n_jobs - 1 equal chunks, on dask n_jobs equal chunks.
     n_jobs : int
-        Parallel joblib workers for the chunks (one BLAS thread each).
+        Processes for the chunks (one BLAS thread each): with loky, this one and n_jobs - 1
+        workers, the first (by default a larger) chunk integrated here.
     backend : {"loky", "dask"}
         joblib backend; "dask" needs a running dask.distributed Client.
     psd_outputs : sequence of str, optional
@@ -519,9 +538,14 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     """
     from .parallel import run_tasks, runs_here
 
-    plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
-                    psd_every=psd_every, block_columns=block_columns)
     serial = runs_here(n_jobs, backend)
+    here = not serial and backend == "loky"  # this process integrates the first chunk meanwhile
+    first = None
+    if here and chunk_size is None:
+        N = len(frequency_grid(case))
+        first = min(N, int(np.ceil(N * (1.0 / n_jobs + PARENT_SHARE_EXTRA))))
+    plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
+                    psd_every=psd_every, block_columns=block_columns, first_chunk=first)
     parts = run_tasks(plan.tasks(progress=progress and serial), n_jobs, backend,
-                      progress=progress and not serial, desc="PEM chunks", unit="chunk")
+                      progress=progress and not serial, desc="PEM chunks", unit="chunk", here_first=here)
     return plan.combine(parts)

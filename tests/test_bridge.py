@@ -370,3 +370,16 @@ def test_calibrate_section_public():
     # with rigid supports the calibration only removes the small overhang/mesh effect
     assert sec.EI_vertical == pytest.approx(cf.EI_vertical, rel=1e-3)
     assert sec.GJ == pytest.approx(cf.GJ, rel=1e-2)
+
+
+def test_pickled_modes_keep_the_modes_not_the_fe_model(paper):
+    """A BridgeModes sent to a worker process carries its modes (rail shapes equal) and drops
+    the dense FE matrices (``fe`` None)."""
+    import pickle
+
+    b = pickle.loads(pickle.dumps(paper))
+    assert b.fe is None and paper.fe is not None
+    x = np.linspace(paper.deck_start, paper.deck_end, 37)
+    np.testing.assert_array_equal(b.track_shapes(x), paper.track_shapes(x))
+    np.testing.assert_array_equal(b.frequencies_hz, paper.frequencies_hz)
+    assert b.descriptions == paper.descriptions

@@ -168,15 +168,34 @@ def test_chunked_and_parallel_runs_equal_one_pass():
     chunked = run_pem(case, chunk_size=5)
     parallel = run_pem(case, chunk_size=5, n_jobs=2)
     blocks = run_pem(case, block_columns=12)  # 2 points a block: 6 blocks in lockstep
+    default = run_pem(case, n_jobs=2)  # the first, larger chunk here, the other on a worker
+    assert default.timings["columns"] == [1 + 6 * 7, 6 * 5]  # 12 points: ceil(12 (1/2 + 0.04)) = 7
     for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
         x = getattr(one, a)
-        for other in (chunked, blocks):
+        for other in (chunked, blocks, default):
             np.testing.assert_allclose(getattr(other, a), x, rtol=1e-11, atol=1e-13 * np.abs(x).max())
         assert np.array_equal(getattr(parallel, a), getattr(chunked, a))  # n_jobs changes nothing at all
     np.testing.assert_allclose(chunked.psd, one.psd, rtol=1e-5)
     np.testing.assert_allclose(blocks.psd, one.psd, rtol=1e-5)
     with pytest.raises(ValueError, match="block_columns"):
         run_pem(case, block_columns=0)
+
+
+def _where(i):
+    import os
+
+    return i, os.getpid()
+
+
+def test_run_tasks_here_first_keeps_task_order():
+    """here_first: the first task runs in this process, the others on workers; results in order."""
+    import os
+
+    from pem.parallel import run_tasks
+
+    out = list(run_tasks([(_where, (i,)) for i in range(5)], n_jobs=2, here_first=True))
+    assert [i for i, _ in out] == list(range(5))
+    assert out[0][1] == os.getpid() and all(pid != os.getpid() for _, pid in out[1:])
 
 
 def test_rate_statistics_of_a_harmonic_column():
