@@ -145,8 +145,7 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     Yall = np.empty((n_out, C))
     dev = np.empty((n_out, full, BLOCK))
     t0 = time.perf_counter()
-    for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw, dtype=dtype,
-                             projection=outs.bridge_shapes):
+    for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw, dtype=dtype):
         Y = outs.evaluate(st, out=Yall)[:, :count]  # (n_out, count)
         i = st.step
         if full:

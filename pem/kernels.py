@@ -26,9 +26,8 @@ The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
   the yielded state) and the next step's predictors x~' = x~ + dt v~ + dt^2 a,
   v~' = v~ + dt a;
 * :func:`bridge_finish`: the modal accelerations (the low-rank solve's last sum), the same
-  predictors for the modal coordinates, the next step's modal accelerations without the
-  wheels, d0 = -(c v~' + omega^2 x~') / D, and the projections P x_q, P a_q of the state that
-  the named bridge outputs are (a few rows: a product of such shape runs far below BLAS's rate);
+  predictors for the modal coordinates, and the next step's modal accelerations without the
+  wheels, d0 = -(c v~' + omega^2 x~') / D;
 * :func:`predict_rows`: the predictors alone (the start-up);
 * :func:`harmonic_rows`: the PEM's pseudo-excitations (Eq. (P.1) of :mod:`pem.pseudo_excitation`)
   written into the excited work rows: s = base_k exp(i omega_k t), s' = i omega_k s,
@@ -224,9 +223,9 @@ def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2, n_un
 
 
 @njit(cache=True, nogil=True)
-def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2, P, bdt2, Px, Pa):  # pragma: no cover (compiled)
+def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2):  # pragma: no cover (compiled)
     """The modal accelerations of a step, the next step's modal predictors and its modal
-    accelerations without the wheels, and projections of the modal state.
+    accelerations without the wheels.
 
     Q, Qn : (3, n_modes, C) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the next;
     cb, w2, inv_db : (n_modes,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i + dt^2/4
@@ -235,15 +234,8 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2, P, bdt2, Px, Pa)
     the bridge, Eq. (S.3)); mode: a_q = Q[0] as given (0), a_q = d0 + tq written to Q[0] (1,
     the low-rank solve's a_q = d0 + D^-1 Gamma^T E with tq its second term), a_q = d0 (2, no
     wheel on the bridge); tq : (n_modes, C), read in mode 1 only.
-    P : (n_p, n_modes) projection rows (n_p may be 0); out Px = P (x~_q + bdt2 a_q) = P x_q and
-    Pa = P a_q, (n_p, C).
     """
     _, nm, C = Q.shape
-    n_p = P.shape[0]
-    for i in range(n_p):
-        for k in range(C):
-            Px[i, k] = 0.0
-            Pa[i, k] = 0.0
     for m in range(nm):
         a, x, v = Q[0, m], Q[1, m], Q[2, m]
         nx, nv, r = Qn[1, m], Qn[2, m], d0[m]
@@ -255,13 +247,6 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2, P, bdt2, Px, Pa)
         elif mode == 2:
             for k in range(C):
                 a[k] = r[k]
-        for i in range(n_p):
-            pim = P[i, m]
-            px, pa = Px[i], Pa[i]
-            for k in range(C):
-                px[k] += pim * (x[k] + bdt2 * a[k])
-            for k in range(C):
-                pa[k] += pim * a[k]
         for k in range(C):
             nx[k] = x[k] + dt * v[k] + dt2 * a[k]
         for k in range(C):

@@ -67,7 +67,9 @@ class OutputSet:
             raise ValueError(f"out has shape {out.shape}: must be {(len(self.names), C)}")
         i = 0
         if self.bridge_shapes is not None:
-            out[0:3], out[3:6] = st.project(self.bridge_shapes)
+            shapes = self.bridge_shapes.astype(st.aq.dtype, copy=False)
+            out[0:3] = st.project_xq(shapes)
+            out[3:6] = shapes @ st.aq
             i = 6
         if self.car_dofs.size:
             af = st.af_rows(self.car_dofs)

@@ -355,8 +355,7 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
                      psd_idx, psd_every, dtype) for a in range(0, len(points), per_block)]
     t0 = time.perf_counter()
     runs = [sys_.integrate(model.n_steps, n_columns=b.C, excitation=b.exc, gravity_weights=b.gw,
-                           progress=progress and k == 0, dtype=dtype, projection=outs.bridge_shapes)
-            for k, b in enumerate(blocks)]
+                           progress=progress and k == 0, dtype=dtype) for k, b in enumerate(blocks)]
     for states in zip(*runs):  # one step of every block in turn
         for b, st in zip(blocks, states):
             b.step(st)

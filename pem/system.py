@@ -202,10 +202,8 @@ class StepState:
     The arrays are reused by the next step: copy what you keep.
     """
 
-    def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt, mirror=None,
-                 projection=None):
+    def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt, mirror=None):
         self.step, self.t = step, t
-        self._projection = projection  # (P, P x_q, P a_q) formed by the integrator, or None
         self._af, self.aq, self._lam = af, aq, lam
         self._pred = {"f": pred_f, "q": pred_q}  # (x~, v~) per part
         self._coef = (beta_dt2, gamma_dt)
@@ -251,15 +249,6 @@ class StepState:
         if ("q", 0) in self._cache:
             return matrix @ self._cache[("q", 0)]
         return matrix @ self._pred["q"][0] + self._coef[0] * (matrix @ self.aq)
-
-    def project(self, matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(matrix @ xq, matrix @ aq), (k, n_columns) each: formed in the step's last pass when
-        ``matrix`` is the ``projection`` given to :meth:`TrainBridgeSystem.integrate`."""
-        pr = self._projection
-        if pr is not None and matrix is pr[0]:
-            return pr[1], pr[2]
-        m = matrix.astype(self.aq.dtype, copy=False)
-        return self.project_xq(m), m @ self.aq
 
     @property
     def xf(self) -> np.ndarray:
@@ -627,7 +616,6 @@ class TrainBridgeSystem:
         progress: bool = False,
         blas_threads: int | None = 1,
         dtype=np.float64,
-        projection: np.ndarray | None = None,
     ) -> Iterator[StepState]:
         """Advance all columns through ``n_steps`` steps; yields the state at t = 0, dt, ... .
 
@@ -657,10 +645,6 @@ class TrainBridgeSystem:
             complement's inverse stay in double precision, and the acceleration form (S.3) keeps
             the state's relative precision (single-precision sigma agrees with double precision to
             about 1e-6 relative, means to 2e-5: tests/test_precision.py).
-        projection : (k, n_modes) array, optional
-            A few rows P (e.g. the bridge outputs' mode shapes) whose products P x_q, P a_q the
-            step forms in its last pass over the modal state (:meth:`StepState.project`), at a
-            fraction of a separate product's cost.
 
         The yielded :class:`StepState` arrays are reused by the next step: copy what you keep.
         """
@@ -671,9 +655,9 @@ class TrainBridgeSystem:
         limit = nullcontext() if blas_threads is None else threadpool_limits(blas_threads, "blas")
         with limit:
             yield from self._integrate(n_steps, int(n_columns), excitation, gravity_weights,
-                                       x0, v0, progress, np.dtype(dtype), projection)
+                                       x0, v0, progress, np.dtype(dtype))
 
-    def _integrate(self, n_steps, C, excitation, gravity_weights, x0, v0, progress, dtype, projection=None):
+    def _integrate(self, n_steps, C, excitation, gravity_weights, x0, v0, progress, dtype):
         u = self.unit
         U, nf, npu, nm = self.n_units, u.n_free, u.n_prescribed, self.n_modes
         ne = nf + npu
@@ -707,18 +691,7 @@ class TrainBridgeSystem:
         lam_axles = np.empty((self.n_axles, 3, C), dtype)  # contact forces of the yielded states
         lam_axles[...] = lam_start
         rows_f = (lay.zx, lay.zv)
-        if projection is not None:  # P x_q, P a_q (kernels.bridge_finish from step 1)
-            if projection.ndim != 2 or projection.shape[1] != nm:
-                raise ValueError(f"projection has shape {projection.shape}: must be (k, {nm}) (n_modes columns)")
-            Pm = np.ascontiguousarray(projection, dtype=dtype)
-            Px, Pa = np.empty((len(Pm), C), dtype), np.empty((len(Pm), C), dtype)
-            proj = (projection, Px, Pa)
-            Px[...], Pa[...] = Pm @ (Qz[1] + bdt2 * Qz[0]), Pm @ Qz[0]
-        else:
-            Pm, Px, Pa, proj = np.zeros((0, nm), dtype), np.zeros((0, C), dtype), np.zeros((0, C), dtype), None
-        sbdt2 = dtype.type(bdt2)
-        yield StepState(0, 0.0, Z[:nf], Qz[0], lam_axles, (Z, rows_f), (Qz[1], Qz[2]), bdt2, gdt,
-                        projection=proj)
+        yield StepState(0, 0.0, Z[:nf], Qz[0], lam_axles, (Z, rows_f), (Qz[1], Qz[2]), bdt2, gdt)
 
         steps = range(1, n_steps + 1)
         if progress:
@@ -757,7 +730,7 @@ class TrainBridgeSystem:
         Oflat, Tflat = O.reshape(ne, UC), T.reshape(ne, UC)  # are the first n_act C entries
         # predictors of step 1 (later steps get theirs at the end of the step before)
         kernels.predict_rows(Z, Zb[1], lay.zx, lay.zv, sdt, sdt2)
-        kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, tq, 0, sdt, sdt2, Pm[:0], sbdt2, Px[:0], Pa[:0])
+        kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, tq, 0, sdt, sdt2)
         on_prev = None
         for n in steps:
             t = n * dt
@@ -833,10 +806,10 @@ class TrainBridgeSystem:
                 np.matmul(Bg, Acc[arows.start * U:arows.stop * U].reshape(-1, UC)[:, :nC], out=Tflat[orows, :nC])
             kernels.vehicle_finish(O, T, lay.oR, lay.oy, u.n_axles, cur, nxt, lay.zx, lay.zv, lam_axles,
                                    sdt, sdt2, n_act)
-            kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, tq, a_mode, sdt, sdt2, Pm, sbdt2, Px, Pa)
+            kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, tq, a_mode, sdt, sdt2)
             fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam_axles, U, unit_phase, c0, other_cols)
             yield StepState(n, t, cur[:nf], qcur[0], lam_axles, (cur, rows_f), (qcur[1], qcur[2]), bdt2, gdt,
-                            fill, proj)
+                            fill)
 
     def _step_operators(self, n: int, dtype) -> "_StepOps":
         """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).

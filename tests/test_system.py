@@ -127,33 +127,6 @@ def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge):
     np.testing.assert_allclose(got / scale, ref / scale, atol=1e-9)
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_projection_formed_in_the_step_equals_its_products(dtype):
-    """StepState.project(P) for the ``projection`` P given to integrate (formed in the step's
-    last pass) equals P x_q and P a_q of the state, at every step including the start."""
-    V = 60.0
-    unit = car_unit(VehicleParameters(), V)
-    b = _fe_bridge()
-    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=b)
-    exc = MovingSine(V, [0.5, 1.3, 0.9], [0, 1, 2])
-    P = np.random.default_rng(3).normal(size=(4, sys_.n_modes))
-    n = 0
-    for st in sys_.integrate(300, n_columns=3, excitation=exc, gravity_weights=np.array([1.0, 0.0, 0.0]),
-                             dtype=dtype, projection=P):
-        px, pa = st.project(P)
-        ref_x, ref_a = P @ st.xq.astype(float), P @ st.aq.astype(float)
-        eps = np.finfo(dtype).eps
-        np.testing.assert_allclose(px, ref_x, rtol=0, atol=64 * eps * np.abs(P).sum(axis=1).max() * np.abs(st.xq).max())
-        np.testing.assert_allclose(pa, ref_a, rtol=0, atol=64 * eps * np.abs(P).sum(axis=1).max() * np.abs(st.aq).max())
-        other = P.copy()  # another matrix: computed on request
-        np.testing.assert_allclose(st.project(other)[1], ref_a, rtol=0,
-                                   atol=64 * eps * np.abs(P).sum(axis=1).max() * np.abs(st.aq).max())
-        n += 1
-    assert n == 301
-    with pytest.raises(ValueError, match=r"projection has shape \(4, 3\)"):
-        next(sys_.integrate(3, n_columns=1, projection=P[:, :3]))
-
-
 def test_columns_are_independent():
     """A column's result does not depend on the other columns (linearity of the many-RHS solve)."""
     V = 60.0
