@@ -821,7 +821,8 @@ class TrainBridgeSystem:
 
         * full: SG = [S^-1 D | S^-1 Gamma^T] (n_modes x (n_modes + r)), one product;
         * low rank (r^2 < ``low_rank_limit`` n_modes^2, few wheels on the bridge): by the Woodbury identity,
-          with H = Gamma D^-1 Gamma^T and M = (Shat^-1 + H)^-1 = (I + Shat H)^-1 Shat (r x r),
+          with H = Gamma D^-1 Gamma^T and M = (Shat^-1 + H)^-1 (r x r, by Cholesky; Shat^-1 is
+          kept per set of wheels; M = (I + Shat H)^-1 Shat where Shat is singular),
           u = Gamma d0 and E = (I - M H) R_p - M u, a_q = d0 + D^-1 Gamma^T E and
           Gamma a_q = u + H E: 8 r n_modes + 6 r^2 operations per column instead of
           2 n_modes^2 + 8 r n_modes, and an r x r solve per step instead of the n_modes x
@@ -849,12 +850,15 @@ class TrainBridgeSystem:
         G, rows = self.rail_map(n * self.dt)
         r = rows.size
         if r:
-            order, idx, Shat = self._wheel_rows(rows)
+            order, idx, Shat, Shat_inv = self._wheel_rows(rows)
             G64 = G[order]
             if r * r < self.low_rank_limit * nm * nm:
                 GtD = G64.T / self._Db[:, None]
                 H = G64 @ GtD
-                M = np.linalg.solve(np.eye(r) + Shat @ H, Shat)
+                if Shat_inv is not None:  # (Shat^-1 + H)^-1, both SPD
+                    M = _spd_inverse(Shat_inv + H)
+                else:
+                    M = np.linalg.solve(np.eye(r) + Shat @ H, Shat)
                 W1 = np.hstack([np.eye(r) - M @ H, -M])
                 out = _StepOps(rows, idx, G64.astype(dtype), H=H.astype(dtype), W1=W1.astype(dtype),
                                GtD=GtD.astype(dtype))
@@ -872,15 +876,22 @@ class TrainBridgeSystem:
 
     def _wheel_rows(self, rows: np.ndarray):
         """For the prescribed rows of the wheels on the bridge (unit-major, from :meth:`rail_map`):
-        their order by the component-major numbering, that numbering (p U + u) and the inner
-        matrix Shat of (S.4) over them; kept per set of wheels (a few dozen sets per crossing)."""
+        their order by the component-major numbering, that numbering (p U + u), the inner
+        matrix Shat of (S.4) over them and its inverse (Shat is a principal block of the Schur
+        complement of M^, SPD when the wheels have mass; None when not, e.g. moving loads); kept
+        per set of wheels (a few dozen sets per crossing)."""
         key = rows.tobytes()
         hit = self._rows_cache.get(key)
         if hit is None:
             U = self.n_units
             cm = self._p_row[rows] * U + self._p_unit[rows]
             order = np.argsort(cm, kind="stable")
-            hit = (order, cm[order], self._Shat[np.ix_(rows[order], rows[order])])
+            Shat = self._Shat[np.ix_(rows[order], rows[order])]
+            try:
+                Shat_inv = _spd_inverse(Shat.copy())
+            except np.linalg.LinAlgError:  # a massless moving load: Shat = 0
+                Shat_inv = None
+            hit = (order, cm[order], Shat, Shat_inv)
             self._rows_cache[key] = hit
         return hit
 
