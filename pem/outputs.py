@@ -58,9 +58,24 @@ class OutputSet:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
-    def evaluate(self, st: StepState, out: np.ndarray | None = None) -> np.ndarray:
-        """Outputs of every column, shape (n_outputs, n_columns) (written into ``out`` if given)."""
-        C = st.lam.shape[-1]
+    def unit_blocks(self, Y: np.ndarray, n_units: int) -> list[np.ndarray]:
+        """Views of the per-unit rows of outputs Y (n_outputs, ...): the cars' rows and the
+        wheelsets' rows, each as (rows per unit, n_units, ...) (for :func:`pem.kernels.mirror_units`)."""
+        i = 0 if self.bridge_shapes is None else 6
+        nc = 3 * n_units if self.car_dofs.size else 0
+        blocks = [Y[i:i + nc], Y[i + nc:]]
+        return [b.reshape((n_units, -1) + Y.shape[1:]).swapaxes(0, 1) for b in blocks if b.shape[0]]
+
+    def evaluate(self, st: StepState, out: np.ndarray | None = None, n_units: int | None = None) -> np.ndarray:
+        """Outputs of every column, shape (n_outputs, n_columns) (written into ``out`` if given).
+        ``n_units``: only the rows of cars and wheelsets of units 0 .. n_units - 1 are written
+        (with ``st.mirrored_from``: the advanced units)."""
+        if n_units is not None:
+            return self._evaluate(st, out, n_units, *st.advanced())
+        return self._evaluate(st, out, None, st.af_rows(self.car_dofs), st.lam)
+
+    def _evaluate(self, st, out, n_units, af, lam) -> np.ndarray:
+        C = lam.shape[-1]
         if out is None:
             out = np.empty((len(self.names), C))
         elif out.shape != (len(self.names), C):
@@ -71,17 +86,17 @@ class OutputSet:
             out[0:3] = st.project_xq(shapes)
             out[3:6] = shapes @ st.aq
             i = 6
+        n_u = af.shape[1]
+        n = n_u if n_units is None else n_units
         if self.car_dofs.size:
-            af = st.af_rows(self.car_dofs)
-            n_u = af.shape[1]
             cars = out[i:i + 3 * n_u].reshape(n_u, 3, C)
             for d, dof in enumerate(self.car_dofs):
-                cars[:, d] = af[dof]
+                cars[:n, d] = af[dof, :n]
             i += 3 * n_u
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
-        n_ax = st.lam.shape[0]
-        scalar = st.lam.dtype.type
-        wheel_forces(st.lam, scalar(0.5), scalar(1.0 / self.contact_spacing),
+        n_ax = lam.shape[0] * n // n_u
+        scalar = lam.dtype.type
+        wheel_forces(lam[:n_ax], scalar(0.5), scalar(1.0 / self.contact_spacing),
                      out[i:i + 3 * n_ax].reshape(n_ax, 3, C))
         return out
 

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import case as case_mod
-from .kernels import OUTPUT_SUMS, WHEEL_SUMS, pem_step_sums, psd_step
+from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
@@ -292,19 +292,53 @@ class _Block:
         self.psd_buf = np.empty((len(psd_idx), self.np_pts))
         self.n_ax = sys_.n_axles
         self.f0 = _first_force_row(outs, self.n_ax)
+        self.U = sys_.n_units
+        self.unit_phase = sys_._unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
+        self.other = np.arange(self.off, dtype=np.int64)  # the columns that are not pairs
+        self.mirrored = [None, None]  # mirrored_from of the last two steps (None: all advanced)
+        self.row_map = None  # output rows -> the rows they mirror at this step
+        self._map_of = None
+
+    def _mirror_map(self, m: int) -> np.ndarray:
+        """Output row -> itself, or for the rows of units m .. U - 1 the same row of unit m - 1."""
+        if self._map_of != m:
+            rows = np.arange(len(self.outs.names))
+            for b in self.outs.unit_blocks(rows, self.U):  # (rows per unit, U)
+                b[:, m:] = b[:, m - 1:m]
+            self.row_map, self._map_of = rows, m
+        return self.row_map
 
     def step(self, st) -> None:
-        """Add this block's sums at step i (see _chunk_stats) to the chunk's accumulators."""
+        """Add this block's sums at step i (see _chunk_stats) to the chunk's accumulators.
+
+        Units that mirror another (``st.mirrored_from``, pem.system) have the sums of the unit
+        they mirror: a pair's |y~|^2 and lagged products are invariant under the phase factor.
+        Their outputs are not evaluated; when a unit starts to be advanced, its outputs of the
+        two steps before are written as the mirror image of the unit it mirrored then, so that
+        its lagged sums are exact."""
         i, acc, off = st.step, self.acc, self.off
-        Y = self.outs.evaluate(st, out=self.ring[i % 3])
+        m = st.mirrored_from
+        Y = self.outs.evaluate(st, out=self.ring[i % 3], n_units=m)
         Y1, Y2 = self.ring[(i - 1) % 3], self.ring[(i - 2) % 3]
-        pem_step_sums(Y, Y1, Y2, off, 3, self.w_col, self.f0, self.n_ax, acc["out_sums"][i],
-                      acc["wheel_sums"][i])
+        for lag, (Yl, ml) in enumerate(zip((Y1, Y2), self.mirrored), start=1):
+            if ml is not None and i - lag >= 0 and (m is None or m > ml):
+                stop = self.U if m is None else m  # units advanced now that were mirrored then
+                for blk in self.outs.unit_blocks(Yl, self.U):
+                    mirror_units(blk, np.arange(blk.shape[0]), ml - 1, ml, stop, self.unit_phase, off,
+                                 self.other)
+        self.mirrored = [m, self.mirrored[0]]
+        out_s, wheel_s = acc["out_sums"][i], acc["wheel_sums"][i]
+        pem_step_sums(Y, Y1, Y2, off, 3, self.w_col, self.f0, self.n_ax, out_s, wheel_s)
+        rows = slice(None) if m is None else self._mirror_map(m)
+        if m is not None:
+            out_s[...] = out_s[rows]
+            ws = wheel_s.reshape(self.U, -1, *wheel_s.shape[1:])
+            ws[m:] = ws[m - 1]
         if i % self.psd_every == 0 and self.psd_idx.size:
-            psd_step(Y, off, 3, self.psd_idx, self.dw, self.psd_buf)
+            psd_step(Y, off, 3, self.psd_idx if m is None else rows[self.psd_idx], self.dw, self.psd_buf)
             acc["psd"][:, self.psd_slots, i // self.psd_every] = self.psd_buf
         if self.deterministic:
-            acc["mean"][:, i] = Y[:, 0]
+            acc["mean"][:, i] = Y[rows, 0]
 
 
 def _first_force_row(outs, n_ax: int) -> int:

@@ -95,7 +95,8 @@ unit still off it, :meth:`TrainBridgeSystem.units_needed`); the rows of the unit
 mirror image of that one (:func:`pem.kernels.mirror_units`: a complex product per column pair,
 copies on the other columns), written when a reader asks for them (:class:`_Mirror`), and a unit
 starts to be advanced from its mirrored predictors. For the paper case a third of the vehicle's
-unit-steps are mirrored. Exact up to round-off (tests/test_pem.py); Monte Carlo columns (random
+unit-steps are mirrored. A reader that needs only phase-invariant sums (the PEM's) can skip the
+mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact up to round-off (tests/test_pem.py); Monte Carlo columns (random
 irregularity, not a phase) and runs from a given initial state advance every unit.
 
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
@@ -209,12 +210,20 @@ class StepState:
         self._coef = (beta_dt2, gamma_dt)
         self._cache = {}
         self._mirror = mirror  # fills the mirrored units' rows when first asked for (_Mirror)
+        #: first unit whose rows are the mirror image of the unit before it (None: every unit
+        #: advanced); readers that only need rotation-invariant sums may skip those units
+        self.mirrored_from = None if mirror is None else mirror.first
 
     @property
     def af(self) -> np.ndarray:
         if self._mirror is not None:
             self._mirror("af")
         return self._af
+
+    def advanced(self) -> tuple[np.ndarray, np.ndarray]:
+        """(af, lam) as the integrator left them: exact for the units before ``mirrored_from``,
+        the mirrored units' rows not written."""
+        return self._af, self._lam
 
     def af_rows(self, rows) -> np.ndarray:
         """``af`` with at least the free coordinates ``rows`` (of a unit) complete: the cheaper

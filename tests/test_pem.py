@@ -323,3 +323,30 @@ def test_units_before_the_bridge_are_integrated_as_one(rigid):
         assert mirrored[1:].all()
     else:  # mirrored until the last unit meets the bridge, then all units advanced
         assert mirrored[1] and not mirrored[-1]
+
+
+@pytest.mark.parametrize("rigid", [False, True])
+def test_pem_statistics_with_mirrored_units_equal_the_full_integration(rigid):
+    """The PEM sums of the mirrored units are copied from the unit they mirror (|y~|^2 and the
+    lagged products are invariant under the phase), their outputs not evaluated, and a unit that
+    starts to be advanced gets its two earlier outputs as mirror images: every statistic, the
+    PSD of outputs of mirrored units included, equals the full integration's to round-off, with
+    several column blocks."""
+    case = load_case("paper", ["train.n_cars=3", "bridge.n_spans=2", "analysis.approach_length=30",
+                               "analysis.duration=1.2", "track.n_frequencies=8", "analysis.precision=float64",
+                               f"bridge.rigid={str(rigid).lower()}"])
+    psd = ["car3_acc_y", "car2_acc_z", "ws12_force_y", "ws5_force_z_left", "car1_acc_z"]
+    res = {}
+    for mirror in (True, False):
+        from pem.system import TrainBridgeSystem
+
+        TrainBridgeSystem.mirror_units = mirror
+        try:
+            res[mirror] = run_pem(case, psd_outputs=psd, block_columns=18)  # 3 points a block
+        finally:
+            TrainBridgeSystem.mirror_units = True
+    for a in ("mean", "std", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov", "spectral_moments",
+              "psd"):
+        x, y = getattr(res[False], a), getattr(res[True], a)
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e-12 * np.abs(x).max() if a != "psd" else 1e-6 * np.abs(x).max(),
+                                   err_msg=a)
