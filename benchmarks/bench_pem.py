@@ -2,7 +2,8 @@
 
 Measures
   * the machine's double-precision matrix-multiply rate (1 thread and all threads);
-  * the paper case with its default grid: wall time (n_jobs = 1 and 2), peak memory (n_jobs = 1),
+  * the paper case with its default grid: wall time (n_jobs = 1 and 2; with 2 jobs also with the
+    model built from nothing, the bridge's calibration and modes included), peak memory (n_jobs = 1),
     and the sustained GFLOP/s of the time-stepping loop (operation count of the step's matrix
     products, from the system's dimensions and the wheelsets on the bridge at each step);
   * the ratio against a per-frequency loop (one (type, frequency) per time-stepping pass, two
@@ -110,7 +111,15 @@ def main(argv=None):
         res["loop_gflops_serial"] = round(flops / r1.timings["integration_s"][0] / 1e9, 2)
     t = time.perf_counter()
     run_pem(case, n_jobs=2)
-    res["jobs2_wall_s"] = round(time.perf_counter() - t, 2)
+    res["jobs2_wall_s"] = round(time.perf_counter() - t, 2)  # the bridge's modes computed above
+    from pem import bridge, coupling
+
+    bridge._calibrate_cached.cache_clear()  # the model built from nothing: calibration, modes, rail table
+    bridge.bridge_modes.cache_clear()
+    coupling._table.cache_clear()
+    t = time.perf_counter()
+    run_pem(case, n_jobs=2)
+    res["jobs2_with_model_build_wall_s"] = round(time.perf_counter() - t, 2)
     res["loop_gflop_total"] = round(flops / 1e9, 1)
     # per-frequency loop against one pass, on a reduced grid
     red = load_case("paper", [f"track.n_frequencies={args.reduced}"])
