@@ -293,7 +293,7 @@ class _Block:
         self.n_ax = sys_.n_axles
         self.f0 = _first_force_row(outs, self.n_ax)
         self.U = sys_.n_units
-        self.unit_phase = sys_._unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
+        self.unit_phase = sys_.unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
         self.other = np.arange(self.off, dtype=np.int64)  # the columns that are not pairs
         self.mirrored = [None, None]  # mirrored_from of the last two steps (None: all advanced)
         self.row_map = None  # output rows -> the rows they mirror at this step

@@ -96,8 +96,9 @@ mirror image of that one (:func:`pem.kernels.mirror_units`: a complex product pe
 copies on the other columns), written when a reader asks for them (:class:`_Mirror`), and a unit
 starts to be advanced from its mirrored predictors. For the paper case a third of the vehicle's
 unit-steps are mirrored. A reader that needs only phase-invariant sums (the PEM's) can skip the
-mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact up to round-off (tests/test_pem.py); Monte Carlo columns (random
-irregularity, not a phase) and runs from a given initial state advance every unit.
+mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact up to round-off
+(tests/test_pem.py); Monte Carlo columns (random irregularity, not a phase) and runs from a given
+initial state advance every unit.
 
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
 of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache);
@@ -559,10 +560,10 @@ class TrainBridgeSystem:
     def _harmonic_columns(self, h: HarmonicColumns):
         """The pairs of ``h`` for :func:`pem.kernels.harmonic_rows`.
 
-        Returns (component, column, runs, omega, base): per pair k its contact component, the
-        column of its real part; the runs of consecutive pairs of one component (rows
-        [k0, k1, component, column of k0], for :func:`pem.kernels.harmonic_rows`); omega_k =
-        kappa_k V (rad/s), and base (n_axles per unit, n_units, K)
+        Returns (column, runs, omega, base): per pair k the column of its real part; the runs of
+        consecutive pairs of one contact component (rows [k0, k1, component, column of k0], for
+        :func:`pem.kernels.harmonic_rows`); omega_k = kappa_k V (rad/s), and base (n_axles per
+        unit, n_units, K)
         = A_k exp(i kappa_k (x_j(0) - x_ref)), so that at step time t the pair's irregularity is
         s = base exp(i omega t), s' = i omega s, s'' = -omega^2 s (real part in the pair's first
         column, imaginary part in the second)."""
@@ -575,10 +576,12 @@ class TrainBridgeSystem:
         cut = np.flatnonzero(np.diff(comp)) + 1  # runs of pairs exciting one component
         k0 = np.concatenate([[0], cut]).astype(np.int64)
         k1 = np.concatenate([cut, [kappa.size]]).astype(np.int64)
-        runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0], col[k0]], axis=1)) if kappa.size else np.zeros((0, 4), np.int64)
-        return comp, col, runs, kappa * self.speed, np.ascontiguousarray(base)
+        runs = np.zeros((0, 4), np.int64)
+        if kappa.size:
+            runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0], col[k0]], axis=1))
+        return col, runs, kappa * self.speed, np.ascontiguousarray(base)
 
-    def _unit_phases(self, h: HarmonicColumns) -> np.ndarray:
+    def unit_phases(self, h: HarmonicColumns) -> np.ndarray:
         """(n_units, K) exp(i kappa_k (x_u - x_0)), x_u the units' positions: on rigid track from
         rest, unit u's response to pair k is unit v's times phase[u, k] conj(phase[v, k])."""
         dx = self.unit_positions - self.unit_positions[0]
@@ -721,7 +724,7 @@ class TrainBridgeSystem:
         P2 = np.empty((2, n_rail, C), dtype)
         Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels, grouped (rows off the bridge stay 0)
         if harmonic is not None:
-            comp, col, runs, omega, base = self._harmonic_columns(harmonic)
+            col, runs, omega, base = self._harmonic_columns(harmonic)
             phase = np.empty(omega.size, np.complex128)
             on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
         # Units that have not reached the bridge yet, from rest, under harmonic columns, differ by
@@ -730,7 +733,7 @@ class TrainBridgeSystem:
         mirror = (self.mirror_units and harmonic is not None and x0 is None and v0 is None and U > 1)
         n_act = 1 if mirror else U
         if mirror:
-            unit_phase = self._unit_phases(harmonic)
+            unit_phase = self.unit_phases(harmonic)
             c0 = int(harmonic.first)
             pair_cols = np.concatenate([col, col + 1])
             other_cols = np.setdiff1d(np.arange(C), pair_cols).astype(np.int64)
