@@ -273,10 +273,8 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
         if not short.any():
             break
         hi = np.where(short, 2.0 * hi, hi)
-    def gap(y):  # fp.gumbel_gap of the maximum's CDF 1 - P_f, with -ln(1 - P_f) = -log1p(-P_f)
-        pf = derailment_first_passage(pem, case, y, forces=forces)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.log(-np.log(probability)) - np.log(-np.log1p(-pf))
+    def gap(y):  # the maximum's CDF is 1 - P_f
+        return fp.gumbel_gap(1.0 - derailment_first_passage(pem, case, y, forces=forces), probability)
 
     return fp.increasing_root(gap, lo, hi, rtol * hi, 60)
 
