@@ -506,10 +506,10 @@ PARENT_SHARE_EXTRA = 0.04
 
 
 def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
-             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_chunk: int | None = None) -> PEMPlan:
+             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_share: float | None = None) -> PEMPlan:
     """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once.
-    ``first_chunk``: points of the first chunk, the rest split by ``chunk_size`` (default: into
-    ``n_jobs - 1`` equal chunks)."""
+    ``first_share``: the first chunk takes this fraction of the grid (rounded up), the rest is
+    split by ``chunk_size`` (default: into ``n_jobs - 1`` equal chunks)."""
     from .model import build_model
 
     t0 = time.perf_counter()
@@ -522,10 +522,10 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     grid = frequency_grid(case)
     N = len(grid)
     first = 0
-    if first_chunk is not None:
-        first = min(int(first_chunk), N)
-        if first < 1:
-            raise ValueError(f"first_chunk = {first_chunk}: must be >= 1")
+    if first_share is not None:
+        if not 0 < first_share <= 1:
+            raise ValueError(f"first_share = {first_share}: must be in (0, 1]")
+        first = min(int(np.ceil(N * first_share)), N)
     rest = N - first
     if chunk_size is None:
         k = max(n_jobs - (1 if first else 0), 1)
@@ -573,12 +573,9 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
 
     serial = runs_here(n_jobs, backend)
     here = not serial and backend == "loky"  # this process integrates the first chunk meanwhile
-    first = None
-    if here and chunk_size is None:
-        N = len(frequency_grid(case))
-        first = min(N, int(np.ceil(N * (1.0 / n_jobs + PARENT_SHARE_EXTRA))))
+    share = min(1.0, 1.0 / n_jobs + PARENT_SHARE_EXTRA) if here and chunk_size is None else None
     plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
-                    psd_every=psd_every, block_columns=block_columns, first_chunk=first)
+                    psd_every=psd_every, block_columns=block_columns, first_share=share)
     parts = run_tasks(plan.tasks(progress=progress and serial), n_jobs, backend,
                       progress=progress and not serial, desc="PEM chunks", unit="chunk", here_first=here)
     return plan.combine(parts)
