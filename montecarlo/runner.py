@@ -7,12 +7,14 @@ frequency grid by default, so that MC and PEM differ by sampling error only.
 Batches and reproducibility
 ---------------------------
 Sample k always draws from ``SeedSequence(seed, spawn_key=(k,))``. A batch is a run of
-consecutive samples solved as columns of one time-stepping pass, padded with empty columns to a
-multiple of :data:`BLOCK` (16), so that every sample's arithmetic is the same whatever the batch
-it is in. Statistics across samples are reduced in blocks of :data:`BLOCK` consecutive samples
-(mean and sum of squared deviations per block), and blocks are combined in sample order
-(Chan et al. 1979), so results are identical -- to the bit -- for any ``n_jobs`` and any batch
-size (a multiple of the block; other sizes are rounded up).
+consecutive samples solved as columns of one time-stepping pass in slabs of :data:`BLOCK` (16)
+columns (:mod:`pem.system`), padded with empty columns to whole slabs, so that every sample's
+arithmetic is the same whatever the batch it is in: every product and pass of the integration
+and of the excitation runs on whole slabs of one shape. Statistics across samples are reduced
+per slab, i.e. in blocks of :data:`BLOCK` consecutive samples (mean and sum of squared
+deviations, in a fixed order: :func:`pem.kernels.slab_moments`), and blocks are combined in
+sample order (Chan et al. 1979), so results are identical -- to the bit -- for any ``n_jobs``,
+any batch size (a multiple of the block; other sizes are rounded up) and either backend.
 
 Output folder
 -------------
@@ -33,6 +35,7 @@ import numpy as np
 
 from pem import case as case_mod
 from pem.io import atomic_save_npz, atomic_write_text, ensure_dir
+from pem.kernels import slab_moments
 from pem.spectra import frequency_grid, track_spectra
 
 from .excitation import SampleColumns
@@ -118,8 +121,9 @@ def _combine(blocks):
 
 def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, random_offsets: bool,
                model=None):
-    """Samples first .. first + count - 1 as columns of one integration (``model``: the case's
-    built model, passed on by the parent so that workers do not rebuild the bridge's modes)."""
+    """Samples first .. first + count - 1 as columns of one integration, in slabs of
+    :data:`BLOCK` (``model``: the case's built model, passed on by the parent so that workers do
+    not rebuild the bridge's modes)."""
     from pem.model import build_model
 
     if model is None:
@@ -127,45 +131,38 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     sys_, outs = model.system, model.outputs
     gen = HarmonicSuperposition(frequency_grid(case), track_spectra(case), random_offsets=random_offsets)
     samples = [gen.sample(seed, k) for k in range(first, first + count)]
-    C = -(-count // BLOCK) * BLOCK
+    n_blocks = -(-count // BLOCK)
+    C = n_blocks * BLOCK
     dtype = np.dtype(case["analysis"]["precision"])
-    exc = SampleColumns(samples, sys_.axle_positions0, sys_.speed, n_columns=C, dt=sys_.dt, dtype=dtype)
+    exc = SampleColumns(samples, sys_.axle_positions0, sys_.speed, n_columns=C, dt=sys_.dt, dtype=dtype,
+                        slab_width=BLOCK)
     gw = np.zeros(C)
     gw[:count] = 1.0  # every sample carries the train's weight; padding columns stay at rest
     hist_idx = np.array([outs.index(h) for h in history_outputs], dtype=int)
     n_t = model.n_steps + 1
     n_out = len(outs.names)
-    n_blocks = -(-count // BLOCK)
+    block_n = np.array([min(BLOCK, count - b * BLOCK) for b in range(n_blocks)])
     block_mean = np.zeros((n_blocks, n_out, n_t))
     block_m2 = np.zeros((n_blocks, n_out, n_t))
     hi = np.full((count, n_out), -np.inf)
     lo = np.full((count, n_out), np.inf)
     hist = np.zeros((count, len(hist_idx), n_t), dtype=np.float32)
-    full = count // BLOCK  # complete blocks, reduced together (each block on its own)
-    Yall = np.empty((n_out, C))
-    dev = np.empty((n_out, full, BLOCK))
+    Y = np.empty((n_blocks, n_out, BLOCK))
+    mean, m2 = np.empty((n_blocks, n_out)), np.empty((n_blocks, n_out))
     t0 = time.perf_counter()
-    for st in sys_.integrate(model.n_steps, n_columns=C, excitation=exc, gravity_weights=gw, dtype=dtype):
-        Y = outs.evaluate(st, out=Yall)[:, :count]  # (n_out, count)
+    for st in sys_.integrate(model.n_steps, n_columns=C, slab_width=BLOCK, excitation=exc, gravity_weights=gw,
+                             dtype=dtype):
+        outs.evaluate_slabs(st, out=Y)
         i = st.step
-        if full:
-            y = Yall[:, :full * BLOCK].reshape(n_out, full, BLOCK)
-            m = y.mean(axis=2)
-            block_mean[:full, :, i] = m.T
-            np.subtract(y, m[:, :, None], out=dev)
-            np.square(dev, out=dev)
-            block_m2[:full, :, i] = dev.sum(axis=2).T
-        for b in range(full, n_blocks):  # the last, partial block
-            y = Y[:, b * BLOCK:(b + 1) * BLOCK]
-            m = y.mean(axis=1)
-            block_mean[b, :, i] = m
-            block_m2[b, :, i] = ((y - m[:, None]) ** 2).sum(axis=1)
-        np.maximum(hi, Y.T, out=hi)
-        np.minimum(lo, Y.T, out=lo)
-        hist[:, :, i] = Y[hist_idx].T
+        slab_moments(Y, block_n, mean, m2)  # per block of samples, in a fixed order
+        block_mean[:, :, i] = mean
+        block_m2[:, :, i] = m2
+        per_sample = Y.transpose(0, 2, 1).reshape(C, n_out)[:count]
+        np.maximum(hi, per_sample, out=hi)
+        np.minimum(lo, per_sample, out=lo)
+        hist[:, :, i] = per_sample[:, hist_idx]
     return {
-        "first": first, "count": count,
-        "block_n": np.array([min(BLOCK, count - b * BLOCK) for b in range(n_blocks)]),
+        "first": first, "count": count, "block_n": block_n,
         "block_mean": block_mean, "block_m2": block_m2,
         "extremes": np.stack([hi, lo], axis=-1), "histories": hist,
         "wall_s": np.array(time.perf_counter() - t0),

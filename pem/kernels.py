@@ -6,18 +6,29 @@ arrays of (rows x columns) that numpy can only do one pass at a time. On this cl
 1,200-column state costs about as much as a matrix product, so the kernels here fuse such
 passes. Each has a plain numpy reference in ``tests/test_kernels.py`` that it must match.
 
-* :func:`pem_step_sums`: the PEM's per-step sums over the pseudo columns k
+Layout: every array with a column axis carries the columns as slabs, ``(n_slabs, ...,
+slab_width)`` (see :mod:`pem.system`), and the kernels loop over the slabs outermost.
+
+Reproducibility: no kernel reassociates or contracts floating-point operations (no
+``fastmath``), so each column's arithmetic is fixed by the source alone: the same whatever the
+slab's neighbours, the array's strides or the SIMD width the compiler picks. The only sums over
+columns, those of :func:`pem_step_sums` and :func:`slab_moments`, run within one slab in a fixed
+order (``LANES`` interleaved partial sums, added in lane order), so that a slab's sum depends on
+its own columns only.
+
+* :func:`pem_step_sums`: the PEM's per-slab sums over the pseudo columns k
   (:mod:`pem.pseudo_excitation`): sum_k y_k^2 per irregularity type, the spectral moments
-  sum_k omega_k^m y_k^2 (m = 1, 2), the lagged sums sum_k y_k(t_i) y_k(t_i-l) (l = 1, 2) from
-  which the rates follow, and the same sums for each wheel's P and Q, in one pass.
-  Products are formed and accumulated in double precision (a product of two float32 numbers
-  is exact in float64), so single-precision columns lose nothing in the sums; the order of
-  the additions is left to the compiler (``reassoc``, so that the sums vectorise), which
-  changes them by double-precision round-off only.
+  sum_k omega_k^m y_k^2 (m = 1, 2), the central-difference sums sum_k (y_k(t_i) - y_k(t_i-2))^2
+  and sum_k y_k(t_i-1) (y_k(t_i) - y_k(t_i-2)) from which the rates follow, and the same sums
+  for each wheel's P and Q, in one pass. Products are formed and accumulated in double
+  precision (a product or a difference of two float32 numbers is exact in float64), so
+  single-precision columns lose nothing in the sums.
 * :func:`psd_step`: the evolutionary PSD of the named outputs at one time,
   S(omega_k, t) = sum_r |y~_r,k(t)|^2 / d omega_k (Zhang et al. (2021), Eq. (1)).
 * :func:`wheel_forces`: [P_L, P_R, Q] of every wheelset from the generalized contact forces
   [P_L + P_R, (g0/2)(P_L - P_R), 2Q] (Zhang et al. (2021), Eqs. (19)-(21)).
+* :func:`slab_moments`: the mean and the sum of squared deviations of the first columns of each
+  slab (the Monte Carlo statistics of a block of samples).
 
 The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
 
@@ -48,178 +59,222 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["pem_step_sums", "psd_step", "wheel_forces", "vehicle_finish", "bridge_finish", "predict_rows",
-           "harmonic_rows", "mirror_units", "rail_interp", "OUTPUT_SUMS", "WHEEL_SUMS"]
+__all__ = ["pem_step_sums", "psd_step", "wheel_forces", "slab_moments", "vehicle_finish", "bridge_finish",
+           "predict_rows", "harmonic_rows", "mirror_units", "rail_interp", "OUTPUT_SUMS", "WHEEL_SUMS", "LANES"]
 
-#: Columns of :func:`pem_step_sums`' per-output sums (after the n_types variances).
-OUTPUT_SUMS = ("lambda1", "lambda2", "c1", "c2")
-#: Columns of its per-wheel sums: sum P0 Q0, P0 Q1, P1 Q0, P0 Q2, P2 Q0 (index = time lag).
-WHEEL_SUMS = ("pq_cov", "PQm1", "Pm1Q", "PQm2", "Pm2Q")
+#: Per-output sums of :func:`pem_step_sums` after the n_types variances: the spectral moments
+#: and the central-difference sums D = sum (y_i - y_i-2)^2, X = sum y_i-1 (y_i - y_i-2).
+OUTPUT_SUMS = ("lambda1", "lambda2", "D", "X")
+#: Its per-wheel sums (P of the wheel, Q of its wheelset; dP = P_i - P_i-2, dQ likewise):
+#: sum P_i Q_i, P_i-1 dQ, dP Q_i-1, dP dQ.
+WHEEL_SUMS = ("PQ", "PdQ", "dPQ", "dPdQ")
+#: Interleaved partial sums per sum over columns (a fixed order that still vectorises).
+LANES = 8
 
-_FASTMATH = {"reassoc", "contract"}  # vectorised sums; no change to inf/nan semantics
 
+@njit(cache=True, nogil=True)
+def pem_step_sums(Y0, Y1, Y2, n_types, w, f0, n_ax, part_o, part_w):  # pragma: no cover (compiled)
+    """One step's sums over the columns of each slab, written to ``part_o`` and ``part_w``.
 
-@njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def pem_step_sums(Y0, Y1, Y2, off, n_types, w, f0, n_ax, out_o, out_w):  # pragma: no cover (compiled)
-    """Add one step's sums over the pseudo columns to ``out_o`` and ``out_w`` (float64).
-
-    Y0, Y1, Y2 : (n_out, C) outputs at t_i, t_i-1, t_i-2 (float32 or float64); columns
-        ``off:`` are the pseudo columns, type-major, ``(C - off) // n_types`` per type.
-    w : (C - off,) circular frequency omega_k of each pseudo column (rad/s).
+    Y0, Y1, Y2 : (n_slabs, n_out, W) outputs at t_i, t_i-1, t_i-2 (float32 or float64); a slab's
+        columns are type-major, W // n_types per type.
+    w : (n_slabs, W) circular frequency omega_k of each column (rad/s).
     f0, n_ax : row of ws1's P_L and the number of wheelsets (rows f0 + 3 j + [0, 1, 2] are
         P_L, P_R, Q of wheelset j).
-    out_o : (n_out, n_types + 4) += [sum_k y0^2 per type, sum_k w y0^2, sum_k w^2 y0^2,
-        sum_k y0 y1, sum_k y0 y2].
-    out_w : (n_ax, 2, 5) += sum_k [P0 Q0, P0 Q1, P1 Q0, P0 Q2, P2 Q0] per wheel (P of the left
-        and right wheel, Q of the wheelset).
+    part_o : (n_slabs, n_out, n_types + 4) out: [sum_k y0^2 per type, sum_k w y0^2,
+        sum_k w^2 y0^2, sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)].
+    part_w : (n_slabs, n_ax, 2, 4) out: sum_k [P0 Q0, P1 (Q0 - Q2), (P0 - P2) Q1,
+        (P0 - P2)(Q0 - Q2)] per wheel (P of the left and right wheel, Q of the wheelset).
+
+    Every sum runs over a slab's columns in a fixed order: LANES partial sums over the columns
+    k = l (mod LANES), then the lanes added in order.
     """
-    n_out, C = Y0.shape
-    per = (C - off) // n_types
-    for o in range(n_out):
-        for t in range(n_types):
-            lo = off + t * per
-            y0 = Y0[o, lo:lo + per]
-            y1 = Y1[o, lo:lo + per]
-            y2 = Y2[o, lo:lo + per]
-            wt = w[t * per:(t + 1) * per]
-            v = 0.0
-            l1 = 0.0
-            l2 = 0.0
-            s1 = 0.0
-            s2 = 0.0
-            for k in range(per):
-                y = np.float64(y0[k])
-                yy = y * y
-                wk = wt[k]
-                v += yy
-                l1 += wk * yy
-                l2 += wk * wk * yy
-                s1 += y * np.float64(y1[k])
-                s2 += y * np.float64(y2[k])
-            out_o[o, t] += v
-            out_o[o, n_types] += l1
-            out_o[o, n_types + 1] += l2
-            out_o[o, n_types + 2] += s1
-            out_o[o, n_types + 3] += s2
-    n = C - off
-    for j in range(n_ax):
-        q = f0 + 3 * j + 2
-        q0 = Y0[q, off:]
-        q1 = Y1[q, off:]
-        q2 = Y2[q, off:]
-        for side in range(2):
-            p = f0 + 3 * j + side
-            p0 = Y0[p, off:]
-            p1 = Y1[p, off:]
-            p2 = Y2[p, off:]
-            a = 0.0
-            b = 0.0
-            c = 0.0
-            d = 0.0
-            e = 0.0
-            for k in range(n):
-                pk = np.float64(p0[k])
-                qk = np.float64(q0[k])
-                a += pk * qk
-                b += pk * np.float64(q1[k])
-                c += np.float64(p1[k]) * qk
-                d += pk * np.float64(q2[k])
-                e += np.float64(p2[k]) * qk
-            out_w[j, side, 0] += a
-            out_w[j, side, 1] += b
-            out_w[j, side, 2] += c
-            out_w[j, side, 3] += d
-            out_w[j, side, 4] += e
+    S, n_out, W = Y0.shape
+    per = W // n_types
+    acc = np.empty((5, LANES))
+    for s in range(S):
+        for o in range(n_out):
+            y0, y1, y2, ws = Y0[s, o], Y1[s, o], Y2[s, o], w[s]
+            acc[:] = 0.0
+            for t in range(n_types):
+                acc[0, :] = 0.0
+                lo = t * per
+                for k0 in range(0, per, LANES):
+                    n = min(LANES, per - k0)
+                    for l in range(n):
+                        k = lo + k0 + l
+                        y = np.float64(y0[k])
+                        yy = y * y
+                        wk = ws[k]
+                        d = y - np.float64(y2[k])
+                        acc[0, l] += yy
+                        acc[1, l] += wk * yy
+                        acc[2, l] += wk * wk * yy
+                        acc[3, l] += d * d
+                        acc[4, l] += np.float64(y1[k]) * d
+                v = 0.0
+                for l in range(LANES):
+                    v += acc[0, l]
+                part_o[s, o, t] = v
+            for m in range(4):
+                v = 0.0
+                for l in range(LANES):
+                    v += acc[1 + m, l]
+                part_o[s, o, n_types + m] = v
+        for j in range(n_ax):
+            q = f0 + 3 * j + 2
+            q0, q1, q2 = Y0[s, q], Y1[s, q], Y2[s, q]
+            for side in range(2):
+                p = f0 + 3 * j + side
+                p0, p1, p2 = Y0[s, p], Y1[s, p], Y2[s, p]
+                acc[:4] = 0.0
+                for k0 in range(0, W, LANES):
+                    n = min(LANES, W - k0)
+                    for l in range(n):
+                        k = k0 + l
+                        pk = np.float64(p0[k])
+                        qk = np.float64(q0[k])
+                        dp = pk - np.float64(p2[k])
+                        dq = qk - np.float64(q2[k])
+                        acc[0, l] += pk * qk
+                        acc[1, l] += np.float64(p1[k]) * dq
+                        acc[2, l] += dp * np.float64(q1[k])
+                        acc[3, l] += dp * dq
+                for m in range(4):
+                    v = 0.0
+                    for l in range(LANES):
+                        v += acc[m, l]
+                    part_w[s, j, side, m] = v
 
 
-@njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def psd_step(Y, off, n_types, rows, dw, out):  # pragma: no cover (compiled)
-    """out[p, k] = sum_r (re^2 + im^2) / dw[k] for output rows[p] (Zhang et al. (2021), Eq. (1)).
+@njit(cache=True, nogil=True)
+def psd_step(Y, n_types, rows, dw, out):  # pragma: no cover (compiled)
+    """out[p, s, j] = sum_r (re^2 + im^2) / dw[s, j] for output rows[p], point j of slab s
+    (Zhang et al. (2021), Eq. (1)).
 
-    Y : (n_out, C) outputs; pseudo columns ``off:``, type-major, pairs (real, imaginary) per point.
-    dw : (n_points,) d omega_k (rad/s); out : (len(rows), n_points).
+    Y : (n_slabs, n_out, W) outputs; a slab's columns type-major, pairs (real, imaginary) per
+    point; dw : (n_slabs, n_points) d omega (rad/s); out : (len(rows), n_slabs, n_points).
     """
-    n_pts = dw.shape[0]
-    per = 2 * n_pts
+    S, _, W = Y.shape
+    n_pts = dw.shape[1]
+    per = W // n_types
     for p in range(rows.shape[0]):
-        acc = np.zeros(n_pts)
-        for t in range(n_types):
-            seg = Y[rows[p], off + t * per:off + (t + 1) * per]
+        for s in range(S):
+            y = Y[s, rows[p]]
             for k in range(n_pts):
-                re = np.float64(seg[2 * k])
-                im = np.float64(seg[2 * k + 1])
-                acc[k] += re * re + im * im
-        for k in range(n_pts):
-            out[p, k] = acc[k] / dw[k]
+                a = 0.0
+                for t in range(n_types):
+                    re = np.float64(y[t * per + 2 * k])
+                    im = np.float64(y[t * per + 2 * k + 1])
+                    a += re * re + im * im
+                out[p, s, k] = a / dw[s, k]
 
 
 @njit(cache=True, nogil=True)
 def wheel_forces(lam, half, inv_g0, out):  # pragma: no cover (compiled)
     """[P_L, P_R, Q] per wheelset from lam = [P_L + P_R, (g0/2)(P_L - P_R), 2 Q] (Eqs. (19)-(21)).
 
-    lam, out : (n_ax, 3, C); half = 0.5 and inv_g0 = 1 / g0 (1/m, g0 the contact spacing) as
-    scalars of lam's dtype, so that the arithmetic runs in the columns' precision.
+    lam, out : (n_slabs, n_ax, 3, W); half = 0.5 and inv_g0 = 1 / g0 (1/m, g0 the contact
+    spacing) as scalars of lam's dtype, so that the arithmetic runs in the columns' precision.
     """
-    n_ax, _, C = lam.shape
-    for j in range(n_ax):
-        s, d, y = lam[j, 0], lam[j, 1], lam[j, 2]
-        left, right, lat = out[j, 0], out[j, 1], out[j, 2]
-        for k in range(C):
-            left[k] = half * s[k] + inv_g0 * d[k]
-        for k in range(C):
-            right[k] = half * s[k] - inv_g0 * d[k]
-        for k in range(C):
-            lat[k] = half * y[k]
+    S, n_ax, _, C = lam.shape
+    for q in range(S):
+        for j in range(n_ax):
+            s, d, y = lam[q, j, 0], lam[q, j, 1], lam[q, j, 2]
+            left, right, lat = out[q, j, 0], out[q, j, 1], out[q, j, 2]
+            for k in range(C):
+                left[k] = half * s[k] + inv_g0 * d[k]
+            for k in range(C):
+                right[k] = half * s[k] - inv_g0 * d[k]
+            for k in range(C):
+                lat[k] = half * y[k]
+
+
+@njit(cache=True, nogil=True)
+def slab_moments(Y, count, mean, m2):  # pragma: no cover (compiled)
+    """Mean and sum of squared deviations over the first ``count[s]`` columns of each slab.
+
+    Y : (n_slabs, n_rows, W); count : (n_slabs,) int; mean, m2 : (n_slabs, n_rows) out (float64).
+    Two passes in a fixed order (LANES interleaved partial sums, added in lane order).
+    """
+    S, R, _ = Y.shape
+    acc = np.empty(LANES)
+    for s in range(S):
+        n = count[s]
+        for r in range(R):
+            y = Y[s, r]
+            acc[:] = 0.0
+            for k0 in range(0, n, LANES):
+                for l in range(min(LANES, n - k0)):
+                    acc[l] += np.float64(y[k0 + l])
+            tot = 0.0
+            for l in range(LANES):
+                tot += acc[l]
+            mu = tot / n
+            acc[:] = 0.0
+            for k0 in range(0, n, LANES):
+                for l in range(min(LANES, n - k0)):
+                    d = np.float64(y[k0 + l]) - mu
+                    acc[l] += d * d
+            tot = 0.0
+            for l in range(LANES):
+                tot += acc[l]
+            mean[s, r] = mu
+            m2[s, r] = tot
 
 
 # ----------------------------------------------------------------------------- integrator
 @njit(cache=True, nogil=True)
 def predict_rows(Z, Zn, zx, zv, dt, dt2):  # pragma: no cover (compiled)
-    """Newmark predictors of the next step from the work rows (the start-up): with a = Z[i],
-    x = Z[zx[i]], v = Z[zv[i]] (x~ and v~ of this step), Zn[zx[i]] = x + dt v + dt2 a and
-    Zn[zv[i]] = v + dt a; Z, Zn (rows, U, C); dt, dt2 = dt^2 as scalars of the arrays' dtype."""
-    _, U, C = Z.shape
-    for i in range(zx.shape[0]):
-        for u in range(U):
-            a, x, v = Z[i, u], Z[zx[i], u], Z[zv[i], u]
-            nx, nv = Zn[zx[i], u], Zn[zv[i], u]
-            for k in range(C):
-                nx[k] = x[k] + dt * v[k] + dt2 * a[k]
-            for k in range(C):
-                nv[k] = v[k] + dt * a[k]
+    """Newmark predictors of the next step from the work rows (the start-up): with a = Z[:, i],
+    x = Z[:, zx[i]], v = Z[:, zv[i]] (x~ and v~ of this step), Zn[:, zx[i]] = x + dt v + dt2 a
+    and Zn[:, zv[i]] = v + dt a; Z, Zn (n_slabs, rows, U, W); dt, dt2 = dt^2 as scalars of the
+    arrays' dtype."""
+    S, _, U, C = Z.shape
+    for q in range(S):
+        for i in range(zx.shape[0]):
+            for u in range(U):
+                a, x, v = Z[q, i, u], Z[q, zx[i], u], Z[q, zv[i], u]
+                nx, nv = Zn[q, zx[i], u], Zn[q, zv[i], u]
+                for k in range(C):
+                    nx[k] = x[k] + dt * v[k] + dt2 * a[k]
+                for k in range(C):
+                    nv[k] = v[k] + dt * a[k]
 
 
 @njit(cache=True, nogil=True)
 def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2, n_units):  # pragma: no cover (compiled)
     """End of a step for the vehicle rows (see :mod:`pem.system`).
 
-    O, T : (n_p + n_f, U, C): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed coordinate
-    p and oy[i] for free coordinate i; Z : (rows, U, C) this step's work rows: out a_f = y_f - W A
-    in rows 0 .. n_f - 1, reads x~, v~ in rows zx[i], zv[i]; Zn: the next step's work rows, out
-    its predictors x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a in the same rows;
-    lam : (U * n_axles_unit, 3, C) out, lambda = Shat A - R_p (prescribed coordinate p of unit u
-    goes to wheelset u * n_axles_unit + p // 3, component p % 3);
+    O, T : (n_slabs, n_p + n_f, U, W): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed
+    coordinate p and oy[i] for free coordinate i; Z : (n_slabs, rows, U, W) this step's work
+    rows: out a_f = y_f - W A in rows 0 .. n_f - 1, reads x~, v~ in rows zx[i], zv[i]; Zn: the
+    next step's work rows, out its predictors x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a in the
+    same rows; lam : (n_slabs, U * n_axles_unit, 3, W) out, lambda = Shat A - R_p (prescribed
+    coordinate p of unit u goes to wheelset u * n_axles_unit + p // 3, component p % 3);
     n_units : the units 0 .. n_units - 1 are advanced (the others mirror one, see mirror_units).
     """
-    C = O.shape[2]
+    S = O.shape[0]
+    C = O.shape[3]
     U = n_units
-    for p in range(oR.shape[0]):
-        for u in range(U):
-            src_t, src_o = T[oR[p], u], O[oR[p], u]
-            dst = lam[u * n_axles_unit + p // 3, p % 3]
-            for k in range(C):
-                dst[k] = src_t[k] - src_o[k]
-    for i in range(oy.shape[0]):
-        for u in range(U):
-            yo, wt = O[oy[i], u], T[oy[i], u]
-            ai, xi, vi = Z[i, u], Z[zx[i], u], Z[zv[i], u]
-            nxi, nvi = Zn[zx[i], u], Zn[zv[i], u]
-            for k in range(C):
-                ai[k] = yo[k] + wt[k]
-            for k in range(C):
-                nxi[k] = xi[k] + dt * vi[k] + dt2 * ai[k]
-            for k in range(C):
-                nvi[k] = vi[k] + dt * ai[k]
+    for q in range(S):
+        for p in range(oR.shape[0]):
+            for u in range(U):
+                src_t, src_o = T[q, oR[p], u], O[q, oR[p], u]
+                dst = lam[q, u * n_axles_unit + p // 3, p % 3]
+                for k in range(C):
+                    dst[k] = src_t[k] - src_o[k]
+        for i in range(oy.shape[0]):
+            for u in range(U):
+                yo, wt = O[q, oy[i], u], T[q, oy[i], u]
+                ai, xi, vi = Z[q, i, u], Z[q, zx[i], u], Z[q, zv[i], u]
+                nxi, nvi = Zn[q, zx[i], u], Zn[q, zv[i], u]
+                for k in range(C):
+                    ai[k] = yo[k] + wt[k]
+                for k in range(C):
+                    nxi[k] = xi[k] + dt * vi[k] + dt2 * ai[k]
+                for k in range(C):
+                    nvi[k] = vi[k] + dt * ai[k]
 
 
 @njit(cache=True, nogil=True)
@@ -227,47 +282,49 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2):  # pragma: no c
     """The modal accelerations of a step, the next step's modal predictors and its modal
     accelerations without the wheels.
 
-    Q, Qn : (3, n_modes, C) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the next;
-    cb, w2, inv_db : (n_modes,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i + dt^2/4
-    omega_i^2) (the arrays' dtype); d0 : (n_modes, C) in: this step's -(c v~ + omega^2 x~) / D_i,
-    out: the next step's, -(c v~' + omega^2 x~') / D_i (the modal accelerations with no wheel on
-    the bridge, Eq. (S.3)); mode: a_q = Q[0] as given (0), a_q = d0 + tq written to Q[0] (1,
-    the low-rank solve's a_q = d0 + D^-1 Gamma^T E with tq its second term), a_q = d0 (2, no
-    wheel on the bridge); tq : (n_modes, C), read in mode 1 only.
+    Q, Qn : (n_slabs, 3, n_modes, W) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the
+    next; cb, w2, inv_db : (n_modes,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i +
+    dt^2/4 omega_i^2) (the arrays' dtype); d0 : (n_slabs, n_modes, W) in: this step's
+    -(c v~ + omega^2 x~) / D_i, out: the next step's, -(c v~' + omega^2 x~') / D_i (the modal
+    accelerations with no wheel on the bridge, Eq. (S.3)); mode: a_q = Q[:, 0] as given (0),
+    a_q = d0 + tq written to Q[:, 0] (1, the low-rank solve's a_q = d0 + D^-1 Gamma^T E with tq
+    its second term), a_q = d0 (2, no wheel on the bridge); tq : (n_slabs, n_modes, W), read in
+    mode 1 only.
     """
-    _, nm, C = Q.shape
-    for m in range(nm):
-        a, x, v = Q[0, m], Q[1, m], Q[2, m]
-        nx, nv, r = Qn[1, m], Qn[2, m], d0[m]
-        c, s, g = cb[m], w2[m], inv_db[m]
-        if mode == 1:
-            t = tq[m]
+    S, _, nm, C = Q.shape
+    for q in range(S):
+        for m in range(nm):
+            a, x, v = Q[q, 0, m], Q[q, 1, m], Q[q, 2, m]
+            nx, nv, r = Qn[q, 1, m], Qn[q, 2, m], d0[q, m]
+            c, s, g = cb[m], w2[m], inv_db[m]
+            if mode == 1:
+                t = tq[q, m]
+                for k in range(C):
+                    a[k] = r[k] + t[k]
+            elif mode == 2:
+                for k in range(C):
+                    a[k] = r[k]
             for k in range(C):
-                a[k] = r[k] + t[k]
-        elif mode == 2:
+                nx[k] = x[k] + dt * v[k] + dt2 * a[k]
             for k in range(C):
-                a[k] = r[k]
-        for k in range(C):
-            nx[k] = x[k] + dt * v[k] + dt2 * a[k]
-        for k in range(C):
-            nv[k] = v[k] + dt * a[k]
-        for k in range(C):
-            r[k] = -(c * nv[k] + s * nx[k]) * g
+                nv[k] = v[k] + dt * a[k]
+            for k in range(C):
+                r[k] = -(c * nv[k] + s * nx[k]) * g
 
 
 @njit(cache=True, nogil=True)
 def harmonic_rows(Z, zX, zV, zS, mask, runs, omega, base, t, phase, n_units):  # pragma: no cover (compiled)
     """Write the pseudo-excitations of step time t into the excited work rows.
 
-    Z : (rows, U, C) work rows; zX, zV, zS : (n_p,) rows of X~, V~ and s'' of prescribed
-    coordinate p = 3 j + component of wheelset j of a unit. X~ and V~ get s and s' added to what
-    is there times ``mask`` (1 on the bridge, where the rows hold Gamma x~_q, Gamma v~_q; 0 on
-    rigid track), s'' is overwritten.
-    mask : (n_axles_unit, U); runs : (n_runs, 4) int, [k0, k1, component, column of k0]: pairs
-    k0 .. k1 - 1 excite one component and have their real parts in columns c0, c0 + 2, ...
-    (imaginary parts in the next column); omega : (K,) rad/s; base : (n_axles_unit, U, K)
-    complex128, s_j(0) of pair k; phase : (K,) complex128 work array; n_units: the rows of units
-    0 .. n_units - 1 are written.
+    Z : (n_slabs, rows, U, W) work rows; zX, zV, zS : (n_p,) rows of X~, V~ and s'' of
+    prescribed coordinate p = 3 j + component of wheelset j of a unit. X~ and V~ get s and s'
+    added to what is there times ``mask`` (1 on the bridge, where the rows hold Gamma x~_q,
+    Gamma v~_q; 0 on rigid track), s'' is overwritten.
+    mask : (n_axles_unit, U); runs : (n_runs, 5) int, [k0, k1, component, slab, column of k0]:
+    pairs k0 .. k1 - 1 excite one component and have their real parts in columns c0, c0 + 2, ...
+    of one slab (imaginary parts in the next column); omega : (K,) rad/s; base :
+    (n_axles_unit, U, K) complex128, s_j(0) of pair k; phase : (K,) complex128 work array;
+    n_units: the rows of units 0 .. n_units - 1 are written.
     """
     K = omega.shape[0]
     n_a = mask.shape[0]
@@ -278,9 +335,9 @@ def harmonic_rows(Z, zX, zV, zS, mask, runs, omega, base, t, phase, n_units):  #
             m = mask[j, u]
             b = base[j, u]
             for q in range(runs.shape[0]):
-                k0, k1, cmp, c0 = runs[q, 0], runs[q, 1], runs[q, 2], runs[q, 3]
+                k0, k1, cmp, sl, c0 = runs[q, 0], runs[q, 1], runs[q, 2], runs[q, 3], runs[q, 4]
                 p = 3 * j + cmp
-                rx, rv, rs = Z[zX[p], u], Z[zV[p], u], Z[zS[p], u]
+                rx, rv, rs = Z[sl, zX[p], u], Z[sl, zV[p], u], Z[sl, zS[p], u]
                 for i in range(k1 - k0):
                     k = k0 + i
                     c = c0 + 2 * i
@@ -296,14 +353,15 @@ def harmonic_rows(Z, zX, zV, zS, mask, runs, omega, base, t, phase, n_units):  #
 
 
 @njit(cache=True, nogil=True)
-def mirror_units(A, rows, ref, first, stop, phase, c0, other):  # pragma: no cover (compiled)
+def mirror_units(A, rows, ref, first, stop, phase, pairs, other):  # pragma: no cover (compiled)
     """Units first .. stop - 1 of A as the mirror image of unit ``ref`` (see :mod:`pem.system`):
-    on every pair k of columns (c0 + 2 k, c0 + 2 k + 1) = (real, imaginary part)
-    A[r, u] = rho A[r, ref] with rho = phase[u, k] conj(phase[ref, k]) (a complex product; rho
-    formed in double precision, applied in A's), and A[r, u, c] = A[r, ref, c] on the ``other``
-    columns.
+    on every pair k of columns (pairs[k, 1], pairs[k, 1] + 1) of slab pairs[k, 0] = (real,
+    imaginary part) A[:, r, u] = rho A[:, r, ref] with rho = phase[u, k] conj(phase[ref, k])
+    (a complex product; rho formed in double precision, applied in A's), and
+    A[s, r, u, c] = A[s, r, ref, c] on the ``other`` columns [s, c].
 
-    A : (R, U, C) (any strides); rows : row indices; phase : (U, K) complex128."""
+    A : (n_slabs, R, U, W) (any strides); rows : row indices; phase : (U, K) complex128;
+    pairs : (K, 2) int; other : (n_other, 2) int."""
     K = phase.shape[1]
     rr = np.empty(K, A.dtype)
     ri = np.empty(K, A.dtype)
@@ -313,17 +371,19 @@ def mirror_units(A, rows, ref, first, stop, phase, c0, other):  # pragma: no cov
             rr[k] = rho.real
             ri[k] = rho.imag
         for i in range(rows.shape[0]):
-            src = A[rows[i], ref]
-            dst = A[rows[i], u]
             for k in range(K):
-                re = src[c0 + 2 * k]
-                im = src[c0 + 2 * k + 1]
+                sl, c = pairs[k, 0], pairs[k, 1]
+                src = A[sl, rows[i], ref]
+                dst = A[sl, rows[i], u]
+                re = src[c]
+                im = src[c + 1]
                 a = rr[k]
                 b = ri[k]
-                dst[c0 + 2 * k] = a * re - b * im
-                dst[c0 + 2 * k + 1] = b * re + a * im
-            for c in other:
-                dst[c] = src[c]
+                dst[c] = a * re - b * im
+                dst[c + 1] = b * re + a * im
+            for q in range(other.shape[0]):
+                sl, c = other[q, 0], other[q, 1]
+                A[sl, rows[i], u, c] = A[sl, rows[i], ref, c]
 
 
 @njit(cache=True, nogil=True)

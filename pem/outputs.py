@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kernels import wheel_forces
-from .system import StepState, TrainBridgeSystem
+from .system import StepState, TrainBridgeSystem, to_columns
 
 __all__ = ["OutputSet", "build_outputs", "stats_dataframe"]
 
@@ -58,46 +58,57 @@ class OutputSet:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
-    def unit_blocks(self, Y: np.ndarray, n_units: int) -> list[np.ndarray]:
-        """Views of the per-unit rows of outputs Y (n_outputs, ...): the cars' rows and the
-        wheelsets' rows, each as (rows per unit, n_units, ...) (for :func:`pem.kernels.mirror_units`)."""
+    def unit_blocks(self, Y: np.ndarray, n_units: int, axis: int = 0) -> list[np.ndarray]:
+        """Views of the per-unit rows of outputs Y (rows along ``axis``): the cars' rows and the
+        wheelsets' rows, each with that axis split into (rows per unit, n_units) (for
+        :func:`pem.kernels.mirror_units`, with ``axis=1`` on the slab layout)."""
         i = 0 if self.bridge_shapes is None else 6
         nc = 3 * n_units if self.car_dofs.size else 0
-        blocks = [Y[i:i + nc], Y[i + nc:]]
-        return [b.reshape((n_units, -1) + Y.shape[1:]).swapaxes(0, 1) for b in blocks if b.shape[0]]
+        rows = [slice(i, i + nc), slice(i + nc, Y.shape[axis])]
+        blocks = [Y[(slice(None),) * axis + (r,)] for r in rows]
+        return [b.reshape(b.shape[:axis] + (n_units, -1) + b.shape[axis + 1:]).swapaxes(axis, axis + 1)
+                for b in blocks if b.shape[axis]]
 
-    def evaluate(self, st: StepState, out: np.ndarray | None = None, n_units: int | None = None) -> np.ndarray:
-        """Outputs of every column, shape (n_outputs, n_columns) (written into ``out`` if given).
-        ``n_units``: only the rows of cars and wheelsets of units 0 .. n_units - 1 are written
-        (with ``st.mirrored_from``: the advanced units)."""
+    def evaluate(self, st: StepState) -> np.ndarray:
+        """Outputs of every column, shape (n_outputs, n_columns), float64 (a view of the slab
+        layout for one slab, see :func:`pem.system.to_columns`)."""
+        return to_columns(self.evaluate_slabs(st))
+
+    def evaluate_slabs(self, st: StepState, out: np.ndarray | None = None,
+                       n_units: int | None = None) -> np.ndarray:
+        """Outputs in the slab layout, shape (n_slabs, n_outputs, slab_width) (written into
+        ``out`` if given, else a new float64 array). ``n_units``: only the rows of cars and
+        wheelsets of units 0 .. n_units - 1 are written (with ``st.mirrored_from``: the advanced
+        units)."""
         if n_units is not None:
             return self._evaluate(st, out, n_units, *st.advanced())
-        return self._evaluate(st, out, None, st.af_rows(self.car_dofs), st.lam)
+        return self._evaluate(st, out, None, st.af_slabs(self.car_dofs), st.lam_slabs())
 
     def _evaluate(self, st, out, n_units, af, lam) -> np.ndarray:
-        C = lam.shape[-1]
+        S, _, _, W = lam.shape
+        shape = (S, len(self.names), W)
         if out is None:
-            out = np.empty((len(self.names), C))
-        elif out.shape != (len(self.names), C):
-            raise ValueError(f"out has shape {out.shape}: must be {(len(self.names), C)}")
+            out = np.empty(shape)
+        elif out.shape != shape:
+            raise ValueError(f"out has shape {out.shape}: must be {shape}")
         i = 0
         if self.bridge_shapes is not None:
-            shapes = self.bridge_shapes.astype(st.aq.dtype, copy=False)
-            out[0:3] = st.project_xq(shapes)
-            out[3:6] = shapes @ st.aq
+            shapes = self.bridge_shapes.astype(st.aq_slabs.dtype, copy=False)
+            out[:, 0:3] = st.project_xq(shapes)
+            out[:, 3:6] = shapes @ st.aq_slabs
             i = 6
-        n_u = af.shape[1]
+        n_u = af.shape[2]
         n = n_u if n_units is None else n_units
         if self.car_dofs.size:
-            cars = out[i:i + 3 * n_u].reshape(n_u, 3, C)
+            cars = out[:, i:i + 3 * n_u].reshape(S, n_u, 3, W)
             for d, dof in enumerate(self.car_dofs):
-                cars[:n, d] = af[dof, :n]
+                cars[:, :n, d] = af[:, dof, :n]
             i += 3 * n_u
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
-        n_ax = lam.shape[0] * n // n_u
+        n_ax = lam.shape[1] * n // n_u
         scalar = lam.dtype.type
-        wheel_forces(lam[:n_ax], scalar(0.5), scalar(1.0 / self.contact_spacing),
-                     out[i:i + 3 * n_ax].reshape(n_ax, 3, C))
+        wheel_forces(lam[:, :n_ax], scalar(0.5), scalar(1.0 / self.contact_spacing),
+                     out[:, i:i + 3 * n_ax].reshape(S, n_ax, 3, W))
         return out
 
 

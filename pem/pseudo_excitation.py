@@ -15,8 +15,9 @@ wheelset (V t - a_j = x_j(t) - x_1(0)):
 which is Eqs. (12)-(14) with S(omega) d omega = S(n) dn (Eqs. (9)-(11)). It enters the model
 through the wheelsets' contact coordinates (:mod:`pem.system`, Eq. (S.2)), i.e. through the
 coupling terms of Eqs. (5)-(8). The real and imaginary parts of every (r, k) are two real columns
-of the one many-column integration, beside the deterministic column (the mean, smooth track,
-with the train's weight). The system starts from rest at t = 0, so the response is nonstationary.
+of one many-column integration. The deterministic run (the mean: smooth track, the train's
+weight) is a column of its own, integrated in double precision beside them. The system starts
+from rest at t = 0, so the response is nonstationary.
 
 Statistics
 ----------
@@ -28,23 +29,30 @@ For an output y with pseudo-responses y~_{r,k}(t) (Eq. (1) on the grid):
     cov(y, z)(t) = sum_{r,k} Re(conj(y~) z~),
 
 with the time derivative y~' by central differences of the pseudo-responses (O(dt^2)), giving
-sigma_y' and cov(y, y') for first-passage analysis. The wheel forces' cross-covariance cov(P, Q)
-of each wheel feeds the correlated ratio distribution of the derailment coefficient.
+sigma_y' and cov(y, y') for first-passage analysis:
 
-Parallel chunks
----------------
-The grid points are cut into chunks of ``chunk_size``; each chunk is one integration with its own
-columns (the first chunk also carries the deterministic column). Chunks can run as joblib tasks
-(loky or dask). Partial sums are added in chunk order, so the result does not depend on
-``n_jobs``; it depends on the chunking only at round-off level (BLAS blocking), ~1e-15.
-Within a chunk the columns run as blocks of :data:`BLOCK_COLUMNS` advanced in lockstep (one step
-of each block in turn, sharing the step's Schur inverse), which bounds the working set a step
-streams through memory.
+    sigma_y'^2(t_i) = sum_k |y~_k(t_i+1) - y~_k(t_i-1)|^2 / (2 dt)^2,
+    cov(y, y')(t_i) = sum_k Re(conj(y~_k(t_i)) (y~_k(t_i+1) - y~_k(t_i-1))) / (2 dt),
 
-Precision: the columns and the outputs evaluated from them run in ``analysis.precision``
+summed from the differences themselves (no cancellation), with one-sided differences at the
+first and last steps. The wheel forces' cross-covariance cov(P, Q) of each wheel, and those of
+P, Q and their rates, feed the correlated ratio distribution of the derailment coefficient.
+
+Slabs, chunks and reproducibility
+---------------------------------
+The grid points are cut into slabs of :data:`SLAB_POINTS` points (the last slab padded with
+points of zero amplitude); a slab is the 6 :data:`SLAB_POINTS` columns of its points (three types,
+real and imaginary parts, type-major), integrated as one slab of :mod:`pem.system`, so its
+arithmetic is the same in whatever run it takes part. Per step, each slab's sums are formed in a
+fixed order (:func:`pem.kernels.pem_step_sums`, in double precision: the products of float32
+numbers are exact there), and the sums over the slabs are added exactly
+(:class:`pem.exactsum.BinnedSum`). The slabs are grouped into chunks (joblib tasks on loky or
+dask) and, within a chunk, into blocks advanced in lockstep (``block_columns``); neither the
+grouping nor the number of jobs changes a bit of the result.
+
+Precision: the pseudo columns and the outputs evaluated from them run in ``analysis.precision``
 (float32 by default; the integrator's acceleration form keeps single precision within ~1e-6 of
-double for sigma), while every sum over the columns forms its products and accumulates them in
-double precision (one fused pass per step, :func:`pem.kernels.pem_step_sums`).
+double for sigma); the mean runs in double precision.
 """
 
 from __future__ import annotations
@@ -55,11 +63,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import case as case_mod
+from .exactsum import BinnedSum
 from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
-__all__ = ["PseudoExcitation", "PEMResult", "PEMPlan", "plan_pem", "run_pem", "DEFAULT_PSD_OUTPUTS"]
+__all__ = ["PseudoExcitation", "PEMResult", "PEMPlan", "plan_pem", "run_pem", "DEFAULT_PSD_OUTPUTS",
+           "SLAB_POINTS"]
 
 #: Outputs whose evolutionary PSD is kept (the paper's Figs. 12-15).
 DEFAULT_PSD_OUTPUTS = (
@@ -67,9 +77,18 @@ DEFAULT_PSD_OUTPUTS = (
     "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right", "ws1_force_y",
 )
 
+#: Grid points per slab: 6 * SLAB_POINTS columns (three types, real and imaginary parts).
+SLAB_POINTS = 8
+
 
 class PseudoExcitation:
-    """Columns [deterministic?] + for each type, each grid point: real part, imaginary part.
+    """Columns of the pseudo-excitations (P.1): for each type and grid point a real and an
+    imaginary part.
+
+    Default layout: [deterministic?] + for each type, each grid point: real part, imaginary
+    part. With ``slab_points`` = P: slabs of P points, slab s holding points s P .. s P + P - 1
+    of every type in its 6 P columns, type-major (no deterministic column; the number of points
+    a multiple of P).
 
     Parameters
     ----------
@@ -82,16 +101,30 @@ class PseudoExcitation:
     speed : float
         V (m/s).
     deterministic : bool
-        Whether column 0 is the (unexcited) deterministic column.
+        Whether column 0 is the (unexcited) deterministic column (default layout only).
+    slab_points : int, optional
+        Points per slab (the slab layout).
     """
 
-    def __init__(self, n, amplitude, components, x_ref, speed, deterministic=True):
+    def __init__(self, n, amplitude, components, x_ref, speed, deterministic=True, slab_points=None):
         self.kappa = 2 * np.pi * np.atleast_2d(np.asarray(n, float))
         self.amp = np.atleast_2d(np.asarray(amplitude, float))
         self.comp = tuple(int(c) for c in components)
         self.x_ref, self.V = float(x_ref), float(speed)
-        self.offset = 1 if deterministic else 0
         self.n_types, self.n_points = self.kappa.shape
+        t, k = np.meshgrid(np.arange(self.n_types), np.arange(self.n_points), indexing="ij")
+        if slab_points is None:
+            self.offset = 1 if deterministic else 0
+            self.slab_width = None
+            cols = self.offset + 2 * (t * self.n_points + k)
+        else:
+            P = int(slab_points)
+            if deterministic or self.n_points % P:
+                raise ValueError(f"slab layout: no deterministic column and a multiple of {P} points")
+            self.offset = 0
+            self.slab_width = 2 * self.n_types * P
+            cols = (k // P) * self.slab_width + 2 * (t * P + k % P)
+        self.columns = cols  # (n_types, n_points): column of each real part
         self.n_columns = self.offset + 2 * self.kappa.size
         # types on the same points share one cos/sin evaluation per step
         self._same_n = all(np.array_equal(self.kappa[0], kr) for kr in self.kappa[1:])
@@ -100,10 +133,10 @@ class PseudoExcitation:
         self.harmonic = HarmonicColumns(
             kappa=self.kappa.ravel(), amplitude=self.amp.ravel(),
             component=np.repeat(np.asarray(self.comp, dtype=int), self.n_points),
-            x_ref=self.x_ref, first=self.offset)
+            x_ref=self.x_ref, columns=cols.ravel())
 
     def column(self, type_index: int, point: int, imaginary: bool = False) -> int:
-        return self.offset + 2 * (type_index * self.n_points + point) + int(imaginary)
+        return int(self.columns[type_index, point]) + int(imaginary)
 
     def __call__(self, t, x):
         n_ax = len(x)
@@ -118,9 +151,7 @@ class PseudoExcitation:
                 cos, sin = np.cos(ph), np.sin(ph)
             c, sn = self.amp[r] * cos, self.amp[r] * sin
             w = self.kappa[r] * self.V
-            lo = self.offset + 2 * r * self.n_points
-            re = slice(lo, lo + 2 * self.n_points, 2)
-            im = slice(lo + 1, lo + 2 * self.n_points, 2)
+            re, im = self.columns[r], self.columns[r] + 1
             k = self.comp[r]
             s[:, k, re], s[:, k, im] = c, sn
             sd[:, k, re], sd[:, k, im] = -w * sn, w * c
@@ -259,42 +290,62 @@ class PEMResult:
 
 # --------------------------------------------------------------------------- chunk work
 #: Columns per block of a chunk: the blocks advance in lockstep, one step each in turn, so that a
-#: block's working set (~16 kB per single-precision column) stays in the core's cache; the step's
-#: rail map and Schur inverse are shared (pem.system). Blocks only reorder the work.
+#: block's working set stays in the core's cache; the step's rail map and Schur inverse are
+#: shared (pem.system). Blocks only reorder the work: the result is the same to the bit.
 BLOCK_COLUMNS = 1200
+
+_N_O = 3 + len(OUTPUT_SUMS)  # sums per output and step: the types' variances, then OUTPUT_SUMS
+_N_W = 2 * len(WHEEL_SUMS)  # sums per wheelset and step: WHEEL_SUMS of the left and right wheel
+
+
+def _slab_points(slabs: np.ndarray) -> np.ndarray:
+    """The grid points of slabs, in order (the last slab's may run past the grid: padding)."""
+    return (np.asarray(slabs)[:, None] * SLAB_POINTS + np.arange(SLAB_POINTS)[None, :]).ravel()
 
 
 class _Block:
-    """One block of grid points of a chunk: its pseudo-excitation columns and per-step sums."""
+    """Slabs of a chunk integrated as one: their pseudo-excitation columns and per-step sums.
 
-    def __init__(self, model, grid, spectra, points, offset, deterministic, acc, psd_idx, psd_every,
-                 dtype=np.float64):
+    ``parts``: the chunk's per-slab sums of a step, (3, n_slabs of the chunk, n_sums) as
+    (output sums, wheel sums) views: the central sums, and the one-sided sums of the first and
+    last steps. ``psd``: the chunk's PSD array; ``first``: the chunk's first slab.
+    """
+
+    def __init__(self, model, grid, spectra, slabs, first, parts, psd, psd_idx, psd_every, dtype):
         sys_, outs = model.system, model.outputs
-        n = grid.n[points]
-        amp = np.array([np.sqrt(spectra[r](n) * grid.dn[points]) for r in IRREGULARITY_TYPES])
+        N = len(grid)
+        pts = _slab_points(slabs)
+        real = pts < N
+        at = np.minimum(pts, N - 1)  # padding points: the last point's frequency, zero amplitude
+        n = grid.n[at]
+        amp = np.array([np.sqrt(spectra[r](n) * grid.dn[at]) * real for r in IRREGULARITY_TYPES])
         self.exc = PseudoExcitation(np.tile(n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
-                                    x_ref=sys_.axle_positions0[0], speed=sys_.speed, deterministic=deterministic)
-        self.C = self.exc.n_columns
-        self.gw = np.zeros(self.C)
-        if deterministic:
-            self.gw[0] = 1.0
-        self.deterministic, self.off = deterministic, self.exc.offset
-        self.acc, self.outs = acc, outs
-        self.np_pts = len(points)
-        self.psd_slots = slice(offset, offset + self.np_pts)  # this block's points in the chunk's PSD
-        self.psd_idx, self.psd_every = psd_idx, psd_every
-        self.dw = 2 * np.pi * sys_.speed * grid.dn[points]
-        self.w_col = np.tile(np.repeat(2 * np.pi * sys_.speed * n, 2), 3)
+                                    x_ref=sys_.axle_positions0[0], speed=sys_.speed, deterministic=False,
+                                    slab_points=SLAB_POINTS)
+        self.C, self.W, self.S = self.exc.n_columns, self.exc.slab_width, len(slabs)
+        lo = int(slabs[0]) - int(first)
+        self.rows = slice(lo, lo + self.S)  # this block's slabs in the chunk's sums
+        self.part_o = [p[self.rows] for p in parts[0]]
+        self.part_w = [p[self.rows] for p in parts[1]]
+        self.outs, self.n_steps = outs, model.n_steps
+        self.n_real = int(real.sum())
+        self.psd, self.psd_idx, self.psd_every = psd, psd_idx, psd_every
+        self.psd_slots = slice(lo * SLAB_POINTS, lo * SLAB_POINTS + self.n_real)  # in the chunk's PSD
+        V = sys_.speed
+        self.dw = np.where(real, 2 * np.pi * V * grid.dn[at], 1.0).reshape(self.S, SLAB_POINTS)
+        w = (2 * np.pi * V * n).reshape(self.S, SLAB_POINTS)
+        self.w_col = np.ascontiguousarray(np.tile(np.repeat(w, 2, axis=1), (1, 3)))  # (S, W), type-major
         n_out = len(outs.names)
-        # the last three outputs, in the columns' precision (zeros: the lagged sums of the first
-        # two steps, which the rates do not use, stay finite)
-        self.ring = [np.zeros((n_out, self.C), dtype) for _ in range(3)]
-        self.psd_buf = np.empty((len(psd_idx), self.np_pts))
+        # the last three outputs, in the columns' precision (zeros before the first step: the
+        # central sums of the first two steps, which the rates do not use, stay finite)
+        self.ring = [np.zeros((self.S, n_out, self.W), dtype) for _ in range(3)]
+        self.psd_buf = np.empty((len(psd_idx), self.S, SLAB_POINTS))
         self.n_ax = sys_.n_axles
         self.f0 = _first_force_row(outs, self.n_ax)
         self.U = sys_.n_units
         self.unit_phase = sys_.unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
-        self.other = np.arange(self.off, dtype=np.int64)  # the columns that are not pairs
+        self.pairs = np.ascontiguousarray(np.stack(np.divmod(self.exc.columns.ravel(), self.W), axis=1))
+        self.other = np.zeros((0, 2), np.int64)  # every column is a pair's
         self.mirrored = [None, None]  # mirrored_from of the last two steps (None: all advanced)
         self.row_map = None  # output rows -> the rows they mirror at this step
         self._map_of = None
@@ -308,37 +359,45 @@ class _Block:
             self.row_map, self._map_of = rows, m
         return self.row_map
 
+    def _sums(self, k: int, Y0, Y1, Y2, m) -> None:
+        """Per-slab sums (pem.kernels.pem_step_sums) into part k; the mirrored units' from the
+        unit they mirror."""
+        po, pw = self.part_o[k], self.part_w[k]
+        pem_step_sums(Y0, Y1, Y2, 3, self.w_col, self.f0, self.n_ax, po, pw)
+        if m is not None:
+            po[...] = po[:, self._mirror_map(m)]
+            ws = pw.reshape(self.S, self.U, -1, *pw.shape[2:])
+            ws[:, m:] = ws[:, m - 1:m]
+
     def step(self, st) -> None:
-        """Add this block's sums at step i (see _chunk_stats) to the chunk's accumulators.
+        """This block's sums of step i (see _chunk_stats), its PSD at the step.
 
         Units that mirror another (``st.mirrored_from``, pem.system) have the sums of the unit
-        they mirror: a pair's |y~|^2 and lagged products are invariant under the phase factor.
-        Their outputs are not evaluated; when a unit starts to be advanced, its outputs of the
-        two steps before are written as the mirror image of the unit it mirrored then, so that
-        its lagged sums are exact."""
-        i, acc, off = st.step, self.acc, self.off
+        they mirror: a pair's |y~|^2 and its differences' products are invariant under the
+        phase factor. Their outputs are not evaluated; when a unit starts to be advanced, its
+        outputs of the two steps before are written as the mirror image of the unit it mirrored
+        then, so that its difference sums are exact."""
+        i = st.step
         m = st.mirrored_from
-        Y = self.outs.evaluate(st, out=self.ring[i % 3], n_units=m)
+        Y = self.outs.evaluate_slabs(st, out=self.ring[i % 3], n_units=m)
         Y1, Y2 = self.ring[(i - 1) % 3], self.ring[(i - 2) % 3]
         for lag, (Yl, ml) in enumerate(zip((Y1, Y2), self.mirrored), start=1):
             if ml is not None and i - lag >= 0 and (m is None or m > ml):
                 stop = self.U if m is None else m  # units advanced now that were mirrored then
-                for blk in self.outs.unit_blocks(Yl, self.U):
-                    mirror_units(blk, np.arange(blk.shape[0]), ml - 1, ml, stop, self.unit_phase, off,
+                for blk in self.outs.unit_blocks(Yl, self.U, axis=1):
+                    mirror_units(blk, np.arange(blk.shape[1]), ml - 1, ml, stop, self.unit_phase, self.pairs,
                                  self.other)
         self.mirrored = [m, self.mirrored[0]]
-        out_s, wheel_s = acc["out_sums"][i], acc["wheel_sums"][i]
-        pem_step_sums(Y, Y1, Y2, off, 3, self.w_col, self.f0, self.n_ax, out_s, wheel_s)
-        rows = slice(None) if m is None else self._mirror_map(m)
-        if m is not None:
-            out_s[...] = out_s[rows]
-            ws = wheel_s.reshape(self.U, -1, *wheel_s.shape[1:])
-            ws[m:] = ws[m - 1]
+        self._sums(0, Y, Y1, Y2, m)
+        if i == 1:  # forward differences at t = 0: (y_1 - y_0)
+            self._sums(1, Y, Y1, Y1, m)
+        if i == self.n_steps and i >= 1:  # backward differences at the end: (y_n - y_n-1)
+            self._sums(2, Y, Y, Y1, m)
         if i % self.psd_every == 0 and self.psd_idx.size:
-            psd_step(Y, off, 3, self.psd_idx if m is None else rows[self.psd_idx], self.dw, self.psd_buf)
-            acc["psd"][:, self.psd_slots, i // self.psd_every] = self.psd_buf
-        if self.deterministic:
-            acc["mean"][:, i] = Y[rows, 0]
+            rows = self.psd_idx if m is None else self._mirror_map(m)[self.psd_idx]
+            psd_step(Y, 3, rows, self.dw, self.psd_buf)
+            self.psd[:, self.psd_slots, i // self.psd_every] = \
+                self.psd_buf.reshape(len(self.psd_idx), -1)[:, :self.n_real]
 
 
 def _first_force_row(outs, n_ax: int) -> int:
@@ -352,15 +411,23 @@ def _first_force_row(outs, n_ax: int) -> int:
     return f0
 
 
-def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
+def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
                  progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None) -> dict:
-    """Integrate one chunk of grid points (all three types) and reduce it to partial sums.
+    """Integrate the slabs ``slabs`` (consecutive) and reduce them to exact partial sums.
 
-    The chunk runs as blocks of about ``block_columns`` columns advanced in lockstep. Per step
-    each block adds its sums over its pseudo columns k: sum |y~_k|^2 per type, the spectral
-    moments sum omega_k^m |y~_k|^2, the wheels' sum P~ Q~, and the lagged sums that give the
-    rates (:func:`_rates_from_lagged_sums`). ``model``: the case's built model (the parent's, so
-    that workers do not rebuild the bridge's modes)."""
+    The slabs run as blocks of about ``block_columns`` columns advanced in lockstep. Per step
+    each block writes the sums of each of its slabs over the slab's columns k: sum |y~_k|^2 per
+    type, the spectral moments sum omega_k^m |y~_k|^2, the wheels' sum P~ Q~, and the
+    difference sums that give the rates (:func:`_statistics`); the chunk adds them over its
+    slabs exactly (:class:`pem.exactsum.BinnedSum`), in rows 0 .. n of its sums, and the
+    one-sided difference sums of the first and last steps in rows n + 1 and n + 2.
+    ``deterministic``: also integrate the mean (double precision). ``model``: the case's built
+    model (the parent's, so that workers do not rebuild the bridge's modes).
+
+    Returns a dict: ``sums`` (the arrays of a BinnedSum of shape (n_steps + 3, n_sums)),
+    ``psd`` (float32, the chunk's grid points), ``mean`` (if ``deterministic``), ``wall_s``,
+    ``n_columns``.
+    """
     from .model import build_model
 
     if model is None:
@@ -368,95 +435,87 @@ def _chunk_stats(case: dict, points: np.ndarray, deterministic: bool, psd_output
     sys_, outs = model.system, model.outputs
     grid = frequency_grid(case)
     spectra = track_spectra(case)
-    n_out, n_t, n_ax = len(outs.names), model.n_steps + 1, sys_.n_axles
+    n_out, n_t, n_ax, n = len(outs.names), model.n_steps + 1, sys_.n_axles, model.n_steps
+    slabs = np.asarray(slabs, dtype=int)
     psd_idx = np.array([outs.index(p) for p in psd_outputs], dtype=int)
-    acc = {
-        "mean": np.zeros((n_out, n_t)), "var_type": np.zeros((n_out, 3, n_t)),
-        "var_rate": np.zeros((n_out, n_t)), "cov_rate": np.zeros((n_out, n_t)),
-        "mean_rate": np.zeros((n_out, n_t)), "pq_cov": np.zeros((n_ax, 2, n_t)),
-        "spectral_moments": np.zeros((n_out, 2, n_t)),
-        "pq_rate_cov": np.zeros((n_ax, 2, 3, n_t)),
-        "psd": np.zeros((len(psd_idx), len(points), (n_t - 1) // psd_every + 1), dtype=np.float32),
-        # per step (time-major, filled by pem.kernels.pem_step_sums): per output the variance of
-        # each type, the spectral moments and the lagged sums c1_i = sum_k y_i y_i-1,
-        # c2_i = sum_k y_i y_i-2; per wheel sum P Q and its lagged forms
-        "out_sums": np.zeros((n_t, n_out, 3 + len(OUTPUT_SUMS))),
-        "wheel_sums": np.zeros((n_t, n_ax, 2, len(WHEEL_SUMS))),
-    }
-    per_block = max(1, int(block_columns) // 6)
+    n_real = int(np.count_nonzero(_slab_points(slabs) < len(grid)))
+    psd = np.zeros((len(psd_idx), n_real, (n_t - 1) // psd_every + 1), dtype=np.float32)
+    n_sums = n_out * _N_O + n_ax * _N_W
+    part = np.zeros((3, len(slabs), n_sums))  # per slab: a step's sums, the one-sided ones
+    parts = (part[:, :, :n_out * _N_O].reshape(3, len(slabs), n_out, _N_O),
+             part[:, :, n_out * _N_O:].reshape(3, len(slabs), n_ax, 2, len(WHEEL_SUMS)))
+    sums = BinnedSum.zeros((n_t + 2, n_sums))
     dtype = np.dtype(case["analysis"]["precision"])
-    blocks = [_Block(model, grid, spectra, points[a:a + per_block], a, deterministic and a == 0, acc,
-                     psd_idx, psd_every, dtype) for a in range(0, len(points), per_block)]
+    per_block = max(1, int(block_columns) // (6 * SLAB_POINTS))
+    blocks = [_Block(model, grid, spectra, slabs[a:a + per_block], slabs[0], parts, psd, psd_idx, psd_every,
+                     dtype) for a in range(0, len(slabs), per_block)]
     t0 = time.perf_counter()
-    runs = [sys_.integrate(model.n_steps, n_columns=b.C, excitation=b.exc, gravity_weights=b.gw,
-                           progress=progress and k == 0, dtype=dtype) for k, b in enumerate(blocks)]
+    runs = [sys_.integrate(n, n_columns=b.C, slab_width=b.W, excitation=b.exc, progress=progress and k == 0,
+                           dtype=dtype) for k, b in enumerate(blocks)]
+    mean = None
+    if deterministic:
+        mean = np.zeros((n_out, n_t))
+        runs.append(sys_.integrate(n, n_columns=1, dtype=np.float64))
     for states in zip(*runs):  # one step of every block in turn
         for b, st in zip(blocks, states):
             b.step(st)
-    _unpack_step_sums(acc)
-    _rates_from_lagged_sums(acc, sys_.dt, deterministic)
-    res = {k: acc[k] for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate", "pq_cov",
-                               "spectral_moments", "pq_rate_cov", "psd")}
-    res["wall_s"] = time.perf_counter() - t0
-    res["n_columns"] = sum(b.C for b in blocks)
+        i = states[0].step
+        sums.deposit(i, part[0])
+        if i == 1:
+            sums.deposit(n_t, part[1])
+        if i == n and i >= 1:
+            sums.deposit(n_t + 1, part[2])
+        if deterministic:
+            mean[:, i] = outs.evaluate(states[-1])[:, 0]
+    res = {"sums": sums.arrays(), "psd": psd, "wall_s": time.perf_counter() - t0,
+           "n_columns": sum(b.C for b in blocks) + int(deterministic)}
+    if deterministic:
+        res["mean"] = mean
     return res
 
 
-def _unpack_step_sums(acc: dict) -> None:
-    """The named (..., time) arrays from the time-major sums of pem.kernels.pem_step_sums."""
-    o, w = acc.pop("out_sums"), acc.pop("wheel_sums")
-    acc["var_type"] += o[:, :, :3].transpose(1, 2, 0)
-    acc["spectral_moments"] += o[:, :, 3:5].transpose(1, 2, 0)
-    for k, name in enumerate(OUTPUT_SUMS[2:]):
-        acc[name] = np.ascontiguousarray(o[:, :, 5 + k].T)
-    acc["pq_cov"] += w[..., 0].transpose(1, 2, 0)
-    for k, name in enumerate(WHEEL_SUMS[1:]):
-        acc[name] = np.ascontiguousarray(w[..., 1 + k].transpose(1, 2, 0))
+def _statistics(values: np.ndarray, mean: np.ndarray, n_out: int, n_ax: int, dt: float) -> dict:
+    """The PEM statistics from the sums over all slabs (rows 0 .. n: per step, then the
+    one-sided difference sums of the first and last steps) and the mean.
 
-
-def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:
-    """var_rate, cov_rate, pq_rate_cov (and mean_rate) from the lagged sums of _chunk_stats:
-    central differences inside, one-sided differences at the first and last steps."""
-    s = res["var_type"].sum(axis=1)  # sum_k y_i^2
-    c1, c2 = res["c1"], res["c2"]
-    p0 = res["pq_cov"]
-    PQm1, PmQ, PQm2, Pm2Q = (res[k] for k in ("PQm1", "Pm1Q", "PQm2", "Pm2Q"))
-    n = s.shape[-1] - 1
-    vr, cr, pr = res["var_rate"], res["cov_rate"], res["pq_rate_cov"]
-    if n >= 2:
-        h = 2 * dt
-        vr[:, 1:n] = (s[:, 2:] - 2 * c2[:, 2:] + s[:, :-2]) / h**2
-        cr[:, 1:n] = (c1[:, 2:] - c1[:, 1:-1]) / h
-        pr[:, :, 0, 1:n] = (PmQ[..., 2:] - PQm1[..., 1:-1]) / h  # cov(P, Q')
-        pr[:, :, 1, 1:n] = (PQm1[..., 2:] - PmQ[..., 1:-1]) / h  # cov(P', Q)
-        pr[:, :, 2, 1:n] = (p0[..., 2:] - PQm2[..., 2:] - Pm2Q[..., 2:] + p0[..., :-2]) / h**2
+    Rates by central differences inside, one-sided differences at the first and last steps
+    (the module docstring)."""
+    n_t = values.shape[0] - 2
+    n = n_t - 1
+    o = values[:, :n_out * _N_O].reshape(-1, n_out, _N_O)
+    w = values[:, n_out * _N_O:].reshape(-1, n_ax, 2, len(WHEEL_SUMS))
+    D, X = o[:, :, 5].T, o[:, :, 6].T  # (n_out, n_t + 2)
+    wr = w[..., 1:].transpose(1, 2, 3, 0)  # (n_ax, 2, 3, n_t + 2): P dQ, dP Q, dP dQ
+    power = np.array([1, 1, 2])[None, None, :, None]  # dt powers of the three wheel rate sums
+    var_rate, cov_rate = np.zeros((n_out, n_t)), np.zeros((n_out, n_t))
+    pq_rate = np.zeros((n_ax, 2, 3, n_t))
     if n >= 1:
-        for i, j, sign in ((0, 1, 1.0), (n, n, -1.0)):  # forward at the start, backward at the end
-            a, b = (i, j) if sign > 0 else (j - 1, j)  # the two steps differenced: b - a
-            vr[:, i] = (s[:, b] - 2 * c1[:, j] + s[:, a]) / dt**2
-            cr[:, i] = sign * (c1[:, j] - s[:, i]) / dt  # sum y_i (y_b - y_a) / dt
-            if sign > 0:
-                pr[:, :, 0, i] = (PmQ[..., j] - p0[..., i]) / dt
-                pr[:, :, 1, i] = (PQm1[..., j] - p0[..., i]) / dt
-            else:
-                pr[:, :, 0, i] = (p0[..., i] - PQm1[..., j]) / dt
-                pr[:, :, 1, i] = (p0[..., i] - PmQ[..., j]) / dt
-            pr[:, :, 2, i] = (p0[..., b] - PQm1[..., j] - PmQ[..., j] + p0[..., a]) / dt**2
-    if deterministic:
-        m = res["mean"]
-        mr = res["mean_rate"]
-        if n >= 2:
-            mr[:, 1:n] = (m[:, 2:] - m[:, :-2]) / (2 * dt)
-        if n >= 1:
-            mr[:, 0] = (m[:, 1] - m[:, 0]) / dt
-            mr[:, n] = (m[:, n] - m[:, n - 1]) / dt
+        h = 2 * dt
+        var_rate[:, 1:n] = D[:, 2:n + 1] / h**2
+        cov_rate[:, 1:n] = X[:, 2:n + 1] / h
+        pq_rate[..., 1:n] = wr[..., 2:n + 1] / h**power
+        for i, row in ((0, n_t), (n, n_t + 1)):
+            var_rate[:, i] = D[:, row] / dt**2
+            cov_rate[:, i] = X[:, row] / dt
+            pq_rate[..., i] = wr[..., row] / dt ** power[..., 0]
+    mean_rate = np.zeros_like(mean)
+    if n >= 2:
+        mean_rate[:, 1:n] = (mean[:, 2:] - mean[:, :-2]) / (2 * dt)
+    if n >= 1:
+        mean_rate[:, 0] = (mean[:, 1] - mean[:, 0]) / dt
+        mean_rate[:, n] = (mean[:, n] - mean[:, n - 1]) / dt
+    var_type = o[:n_t, :, :3].transpose(1, 2, 0)
+    return {"var_type": var_type, "spectral_moments": o[:n_t, :, 3:5].transpose(1, 2, 0),
+            "var_rate": var_rate, "cov_rate": cov_rate, "pq_cov": w[:n_t, ..., 0].transpose(1, 2, 0),
+            "pq_rate_cov": pq_rate, "mean_rate": mean_rate}
 
 
 @dataclass(frozen=True)
 class PEMPlan:
     """A PEM run cut into chunk tasks (:func:`plan_pem`): ``tasks()`` lists them as
     ``(function, arguments)`` for :func:`pem.parallel.run_tasks` (or any executor), and
-    ``combine(parts)`` adds their partial sums, in chunk order, into the :class:`PEMResult`."""
+    ``combine(parts)`` adds their exact partial sums into the :class:`PEMResult` (in any order
+    and grouping: the same bits). ``chunks``: the slabs of each chunk."""
 
     case: dict
     model: object
@@ -469,28 +528,29 @@ class PEMPlan:
 
     def tasks(self, progress: bool = False) -> list:
         """One task per chunk; ``progress``: a step bar in the first chunk (serial runs)."""
-        return [(_chunk_stats, (self.case, pts, i == 0, self.psd_outputs, self.psd_every,
+        return [(_chunk_stats, (self.case, slabs, i == 0, self.psd_outputs, self.psd_every,
                                 progress and i == 0, self.block_columns, self.model))
-                for i, pts in enumerate(self.chunks)]
+                for i, slabs in enumerate(self.chunks)]
 
     def combine(self, parts) -> PEMResult:
         """The PEM result from the chunks' partial sums (``parts`` in chunk order)."""
         parts = list(parts)
         if len(parts) != len(self.chunks):
             raise ValueError(f"{len(parts)} chunk results for {len(self.chunks)} chunks")
-        tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate",
-                                                "pq_cov", "pq_rate_cov", "spectral_moments")}
+        total = BinnedSum(**parts[0]["sums"])
         for p in parts[1:]:
-            for k in ("var_type", "var_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
-                tot[k] += p[k]
+            total = total.merge(BinnedSum(**p["sums"]))
         outs, times = self.model.outputs, self.model.times
+        sys_ = self.model.system
+        mean = parts[0]["mean"]
+        st = _statistics(total.value(), mean, len(outs.names), sys_.n_axles, sys_.dt)
         return PEMResult(
             time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
-            mean=tot["mean"], std=np.sqrt(tot["var_type"].sum(axis=1)), std_by_type=np.sqrt(tot["var_type"]),
-            std_rate=np.sqrt(tot["var_rate"]), cov_rate=tot["cov_rate"], mean_rate=tot["mean_rate"],
+            mean=mean, std=np.sqrt(st["var_type"].sum(axis=1)), std_by_type=np.sqrt(st["var_type"]),
+            std_rate=np.sqrt(st["var_rate"]), cov_rate=st["cov_rate"], mean_rate=st["mean_rate"],
             psd_names=self.psd_outputs, psd=np.concatenate([p["psd"] for p in parts], axis=1),
-            psd_time=times[::self.psd_every], pq_cov=tot["pq_cov"], pq_rate_cov=tot["pq_rate_cov"],
-            spectral_moments=tot["spectral_moments"], grid=self.grid, speed=self.model.system.speed,
+            psd_time=times[::self.psd_every], pq_cov=st["pq_cov"], pq_rate_cov=st["pq_rate_cov"],
+            spectral_moments=st["spectral_moments"], grid=self.grid, speed=sys_.speed,
             case=self.case,
             timings={"wall_s": round(time.perf_counter() - self.started, 3),
                      "integration_s": [round(p["wall_s"], 3) for p in parts],
@@ -508,8 +568,9 @@ PARENT_SHARE_EXTRA = 0.04
 def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
              psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_share: float | None = None) -> PEMPlan:
     """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once.
-    ``first_share``: the first chunk takes this fraction of the grid (rounded up), the rest is
-    split by ``chunk_size`` (default: into ``n_jobs - 1`` equal chunks)."""
+    Chunks are whole slabs of :data:`SLAB_POINTS` grid points. ``first_share``: the first chunk
+    takes this fraction of the slabs (rounded up), the rest is split by ``chunk_size`` (grid
+    points, rounded up to whole slabs; default: into ``n_jobs - 1`` equal chunks)."""
     from .model import build_model
 
     t0 = time.perf_counter()
@@ -520,25 +581,27 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     model = build_model(case)
     outs = model.outputs
     grid = frequency_grid(case)
-    N = len(grid)
+    NS = -(-len(grid) // SLAB_POINTS)
     first = 0
     if first_share is not None:
         if not 0 < first_share <= 1:
             raise ValueError(f"first_share = {first_share}: must be in (0, 1]")
-        first = min(int(np.ceil(N * first_share)), N)
-    rest = N - first
+        first = min(int(np.ceil(NS * first_share)), NS)
+    rest = NS - first
     if chunk_size is None:
         k = max(n_jobs - (1 if first else 0), 1)
-        chunk_size = max(int(np.ceil(rest / k)), 1)
-    if chunk_size < 1:
+        per = max(int(np.ceil(rest / k)), 1)
+    elif chunk_size < 1:
         raise ValueError(f"chunk_size = {chunk_size}: must be >= 1")
+    else:
+        per = -(-int(chunk_size) // SLAB_POINTS)
     if psd_outputs is None:
         psd_outputs = [p for p in DEFAULT_PSD_OUTPUTS if p in outs.names]
     unknown = [p for p in psd_outputs if p not in outs.names]
     if unknown:
         raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
     chunks = (((np.arange(first),) if first else ())
-              + tuple(np.arange(a, min(a + chunk_size, N)) for a in range(first, N, chunk_size)))
+              + tuple(np.arange(a, min(a + per, NS)) for a in range(first, NS, per)))
     return PEMPlan(case, model, grid, chunks, tuple(psd_outputs), int(psd_every), int(block_columns), t0)
 
 
@@ -547,14 +610,18 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
             block_columns: int = BLOCK_COLUMNS) -> PEMResult:
     """Nonstationary PEM statistics of a validated case (see the module docstring).
 
+    The result is the same to the bit for any ``chunk_size``, ``n_jobs``, ``backend`` and
+    ``block_columns`` (the module docstring: slabs, chunks and reproducibility).
+
     Parameters
     ----------
     case : dict
         A validated case (:func:`pem.case.load_case`).
     chunk_size : int, optional
-        Grid points per integration (all three types each); default: all in one pass when
-        ``n_jobs == 1``; else on loky a first chunk of N (1/n_jobs + :data:`PARENT_SHARE_EXTRA`)
-        points for this process and n_jobs - 1 equal chunks, on dask n_jobs equal chunks.
+        Grid points per integration (all three types each; rounded up to whole slabs of
+        :data:`SLAB_POINTS`); default: all in one pass when ``n_jobs == 1``; else on loky a
+        first chunk of (1/n_jobs + :data:`PARENT_SHARE_EXTRA`) of the slabs for this process
+        and n_jobs - 1 equal chunks, on dask n_jobs equal chunks.
     n_jobs : int
         Processes for the chunks (one BLAS thread each): with loky, this one and n_jobs - 1
         workers, the first (by default a larger) chunk integrated here.
@@ -566,8 +633,7 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     psd_every : int
         Keep the PSD every ``psd_every`` steps (memory).
     block_columns : int
-        Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only, results equal
-        to round-off).
+        Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only).
     """
     from .parallel import run_tasks, runs_here
 

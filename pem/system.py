@@ -120,7 +120,8 @@ from . import kernels
 from .coupling import RailShapes
 from .vehicle import VehicleUnit
 
-__all__ = ["TrainBridgeSystem", "Excitation", "HarmonicColumns", "StepState"]
+__all__ = ["TrainBridgeSystem", "Excitation", "HarmonicColumns", "StepState", "to_columns", "to_slabs",
+           "LOW_RANK_LIMIT"]
 
 
 def _spd_inverse(S: np.ndarray) -> np.ndarray:
@@ -140,6 +141,9 @@ def _spd_inverse(S: np.ndarray) -> np.ndarray:
     inv[lower] = inv.T[lower]  # potri leaves the upper triangle: mirror it
     return inv
 
+
+#: Default of ``TrainBridgeSystem.low_rank_limit`` (see there).
+LOW_RANK_LIMIT = 0.6
 
 #: Steps whose operators a system keeps, and the lock that guards them: integrations of column
 #: chunks in threads share the system and reuse each other's operators while they stay within
@@ -173,30 +177,50 @@ class Excitation(Protocol):
 class HarmonicColumns:
     """Columns excited by track-fixed complex harmonics (the PEM's pseudo-excitations, Eq. (P.1)).
 
-    Column pair k is columns ``first + 2 k`` (real part) and ``first + 2 k + 1`` (imaginary part)
+    Column pair k is columns ``columns[k]`` (real part) and ``columns[k] + 1`` (imaginary part)
     of s_j(t) = amplitude_k exp(i kappa_k (x_j(t) - x_ref)) in contact component
-    ``component_k`` (0 vertical, 1 roll, 2 lateral) at every wheelset j; the other columns (before
-    ``first`` or after the pairs) have no irregularity.
+    ``component_k`` (0 vertical, 1 roll, 2 lateral) at every wheelset j; the other columns have
+    no irregularity. A pair lies within one slab (``columns[k] % slab_width < slab_width - 1``).
 
     kappa : (K,) wavenumbers 2 pi n (rad/m); amplitude : (K,) m or rad; component : (K,) int;
-    x_ref : phase reference (m); first : index of the first column.
+    x_ref : phase reference (m); columns : (K,) int, the column of each pair's real part.
     """
 
     kappa: np.ndarray
     amplitude: np.ndarray
     component: np.ndarray
     x_ref: float
-    first: int
+    columns: np.ndarray
 
+
+def to_columns(a: np.ndarray) -> np.ndarray:
+    """An array in the slab layout (n_slabs, ..., slab_width) with the columns last,
+    (..., n_slabs * slab_width), column c = s * slab_width + w: a view for one slab, else a copy."""
+    if a.shape[0] == 1:
+        return a[0]
+    return np.moveaxis(a, 0, -2).reshape(a.shape[1:-1] + (-1,))
+
+
+def to_slabs(a: np.ndarray, slab_width: int) -> np.ndarray:
+    """The inverse of :func:`to_columns`: (..., n_columns) -> (n_slabs, ..., slab_width) (a copy)."""
+    a = np.asarray(a)
+    shape = a.shape[:-1] + (a.shape[-1] // slab_width, slab_width)
+    return np.ascontiguousarray(np.moveaxis(a.reshape(shape), -2, 0))
 
 
 class StepState:
-    """State of all columns at one time: arrays with the column axis last.
+    """State of all columns at one time.
+
+    The integrator keeps the columns as slabs (:class:`TrainBridgeSystem`): arrays of shape
+    (n_slabs, ..., slab_width), column c = s * slab_width + w. The properties give them with the
+    columns last:
 
     xf, vf, af: (n_free, n_units, n_columns) vehicle free coordinates, velocities, accelerations
     (component-major, so that each unit-level product is one matrix product over all units);
     xq, vq, aq: (n_modes, n_columns) bridge modal coordinates; lam: (n_axles, 3, n_columns)
     generalized contact forces [P_L + P_R (N), (g0/2)(P_L - P_R) (N m), 2 Q (N)] of Eq. (V.3).
+    They are views for one slab and copies for several; :meth:`af_slabs`, :meth:`lam_slabs`,
+    :attr:`aq_slabs` and :meth:`project_xq` give the slab layout itself.
 
     The integrator keeps the Newmark predictors (x~, v~) and the accelerations; displacements
     and velocities, x = x~ + dt^2/4 a and v = v~ + dt/2 a, are formed when first asked for
@@ -206,7 +230,7 @@ class StepState:
 
     def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt, mirror=None):
         self.step, self.t = step, t
-        self._af, self.aq, self._lam = af, aq, lam
+        self._af, self.aq_slabs, self._lam = af, aq, lam
         self._pred = {"f": pred_f, "q": pred_q}  # (x~, v~) per part
         self._coef = (beta_dt2, gamma_dt)
         self._cache = {}
@@ -216,28 +240,38 @@ class StepState:
         self.mirrored_from = None if mirror is None else mirror.first
 
     @property
-    def af(self) -> np.ndarray:
-        if self._mirror is not None:
-            self._mirror("af")
-        return self._af
+    def n_slabs(self) -> int:
+        return self.aq_slabs.shape[0]
 
     def advanced(self) -> tuple[np.ndarray, np.ndarray]:
-        """(af, lam) as the integrator left them: exact for the units before ``mirrored_from``,
-        the mirrored units' rows not written."""
+        """(af, lam) in the slab layout as the integrator left them: exact for the units before
+        ``mirrored_from``, the mirrored units' rows not written."""
         return self._af, self._lam
 
-    def af_rows(self, rows) -> np.ndarray:
-        """``af`` with at least the free coordinates ``rows`` (of a unit) complete: the cheaper
-        read when a few are needed."""
+    def af_slabs(self, rows=None) -> np.ndarray:
+        """af in the slab layout (n_slabs, n_free, n_units, slab_width); ``rows``: at least these
+        free coordinates (of a unit) complete, the cheaper read when a few are needed."""
         if self._mirror is not None:
             self._mirror("af", rows)
         return self._af
 
-    @property
-    def lam(self) -> np.ndarray:
+    def lam_slabs(self) -> np.ndarray:
+        """lam in the slab layout (n_slabs, n_axles, 3, slab_width)."""
         if self._mirror is not None:
             self._mirror("lam")
         return self._lam
+
+    @property
+    def af(self) -> np.ndarray:
+        return to_columns(self.af_slabs())
+
+    @property
+    def lam(self) -> np.ndarray:
+        return to_columns(self.lam_slabs())
+
+    @property
+    def aq(self) -> np.ndarray:
+        return to_columns(self.aq_slabs)
 
     def _corrected(self, part: str, which: int) -> np.ndarray:
         key = (part, which)
@@ -246,35 +280,36 @@ class StepState:
                 if self._mirror is not None:
                     self._mirror("pred")
                 Z, rows = self._pred["f"]
-                base = Z[rows[which]]
-                acc = self.af
+                base = Z[:, rows[which]]
+                acc = self.af_slabs()
             else:
                 base = self._pred[part][which]
-                acc = self.aq
+                acc = self.aq_slabs
             self._cache[key] = base + self._coef[which] * acc
         return self._cache[key]
 
     def project_xq(self, matrix: np.ndarray) -> np.ndarray:
-        """matrix @ xq without forming xq: matrix @ x~_q + dt^2/4 (matrix @ a_q)."""
+        """matrix @ xq in the slab layout (n_slabs, rows of matrix, slab_width), without forming
+        xq: matrix @ x~_q + dt^2/4 (matrix @ a_q)."""
         if ("q", 0) in self._cache:
             return matrix @ self._cache[("q", 0)]
-        return matrix @ self._pred["q"][0] + self._coef[0] * (matrix @ self.aq)
+        return matrix @ self._pred["q"][0] + self._coef[0] * (matrix @ self.aq_slabs)
 
     @property
     def xf(self) -> np.ndarray:
-        return self._corrected("f", 0)
+        return to_columns(self._corrected("f", 0))
 
     @property
     def vf(self) -> np.ndarray:
-        return self._corrected("f", 1)
+        return to_columns(self._corrected("f", 1))
 
     @property
     def xq(self) -> np.ndarray:
-        return self._corrected("q", 0)
+        return to_columns(self._corrected("q", 0))
 
     @property
     def vq(self) -> np.ndarray:
-        return self._corrected("q", 1)
+        return to_columns(self._corrected("q", 1))
 
 
 class _Mirror:
@@ -283,9 +318,9 @@ class _Mirror:
     "af" (accelerations: all, or the given free coordinates), "lam" (contact forces) or "pred"
     (predictors)."""
 
-    def __init__(self, first, Z, rows_f, lam, U, phase, c0, other):
+    def __init__(self, first, Z, rows_f, lam, U, phase, pairs, other):
         self.first, self.Z, self.rows_f, self.lam, self.U = first, Z, rows_f, lam, U
-        self.phase, self.c0, self.other = phase, c0, other
+        self.phase, self.pairs, self.other = phase, pairs, other
         self.done = set()  # parts, and ("af", row) for the rows of af written
 
     def __call__(self, part: str, rows=None) -> None:
@@ -303,11 +338,12 @@ class _Mirror:
         elif part == "pred":
             A, rows = self.Z, self.rows_f[1]
             self.done.add(part)
-        else:  # (U n_axles_unit, 3, C) -> (3 n_axles_unit, U, C) view
-            A = self.lam.reshape(self.U, -1, self.lam.shape[-1]).transpose(1, 0, 2)
-            rows = np.arange(A.shape[0])
+        else:  # (S, U n_axles_unit, 3, W) -> (S, 3 n_axles_unit, U, W) view
+            S, _, _, W = self.lam.shape
+            A = self.lam.reshape(S, self.U, -1, W).transpose(0, 2, 1, 3)
+            rows = np.arange(A.shape[1])
             self.done.add(part)
-        kernels.mirror_units(A, rows, self.first - 1, self.first, self.U, self.phase, self.c0, self.other)
+        kernels.mirror_units(A, rows, self.first - 1, self.first, self.U, self.phase, self.pairs, self.other)
 
 
 @dataclass(frozen=True)
@@ -324,6 +360,11 @@ class _StepOps:
     H: np.ndarray | None = None
     W1: np.ndarray | None = None
     GtD: np.ndarray | None = None
+
+    def astype(self, dtype) -> "_StepOps":
+        """The same operators in ``dtype`` (computed in double precision, then rounded)."""
+        cast = {k: getattr(self, k) for k in ("G", "SG", "H", "W1", "GtD")}
+        return _StepOps(self.rows, self.idx, **{k: None if v is None else v.astype(dtype) for k, v in cast.items()})
 
 
 class _PlaneLayout:
@@ -441,13 +482,16 @@ class TrainBridgeSystem:
     load_spread : float
         Half-width of the rail's longitudinal load distribution, m (:mod:`pem.coupling`);
         0 for the paper's point load.
+    mirror_units : bool
+        See above (attribute of the same name).
+    low_rank_limit : float
+        See above (attribute of the same name).
     """
 
-    low_rank_limit = 0.6
-    mirror_units = True
-
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
-                 load_spread: float = 0.0):
+                 load_spread: float = 0.0, mirror_units: bool = True, low_rank_limit: float = LOW_RANK_LIMIT):
+        self.mirror_units = bool(mirror_units)
+        self.low_rank_limit = float(low_rank_limit)
         if speed <= 0:
             raise ValueError(f"speed = {speed}: must be > 0 (m/s)")
         if dt <= 0:
@@ -557,29 +601,33 @@ class TrainBridgeSystem:
         self._p_row, self._p_unit = p % npu, p // npu
         self._axle_in_unit = self._p_row // 3
 
-    def _harmonic_columns(self, h: HarmonicColumns):
-        """The pairs of ``h`` for :func:`pem.kernels.harmonic_rows`.
+    def _harmonic_columns(self, h: HarmonicColumns, W: int):
+        """The pairs of ``h`` for :func:`pem.kernels.harmonic_rows`, on slabs of W columns.
 
-        Returns (column, runs, omega, base): per pair k the column of its real part; the runs of
-        consecutive pairs of one contact component (rows [k0, k1, component, column of k0], for
-        :func:`pem.kernels.harmonic_rows`); omega_k = kappa_k V (rad/s), and base (n_axles per
-        unit, n_units, K)
-        = A_k exp(i kappa_k (x_j(0) - x_ref)), so that at step time t the pair's irregularity is
-        s = base exp(i omega t), s' = i omega s, s'' = -omega^2 s (real part in the pair's first
-        column, imaginary part in the second)."""
+        Returns (pairs, runs, omega, base): per pair k its [slab, column] of the real part; the
+        runs of consecutive pairs of one contact component in one slab (rows [k0, k1, component,
+        slab, column of k0], for :func:`pem.kernels.harmonic_rows`); omega_k = kappa_k V
+        (rad/s), and base (n_axles per unit, n_units, K) = A_k exp(i kappa_k (x_j(0) - x_ref)),
+        so that at step time t the pair's irregularity is s = base exp(i omega t),
+        s' = i omega s, s'' = -omega^2 s (real part in the pair's first column, imaginary part
+        in the second)."""
         u = self.unit
         kappa = np.asarray(h.kappa, float)
         x0 = (self.unit_positions[:, None] + u.axle_offsets[None, :]).T - float(h.x_ref)  # (na, U)
         base = np.exp(1j * kappa[None, None, :] * x0[:, :, None]) * np.asarray(h.amplitude, float)
         comp = np.asarray(h.component, dtype=np.int64)
-        col = h.first + 2 * np.arange(kappa.size, dtype=np.int64)
-        cut = np.flatnonzero(np.diff(comp)) + 1  # runs of pairs exciting one component
+        slab, col = np.divmod(np.asarray(h.columns, dtype=np.int64), W)
+        if np.any(col >= W - 1):
+            raise ValueError(f"harmonic column pairs must lie within slabs of {W} columns")
+        pairs = np.ascontiguousarray(np.stack([slab, col], axis=1))
+        # runs: consecutive pairs of one component, in one slab, in consecutive column pairs
+        cut = np.flatnonzero((np.diff(comp) != 0) | (np.diff(slab) != 0) | (np.diff(col) != 2)) + 1
         k0 = np.concatenate([[0], cut]).astype(np.int64)
         k1 = np.concatenate([cut, [kappa.size]]).astype(np.int64)
-        runs = np.zeros((0, 4), np.int64)
+        runs = np.zeros((0, 5), np.int64)
         if kappa.size:
-            runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0], col[k0]], axis=1))
-        return col, runs, kappa * self.speed, np.ascontiguousarray(base)
+            runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0], slab[k0], col[k0]], axis=1))
+        return pairs, runs, kappa * self.speed, np.ascontiguousarray(base)
 
     def unit_phases(self, h: HarmonicColumns) -> np.ndarray:
         """(n_units, K) exp(i kappa_k (x_u - x_0)), x_u the units' positions: on rigid track from
@@ -607,13 +655,13 @@ class TrainBridgeSystem:
             out.append(np.vstack([top, bottom]))
         return tuple(out)
 
-    def _excitation(self, excitation, t, C):
-        """(s, s', s'') at time t, each (n_prescribed, n_units, C) (component-major layout)."""
-        U, npu = self.n_units, self.unit.n_prescribed
+    def _excitation(self, excitation, t, S, W):
+        """(s, s', s'') at time t, each (n_slabs, n_prescribed, n_units, slab_width)."""
         if excitation is None:
             return None
+        U, npu = self.n_units, self.unit.n_prescribed
         arrays = excitation(t, self.axle_positions(t))
-        return tuple(a.reshape(U, npu, C).transpose(1, 0, 2) for a in arrays)
+        return tuple(a.reshape(U, npu, S, W).transpose(2, 1, 0, 3) for a in arrays)
 
     # ------------------------------------------------------------------ integration
     def integrate(
@@ -621,6 +669,7 @@ class TrainBridgeSystem:
         n_steps: int,
         *,
         n_columns: int = 1,
+        slab_width: int | None = None,
         excitation: Excitation | None = None,
         gravity_weights=None,
         x0: np.ndarray | None = None,
@@ -637,6 +686,10 @@ class TrainBridgeSystem:
             Number of time steps; ``n_steps + 1`` states are yielded (t = 0 first).
         n_columns : int
             Number of right-hand-side columns.
+        slab_width : int, optional
+            Columns per slab (default: all columns in one slab); ``n_columns`` must be a
+            multiple of it. Every product and pass runs on whole slabs of this width (see the
+            module docstring), so a column's arithmetic depends on its slab's columns only.
         excitation : Excitation, optional
             Irregularity per column; None for smooth track.
         gravity_weights : (n_columns,) array, optional
@@ -649,14 +702,15 @@ class TrainBridgeSystem:
             Show a tqdm progress bar over the steps (after 2 s).
         blas_threads : int or None
             BLAS threads while integrating (default 1: the step's matrix products are too small
-            to gain from threads, and parallel work is split by columns across processes).
-            None leaves the BLAS setting alone.
+            to gain from threads, parallel work is split by columns across processes, and one
+            thread keeps a product's rounding independent of how threads split it). None leaves
+            the BLAS setting alone.
         dtype : numpy float dtype
             Precision of the state and of the step's products (default float64). float32 halves
             the memory traffic and doubles the product rate; the start-up and the Schur
             complement's inverse stay in double precision, and the acceleration form (S.3) keeps
             the state's relative precision (single-precision sigma agrees with double precision to
-            about 1e-6 relative, means to 2e-5: tests/test_precision.py).
+            about 1e-6 relative: tests/test_precision.py).
 
         The yielded :class:`StepState` arrays are reused by the next step: copy what you keep.
         """
@@ -664,16 +718,20 @@ class TrainBridgeSystem:
 
         from threadpoolctl import threadpool_limits
 
+        C = int(n_columns)
+        W = C if slab_width is None else int(slab_width)
+        if W < 1 or C % W:
+            raise ValueError(f"n_columns = {C}: must be a positive multiple of slab_width = {W}")
         limit = nullcontext() if blas_threads is None else threadpool_limits(blas_threads, "blas")
         with limit:
-            yield from self._integrate(n_steps, int(n_columns), excitation, gravity_weights,
-                                       x0, v0, progress, np.dtype(dtype))
+            yield from self._integrate(n_steps, C, W, excitation, gravity_weights, x0, v0, progress,
+                                       np.dtype(dtype))
 
-    def _integrate(self, n_steps, C, excitation, gravity_weights, x0, v0, progress, dtype):
+    def _integrate(self, n_steps, C, W, excitation, gravity_weights, x0, v0, progress, dtype):
         u = self.unit
         U, nf, npu, nm = self.n_units, u.n_free, u.n_prescribed, self.n_modes
         ne = nf + npu
-        UC = U * C
+        S, UW = C // W, U * W
         dt = self.dt
         bdt2, gdt = self._coef
         if dtype not in (np.dtype(np.float64), np.dtype(np.float32)):
@@ -686,24 +744,24 @@ class TrainBridgeSystem:
         generic = excitation is not None and harmonic is None
 
         # ---- start-up (double precision): M(0) a = F(0) - C(0) v - K(0) x with the dense matrices
-        xf, vf, af, xq, vq, aq, lam_start = self._start(C, excitation, gw, x0, v0)
+        xf, vf, af, xq, vq, aq, lam_start = self._start(S, W, excitation, gw, x0, v0)
 
-        # ---- work arrays (see the module docstring and _PlaneLayout for the layout)
+        # ---- work arrays, slab-major (see the module docstring and _PlaneLayout for the layout)
         lay = self._layout
         plain = excitation is None
         groups = [(g["L_plain" if plain else "L"].astype(dtype), g["z_plain" if plain else "z"], g["o"],
                    g["B"].astype(dtype), g["a"]) for g in lay.groups]
-        Zb = [np.zeros((lay.n_rows, U, C), dtype) for _ in range(2)]  # see _PlaneLayout
+        Zb = [np.zeros((S, lay.n_rows, U, W), dtype) for _ in range(2)]  # see _PlaneLayout
         for Z in Zb:
-            Z[lay.zg] = gw[None, :]
-        Qb = [np.zeros((3, nm, C), dtype) for _ in range(2)]  # [a_q; x~_q; v~_q]
+            Z[:, lay.zg] = gw.reshape(S, 1, W)
+        Qb = [np.zeros((S, 3, nm, W), dtype) for _ in range(2)]  # [a_q; x~_q; v~_q]
         Z, Qz = Zb[0], Qb[0]
-        Z[:nf], Z[lay.zx], Z[lay.zv] = af, xf - bdt2 * af, vf - gdt * af
-        Qz[0], Qz[1], Qz[2] = aq, xq - bdt2 * aq, vq - gdt * aq
-        lam_axles = np.empty((self.n_axles, 3, C), dtype)  # contact forces of the yielded states
+        Z[:, :nf], Z[:, lay.zx], Z[:, lay.zv] = af, xf - bdt2 * af, vf - gdt * af
+        Qz[:, 0], Qz[:, 1], Qz[:, 2] = aq, xq - bdt2 * aq, vq - gdt * aq
+        lam_axles = np.empty((S, self.n_axles, 3, W), dtype)  # contact forces of the yielded states
         lam_axles[...] = lam_start
         rows_f = (lay.zx, lay.zv)
-        yield StepState(0, 0.0, Z[:nf], Qz[0], lam_axles, (Z, rows_f), (Qz[1], Qz[2]), bdt2, gdt)
+        yield StepState(0, 0.0, Z[:, :nf], Qz[:, 0], lam_axles, (Z, rows_f), (Qz[:, 1], Qz[:, 2]), bdt2, gdt)
 
         steps = range(1, n_steps + 1)
         if progress:
@@ -714,17 +772,17 @@ class TrainBridgeSystem:
         inv_db = (1.0 / self._Db).astype(dtype)
         sdt, sdt2 = dtype.type(dt), dtype.type(dt * dt)
         n_rail = npu * U  # prescribed rows of the train (component-major: row * U + unit)
-        O = np.empty((ne, U, C), dtype)  # [R_p; y_f] per group
-        Of = O.reshape(ne * U, C)
-        T = np.empty((ne, U, C), dtype)  # [Shat A; -W A] per group
-        RQ = np.empty((nm + n_rail, C), dtype)  # [d0; R_p of the wheels on the bridge] (full solve)
-        d0 = RQ[:nm]  # -D^-1 (c v~_q + w^2 x~_q), from the last step (kernels.bridge_finish)
-        RU = np.empty((2 * n_rail, C), dtype)  # [R_p; Gamma d0] (low-rank solve)
-        tq = np.empty((nm, C), dtype)
-        P2 = np.empty((2, n_rail, C), dtype)
-        Acc = np.zeros((n_rail, C), dtype)  # Gamma a_q at the wheels, grouped (rows off the bridge stay 0)
+        O = np.empty((S, ne, U, W), dtype)  # [R_p; y_f] per group
+        Of = O.reshape(S, ne * U, W)
+        T = np.empty((S, ne, U, W), dtype)  # [Shat A; -W A] per group
+        RQ = np.empty((S, nm + n_rail, W), dtype)  # [d0; R_p of the wheels on the bridge] (full solve)
+        d0 = RQ[:, :nm]  # -D^-1 (c v~_q + w^2 x~_q), from the last step (kernels.bridge_finish)
+        RU = np.empty((S, 2 * n_rail, W), dtype)  # [R_p; Gamma d0] (low-rank solve)
+        tq = np.empty((S, nm, W), dtype)
+        P2 = np.empty((S, 2, n_rail, W), dtype)
+        Acc = np.zeros((S, n_rail, W), dtype)  # Gamma a_q at the wheels, grouped (rows off the bridge stay 0)
         if harmonic is not None:
-            col, runs, omega, base = self._harmonic_columns(harmonic)
+            pairs, runs, omega, base = self._harmonic_columns(harmonic, W)
             phase = np.empty(omega.size, np.complex128)
             on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
         # Units that have not reached the bridge yet, from rest, under harmonic columns, differ by
@@ -734,12 +792,12 @@ class TrainBridgeSystem:
         n_act = 1 if mirror else U
         if mirror:
             unit_phase = self.unit_phases(harmonic)
-            c0 = int(harmonic.first)
-            pair_cols = np.concatenate([col, col + 1])
-            other_cols = np.setdiff1d(np.arange(C), pair_cols).astype(np.int64)
+            paired = np.zeros(C, bool)
+            paired[np.asarray(harmonic.columns)] = paired[np.asarray(harmonic.columns) + 1] = True
+            other = np.ascontiguousarray(np.stack(np.divmod(np.flatnonzero(~paired), W), axis=1))
             rows_mirror = (np.arange(nf), np.concatenate([lay.zx, lay.zv]))
-        Zflat = [Zk.reshape(lay.n_rows, UC) for Zk in Zb]  # unit-major within a row: units 0 .. n_act - 1
-        Oflat, Tflat = O.reshape(ne, UC), T.reshape(ne, UC)  # are the first n_act C entries
+        Zflat = [Zk.reshape(S, lay.n_rows, UW) for Zk in Zb]  # unit-major within a slab's row: units
+        Oflat, Tflat = O.reshape(S, ne, UW), T.reshape(S, ne, UW)  # 0 .. n_act - 1 are the first n_act W
         # predictors of step 1 (later steps get theirs at the end of the step before)
         kernels.predict_rows(Z, Zb[1], lay.zx, lay.zv, sdt, sdt2)
         kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, tq, 0, sdt, sdt2)
@@ -747,7 +805,7 @@ class TrainBridgeSystem:
         for n in steps:
             t = n * dt
             cur, nxt = Zb[n % 2], Zb[(n + 1) % 2]
-            curf = cur.reshape(lay.n_rows * U, C)
+            curf = cur.reshape(S, lay.n_rows * U, W)
             qcur, qnxt = Qb[n % 2], Qb[(n + 1) % 2]
             ops = self._step_operators(n, dtype)
             rows, idx, Gc = ops.rows, ops.idx, ops.G
@@ -755,14 +813,14 @@ class TrainBridgeSystem:
             if n_act < U:
                 need = self.units_needed(rows)
                 while n_act < need:  # the new unit starts from the mirror image of the last one
-                    kernels.mirror_units(cur, rows_mirror[1], n_act - 1, n_act, n_act + 1, unit_phase, c0,
-                                         other_cols)
+                    kernels.mirror_units(cur, rows_mirror[1], n_act - 1, n_act, n_act + 1, unit_phase, pairs,
+                                         other)
                     n_act += 1
-            nC = n_act * C
+            nW = n_act * W
             if on_prev is None or not np.array_equal(on_prev, idx):
                 for Zk in Zb:  # rows of wheels off the bridge stay zero
-                    Zk[lay.zX] = 0.0
-                    Zk[lay.zV] = 0.0
+                    Zk[:, lay.zX] = 0.0
+                    Zk[:, lay.zV] = 0.0
                 Acc.fill(0.0)
                 on_prev = idx
                 # the wheels on the bridge (component-major p U + u) in the grouped layouts
@@ -773,36 +831,35 @@ class TrainBridgeSystem:
                     on_mask.fill(0.0)
                     on_mask.reshape(-1)[np.unique(self._axle_in_unit[rows] * U + self._p_unit[rows])] = 1.0
             if generic:  # X~ = s + Gamma x~_q, V~ = s' + Gamma v~_q, and s''
-                s, sd, sdd = excitation(t, self.axle_positions(t))
-                for zr, a in ((lay.zX, s), (lay.zV, sd), (lay.zS, sdd)):
-                    cur[zr] = a.reshape(U, npu, C).transpose(1, 0, 2)
+                for zr, a in zip((lay.zX, lay.zV, lay.zS), self._excitation(excitation, t, S, W)):
+                    cur[:, zr] = a
             if r:  # rail under the wheels: Gamma x~_q, Gamma v~_q
-                Pr = P2[:, :r]
-                np.matmul(Gc, qcur[1:], out=Pr)
+                Pr = P2[:, :, :r]
+                np.matmul(Gc, qcur[:, 1:], out=Pr)
                 if generic:
-                    curf[zX_on] += Pr[0]
-                    curf[zV_on] += Pr[1]
+                    curf[:, zX_on] += Pr[:, 0]
+                    curf[:, zV_on] += Pr[:, 1]
                 else:
-                    curf[zX_on] = Pr[0]
-                    curf[zV_on] = Pr[1]
+                    curf[:, zX_on] = Pr[:, 0]
+                    curf[:, zV_on] = Pr[:, 1]
             if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
                 kernels.harmonic_rows(cur, lay.zX, lay.zV, lay.zS, on_mask, runs, omega, base, t, phase, n_act)
             # vehicle elimination: [R_p; y_f] = L z, one product per plane group (see _prepare)
             zcur = Zflat[n % 2]
             for Lg, zr, orows, _, _ in groups:
-                np.matmul(Lg, zcur[zr, :nC], out=Oflat[orows, :nC])
+                np.matmul(Lg, zcur[:, zr, :nW], out=Oflat[:, orows, :nW])
             a_mode = 0  # how kernels.bridge_finish completes a_q (0: done here)
             if nm:  # bridge: a_q = S^-1 D d0 + S^-1 Gamma^T R_p (_step_operators)
-                Ar = P2[0, :r]
+                Ar = P2[:, 0, :r]
                 if r and ops.SG is not None:
-                    np.take(Of, oR_on, axis=0, out=RQ[nm:nm + r])
-                    np.matmul(ops.SG, RQ[:nm + r], out=qcur[0])
-                    np.matmul(Gc, qcur[0], out=Ar)
+                    np.take(Of, oR_on, axis=1, out=RQ[:, nm:nm + r])
+                    np.matmul(ops.SG, RQ[:, :nm + r], out=qcur[:, 0])
+                    np.matmul(Gc, qcur[:, 0], out=Ar)
                 elif r:
-                    Ru, u_r = RU[:2 * r], RU[r:2 * r]
-                    np.take(Of, oR_on, axis=0, out=RU[:r])
+                    Ru, u_r = RU[:, :2 * r], RU[:, r:2 * r]
+                    np.take(Of, oR_on, axis=1, out=RU[:, :r])
                     np.matmul(Gc, d0, out=u_r)
-                    E = P2[1, :r]
+                    E = P2[:, 1, :r]
                     np.matmul(ops.W1, Ru, out=E)
                     np.matmul(ops.GtD, E, out=tq)  # a_q = d0 + tq, in kernels.bridge_finish
                     a_mode = 1
@@ -811,17 +868,18 @@ class TrainBridgeSystem:
                 else:
                     a_mode = 2  # a_q = d0
                 if r:
-                    Acc[aP_on] = Ar
+                    Acc[:, aP_on] = Ar
             # [Shat A; -W A] per group; then in one pass lambda = Shat A - R_p, a_f = y_f - W A and
             # the next step's predictors (vehicle and bridge) and modal right-hand side
             for _, _, orows, Bg, arows in groups:
-                np.matmul(Bg, Acc[arows.start * U:arows.stop * U].reshape(-1, UC)[:, :nC], out=Tflat[orows, :nC])
+                np.matmul(Bg, Acc[:, arows.start * U:arows.stop * U].reshape(S, -1, UW)[:, :, :nW],
+                          out=Tflat[:, orows, :nW])
             kernels.vehicle_finish(O, T, lay.oR, lay.oy, u.n_axles, cur, nxt, lay.zx, lay.zv, lam_axles,
                                    sdt, sdt2, n_act)
             kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, tq, a_mode, sdt, sdt2)
-            fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam_axles, U, unit_phase, c0, other_cols)
-            yield StepState(n, t, cur[:nf], qcur[0], lam_axles, (cur, rows_f), (qcur[1], qcur[2]), bdt2, gdt,
-                            fill)
+            fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam_axles, U, unit_phase, pairs, other)
+            yield StepState(n, t, cur[:, :nf], qcur[:, 0], lam_axles, (cur, rows_f), (qcur[:, 1], qcur[:, 2]),
+                            bdt2, gdt, fill)
 
     def _step_operators(self, n: int, dtype) -> "_StepOps":
         """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).
@@ -840,24 +898,30 @@ class TrainBridgeSystem:
           2 n_modes^2 + 8 r n_modes, and an r x r solve per step instead of the n_modes x
           n_modes inverse.
 
-        The operators of the last few steps are kept (thread-safe), so that integrations of
-        column blocks advanced in lockstep (pem.pseudo_excitation), or in threads of one process
-        (a dask worker with several threads), factorise once per step. They are computed
-        ``_OPS_BATCH`` steps at a time: between two steps' passes over the columns their small
-        matrices would be evicted from the cache, computed together they stay in it.
+        The operators are computed in double precision and rounded to ``dtype`` per request.
+        Those of the last few steps are kept (thread-safe), so that integrations advanced in
+        lockstep (the PEM's pseudo columns in single precision beside its mean in double,
+        pem.pseudo_excitation), or in threads of one process (a dask worker with several
+        threads), factorise once per step. They are computed ``_OPS_BATCH`` steps at a time:
+        between two steps' passes over the columns their small matrices would be evicted from
+        the cache, computed together they stay in it.
         """
-        key = (n, np.dtype(dtype).str)
+        dtype = np.dtype(dtype)
         with _OPS_LOCK:  # integrations in threads of one process may share one system
-            out = self._op_cache.get(key)
-            if out is None:  # this step and the next few (see above)
+            entry = self._op_cache.get(n)
+            if entry is None:  # this step and the next few (see above)
                 for m in range(n, n + _OPS_BATCH):
-                    self._op_cache[(m, key[1])] = self._make_step_operators(m, dtype)
+                    if m not in self._op_cache:
+                        self._op_cache[m] = {np.dtype(np.float64): self._make_step_operators(m)}
                 while len(self._op_cache) > _OPS_KEPT:
                     self._op_cache.popitem(last=False)
-                out = self._op_cache[key]
+                entry = self._op_cache[n]
+            out = entry.get(dtype)
+            if out is None:
+                out = entry[dtype] = entry[np.dtype(np.float64)].astype(dtype)
         return out
 
-    def _make_step_operators(self, n: int, dtype) -> "_StepOps":
+    def _make_step_operators(self, n: int) -> "_StepOps":
         nm = self.n_modes
         G, rows = self.rail_map(n * self.dt)
         r = rows.size
@@ -872,16 +936,12 @@ class TrainBridgeSystem:
                 else:
                     M = np.linalg.solve(np.eye(r) + Shat @ H, Shat)
                 W1 = np.hstack([np.eye(r) - M @ H, -M])
-                out = _StepOps(rows, idx, G64.astype(dtype), H=H.astype(dtype), W1=W1.astype(dtype),
-                               GtD=GtD.astype(dtype))
+                out = _StepOps(rows, idx, G64, H=H, W1=W1, GtD=GtD)
             else:
                 S = G64.T @ Shat @ G64
                 S[np.diag_indices(nm)] += self._Db
                 Si = _spd_inverse(S)
-                SG = np.empty((nm, nm + r), dtype)
-                np.multiply(Si, self._Db[None, :], out=SG[:, :nm], casting="same_kind")
-                SG[:, nm:] = Si @ G64.T
-                out = _StepOps(rows, idx, G64.astype(dtype), SG=SG)
+                out = _StepOps(rows, idx, G64, SG=np.hstack([Si * self._Db[None, :], Si @ G64.T]))
         else:
             out = _StepOps(rows, np.zeros(0, dtype=int))
         return out
@@ -907,51 +967,58 @@ class TrainBridgeSystem:
             self._rows_cache[key] = hit
         return hit
 
-    def _start(self, C, excitation, gw, x0, v0):
-        """Initial state (double precision): x, v from x0, v0, the accelerations from Eq. (S.2) with
-        the dense matrices, and the contact forces of Eq. (V.3),
-        lambda = lambda_0 + m_p A_p + C_p: [v_f; V_p] + K_p: [x_f; X_p]."""
+    def _start(self, S, W, excitation, gw, x0, v0):
+        """Initial state (double precision, slab layout): x, v from x0, v0, the accelerations from
+        Eq. (S.2) with the dense matrices, and the contact forces of Eq. (V.3),
+        lambda = lambda_0 + m_p A_p + C_p: [v_f; V_p] + K_p: [x_f; X_p]. Every product runs per
+        slab (stacked), as in the integration."""
         u = self.unit
         U, nf, npu, nm = self.n_units, u.n_free, u.n_prescribed, self.n_modes
-        ne, UC = nf + npu, U * C
-        lam0 = np.broadcast_to(u.static_reaction[:, None, None] * gw[None, None, :], (npu, U, C))
-        xf = np.zeros((nf, U, C))
+        ne, UW, Unf = nf + npu, U * W, U * nf
+        lam0 = np.asarray(u.static_reaction, float)[None, :, None, None] * gw.reshape(S, 1, 1, W)
+        xf = np.zeros((S, nf, U, W))
         vf = np.zeros_like(xf)
-        xq = np.zeros((nm, C))
+        xq = np.zeros((S, nm, W))
         vq = np.zeros_like(xq)
-        if x0 is not None:
-            xf[...] = np.asarray(x0)[: U * nf].reshape(U, nf, C).transpose(1, 0, 2)
-            xq[...] = np.asarray(x0)[U * nf:]
-        if v0 is not None:
-            vf[...] = np.asarray(v0)[: U * nf].reshape(U, nf, C).transpose(1, 0, 2)
-            vq[...] = np.asarray(v0)[U * nf:]
-        e = self._excitation(excitation, 0.0, C)
-        s, sd, sdd = (np.zeros((npu, U, C)),) * 3 if e is None else e
+        for x, full in ((xf, x0), (vf, v0)):
+            if full is not None:
+                x[...] = np.asarray(full, float)[:Unf].reshape(U, nf, S, W).transpose(2, 1, 0, 3)
+        for x, full in ((xq, x0), (vq, v0)):
+            if full is not None:
+                x[...] = np.asarray(full, float)[Unf:].reshape(nm, S, W).transpose(1, 0, 2)
+        e = self._excitation(excitation, 0.0, S, W)
+        s, sd, sdd = (np.zeros((S, npu, U, W)),) * 3 if e is None else e
         G, rows = self.rail_map(0.0)
         jr, ur = self._p_row[rows], self._p_unit[rows]
-        sd2, s2 = sd.reshape(npu, UC), s.reshape(npu, UC)
+        sd2, s2 = sd.reshape(S, npu, UW), s.reshape(S, npu, UW)
         m_p = self._m[nf:, None, None]
-        Ff = -(u.C[:nf, nf:] @ sd2 + u.K[:nf, nf:] @ s2).reshape(nf, U, C)
-        Fp = -(m_p * sdd) - (u.C[nf:, nf:] @ sd2 + u.K[nf:, nf:] @ s2).reshape(npu, U, C) - lam0
-        F = np.concatenate([Ff.transpose(1, 0, 2).reshape(U * nf, C), np.zeros((nm, C))])
+        Ff = -(u.C[:nf, nf:] @ sd2 + u.K[:nf, nf:] @ s2).reshape(S, nf, U, W)
+        Fp = -(m_p * sdd) - (u.C[nf:, nf:] @ sd2 + u.K[nf:, nf:] @ s2).reshape(S, npu, U, W) - lam0
+        F = np.zeros((S, Unf + nm, W))
+        F[:, :Unf] = Ff.transpose(0, 2, 1, 3).reshape(S, Unf, W)
         if rows.size:
-            F[U * nf:] += G.T @ Fp[jr, ur]
+            F[:, Unf:] += G.T @ Fp[:, jr, ur]
         Md, Cd, Kd = self.dense_matrices(0.0)
-        xfull = np.concatenate([xf.transpose(1, 0, 2).reshape(U * nf, C), xq])
-        vfull = np.concatenate([vf.transpose(1, 0, 2).reshape(U * nf, C), vq])
-        afull = np.linalg.solve(Md, F - Cd @ vfull - Kd @ xfull) if Md.size else np.zeros((0, C))
-        af = afull[: U * nf].reshape(U, nf, C).transpose(1, 0, 2).copy()
-        aq = afull[U * nf:].copy()
-        Xp, Vp, Ap = (np.zeros((npu, U, C)) for _ in range(3))
+        xfull = np.concatenate([xf.transpose(0, 2, 1, 3).reshape(S, Unf, W), xq], axis=1)
+        vfull = np.concatenate([vf.transpose(0, 2, 1, 3).reshape(S, Unf, W), vq], axis=1)
+        afull = np.zeros((S, Unf + nm, W))
+        if Md.size:
+            lu = sla.lu_factor(Md)
+            rhs = F - Cd @ vfull - Kd @ xfull
+            for k in range(S):
+                afull[k] = sla.lu_solve(lu, rhs[k])
+        af = afull[:, :Unf].reshape(S, U, nf, W).transpose(0, 2, 1, 3).copy()
+        aq = afull[:, Unf:].copy()
+        Xp, Vp, Ap = (np.zeros((S, npu, U, W)) for _ in range(3))
         if rows.size:
-            Xp[jr, ur] = G @ xq
-            Vp[jr, ur] = G @ vq
-            Ap[jr, ur] = G @ aq
+            Xp[:, jr, ur] = G @ xq
+            Vp[:, jr, ur] = G @ vq
+            Ap[:, jr, ur] = G @ aq
         lam = m_p * (Ap + sdd) + lam0
-        E = np.empty((ne, U, C))
-        E[:nf], E[nf:] = vf, Vp + sd
-        lam += (u.C[nf:] @ E.reshape(ne, UC)).reshape(npu, U, C)
-        E[:nf], E[nf:] = xf, Xp + s
-        lam += (u.K[nf:] @ E.reshape(ne, UC)).reshape(npu, U, C)
-        lam_axles = lam.reshape(u.n_axles, 3, U, C).transpose(2, 0, 1, 3).reshape(self.n_axles, 3, C)
+        E = np.empty((S, ne, U, W))
+        E[:, :nf], E[:, nf:] = vf, Vp + sd
+        lam += (u.C[nf:] @ E.reshape(S, ne, UW)).reshape(S, npu, U, W)
+        E[:, :nf], E[:, nf:] = xf, Xp + s
+        lam += (u.K[nf:] @ E.reshape(S, ne, UW)).reshape(S, npu, U, W)
+        lam_axles = lam.reshape(S, u.n_axles, 3, U, W).transpose(0, 3, 1, 2, 4).reshape(S, self.n_axles, 3, W)
         return xf, vf, af, xq, vq, aq, lam_axles

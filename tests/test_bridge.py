@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 import tomllib
 import warnings
 from pathlib import Path
@@ -180,14 +179,10 @@ def test_paper_bridge_mode_count_and_orthonormality(paper):
     assert len(paper.descriptions) == n
 
 
-def test_paper_bridge_fast():
-    p = dataclasses.replace(BridgeParameters(), mode_cutoff=149.0)   # not cached yet
-    t = time.perf_counter()
-    modes(p)
-    assert time.perf_counter() - t < 2.0
-    t = time.perf_counter()
-    modes(p)
-    assert time.perf_counter() - t < 1e-2                            # cached
+def test_paper_bridge_is_cached():
+    """A model is built once per set of parameters (the build's cost is in benchmarks/)."""
+    p = dataclasses.replace(BridgeParameters(), mode_cutoff=149.0)
+    assert modes(p) is modes(p)
 
 
 def test_from_case_matches_defaults():

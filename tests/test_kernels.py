@@ -1,13 +1,15 @@
 """The compiled kernels of pem.kernels against plain numpy references.
 
-The kernels form products in double precision and leave the order of the additions to the
-compiler, so they agree with a float64 numpy evaluation of the same sums to double-precision
-round-off (bound: 1e-12 relative to the sum of absolute terms)."""
+The kernels form products in double precision and add in a fixed order of their own, so they
+agree with a float64 numpy evaluation of the same sums to double-precision round-off (bound:
+1e-12 relative to the sum of absolute terms). The order is fixed by the source alone: a slab's
+sums are the same bits whatever the other slabs hold and whatever the arrays' strides."""
 
 import numpy as np
 import pytest
 
-from pem.kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step, rail_interp, wheel_forces
+from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step, rail_interp,
+                         slab_moments, wheel_forces)
 
 RTOL = 1e-12
 
@@ -16,52 +18,77 @@ def _close(got, ref, scale):
     np.testing.assert_array_less(np.abs(got - ref), RTOL * scale + 1e-300)
 
 
+def _step_sums(Y, w, f0, n_ax, n_types=3):
+    S, n_out, _ = Y[0].shape
+    po = np.full((S, n_out, n_types + len(OUTPUT_SUMS)), np.nan)  # overwritten
+    pw = np.full((S, n_ax, 2, len(WHEEL_SUMS)), np.nan)
+    pem_step_sums(*Y, n_types, w, f0, n_ax, po, pw)
+    return po, pw
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("off,n_ax", [(1, 4), (0, 3), (1, 0)])
-def test_pem_step_sums_match_numpy(dtype, off, n_ax):
+@pytest.mark.parametrize("n_ax,per", [(4, 16), (3, 10), (0, 16)])
+def test_pem_step_sums_match_numpy(dtype, n_ax, per):
     rng = np.random.default_rng(7)
-    n_types, n_pts = 3, 17
-    n_pk = n_types * 2 * n_pts
+    n_types, S = 3, 3
+    W = n_types * per
     f0 = 5
     n_out = f0 + 3 * n_ax + 2
-    Y = [rng.normal(size=(n_out, off + n_pk)).astype(dtype) for _ in range(3)]
-    w = rng.uniform(1, 600, n_pk)
-    out_o = rng.normal(size=(n_out, n_types + len(OUTPUT_SUMS)))  # kernels add to what is there
-    out_w = rng.normal(size=(n_ax, 2, len(WHEEL_SUMS)))
-    start_o, start_w = out_o.copy(), out_w.copy()
-    pem_step_sums(*Y, off, n_types, w, f0, n_ax, out_o, out_w)
+    Y = [rng.normal(size=(S, n_out, W)).astype(dtype) for _ in range(3)]
+    w = rng.uniform(1, 600, (S, W))
+    po, pw = _step_sums(Y, w, f0, n_ax)
 
-    y0, y1, y2 = (a[:, off:].astype(np.float64) for a in Y)
-    per_type = (y0**2).reshape(n_out, n_types, -1)
-    ref_o = np.column_stack([per_type.sum(-1), (w * y0**2).sum(1), (w**2 * y0**2).sum(1),
-                             (y0 * y1).sum(1), (y0 * y2).sum(1)])
-    scale_o = np.column_stack([per_type.sum(-1), (w * y0**2).sum(1), (w**2 * y0**2).sum(1),
-                               np.abs(y0 * y1).sum(1), np.abs(y0 * y2).sum(1)])
-    _close(out_o - start_o, ref_o, scale_o)
+    y0, y1, y2 = (a.astype(np.float64) for a in Y)
+    d = y0 - y2
+    per_type = (y0**2).reshape(S, n_out, n_types, -1)
+    wb = w[:, None, :]
+    terms = [wb * y0**2, wb**2 * y0**2, d**2, y1 * d]
+    ref_o = np.concatenate([per_type.sum(-1), np.stack([t.sum(-1) for t in terms], axis=-1)], axis=-1)
+    scale_o = np.concatenate([per_type.sum(-1), np.stack([np.abs(t).sum(-1) for t in terms], axis=-1)], axis=-1)
+    _close(po, ref_o, scale_o)
 
-    ref_w = np.zeros_like(out_w)
-    scale_w = np.zeros_like(out_w)
+    ref_w = np.zeros_like(pw)
+    scale_w = np.zeros_like(pw)
     for j in range(n_ax):
-        q = [a[f0 + 3 * j + 2] for a in (y0, y1, y2)]
-        for s in range(2):
-            p = [a[f0 + 3 * j + s] for a in (y0, y1, y2)]
-            terms = [p[0] * q[0], p[0] * q[1], p[1] * q[0], p[0] * q[2], p[2] * q[0]]
-            ref_w[j, s] = [t.sum() for t in terms]
-            scale_w[j, s] = [np.abs(t).sum() for t in terms]
-    _close(out_w - start_w, ref_w, scale_w)
+        q = [a[:, f0 + 3 * j + 2] for a in (y0, y1, y2)]
+        for side in range(2):
+            p = [a[:, f0 + 3 * j + side] for a in (y0, y1, y2)]
+            dp, dq = p[0] - p[2], q[0] - q[2]
+            t = [p[0] * q[0], p[1] * dq, dp * q[1], dp * dq]
+            ref_w[:, j, side] = np.stack([x.sum(-1) for x in t], axis=-1)
+            scale_w[:, j, side] = np.stack([np.abs(x).sum(-1) for x in t], axis=-1)
+    _close(pw, ref_w, scale_w)
+
+
+def test_pem_step_sums_of_a_slab_depend_on_its_columns_only():
+    """The same slab, alone, among other slabs, or as a strided view: the same bits (the
+    order of the additions is the kernel's own); a different order of the same terms (numpy's
+    pairwise sum) does not give those bits everywhere, so the check has power."""
+    rng = np.random.default_rng(11)
+    n_out, W, n_ax, f0 = 20, 48, 4, 6
+    Y = [rng.normal(size=(5, n_out, W)).astype(np.float32) for _ in range(3)]
+    w = rng.uniform(1, 600, (5, W))
+    po, pw = _step_sums(Y, w, f0, n_ax)
+    big = [np.zeros((2, n_out + 3, 2 * W), np.float32) for _ in range(3)]
+    for b, y in zip(big, Y):
+        b[1, 2:2 + n_out, ::2] = y[3]  # slab 3 as a strided view
+    one_o, one_w = _step_sums([b[1:, 2:2 + n_out, ::2] for b in big], np.ascontiguousarray(w[3:4]), f0, n_ax)
+    assert np.array_equal(one_o[0], po[3]) and np.array_equal(one_w[0], pw[3])
+    pairwise = (Y[0][3].astype(np.float64) ** 2).reshape(n_out, 3, -1).sum(-1)
+    assert not np.array_equal(pairwise, po[3][:, :3])
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_psd_step_matches_numpy(dtype):
     rng = np.random.default_rng(3)
-    n_types, n_pts, off = 3, 11, 1
-    Y = rng.normal(size=(9, off + n_types * 2 * n_pts)).astype(dtype)
+    n_types, n_pts, S = 3, 8, 2
+    Y = rng.normal(size=(S, 9, n_types * 2 * n_pts)).astype(dtype)
     rows = np.array([0, 4, 8])
-    dw = rng.uniform(0.1, 2.0, n_pts)
-    out = np.empty((rows.size, n_pts))
-    psd_step(Y, off, n_types, rows, dw, out)
-    yp = Y[rows, off:].astype(np.float64).reshape(rows.size, n_types, n_pts, 2)
-    ref = (yp**2).sum(axis=(1, 3)) / dw
+    dw = rng.uniform(0.1, 2.0, (S, n_pts))
+    out = np.empty((rows.size, S, n_pts))
+    psd_step(Y, n_types, rows, dw, out)
+    yp = Y[:, rows].astype(np.float64).reshape(S, rows.size, n_types, n_pts, 2)
+    ref = ((yp**2).sum(axis=(2, 4)) / dw[:, None, :]).transpose(1, 0, 2)
     _close(out, ref, ref)
 
 
@@ -70,16 +97,30 @@ def test_wheel_forces_invert_the_generalized_forces(dtype):
     """lam = [P_L + P_R, (g0/2)(P_L - P_R), 2 Q] back to [P_L, P_R, Q] (Eqs. (19)-(21))."""
     rng = np.random.default_rng(5)
     g0 = 1.5
-    P = rng.normal(7e4, 5e3, size=(6, 2, 13))
-    Q = rng.normal(0, 3e3, size=(6, 13))
-    lam = np.stack([P[:, 0] + P[:, 1], g0 / 2 * (P[:, 0] - P[:, 1]), 2 * Q], axis=1).astype(dtype)
+    P = rng.normal(7e4, 5e3, size=(2, 6, 2, 13))
+    Q = rng.normal(0, 3e3, size=(2, 6, 13))
+    lam = np.stack([P[:, :, 0] + P[:, :, 1], g0 / 2 * (P[:, :, 0] - P[:, :, 1]), 2 * Q], axis=2).astype(dtype)
     out = np.empty_like(lam)
     scalar = lam.dtype.type
     wheel_forces(lam, scalar(0.5), scalar(1 / g0), out)
-    ref = np.stack([P[:, 0], P[:, 1], Q], axis=1)
+    ref = np.stack([P[:, :, 0], P[:, :, 1], Q], axis=2)
     eps = np.finfo(dtype).eps
     np.testing.assert_allclose(out, ref, rtol=0, atol=8 * eps * 8e4)
     assert out.dtype == dtype
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_slab_moments_match_numpy(dtype):
+    """Mean and sum of squared deviations of the first count[s] columns of each slab."""
+    rng = np.random.default_rng(8)
+    Y = rng.normal(3.0, 2.0, size=(3, 7, 16)).astype(dtype)
+    count = np.array([16, 16, 5])
+    mean, m2 = np.empty((3, 7)), np.empty((3, 7))
+    slab_moments(Y, count, mean, m2)
+    for s, n in enumerate(count):
+        y = Y[s, :, :n].astype(np.float64)
+        _close(mean[s], y.mean(axis=1), np.abs(y).mean(axis=1))
+        _close(m2[s], ((y - y.mean(axis=1, keepdims=True)) ** 2).sum(axis=1), (y**2).sum(axis=1))
 
 
 def test_rail_interp_matches_numpy():
@@ -102,23 +143,26 @@ def test_rail_interp_matches_numpy():
 def test_mirror_units_matches_numpy(dtype):
     """Units first..stop-1 become rho * unit ref on the column pairs (complex product with
     rho = phase[u] conj(phase[ref])) and copies of it on the other columns; other units and rows
-    stay as they were. A is a strided view, as the integrator passes the contact forces."""
+    stay as they were. Pairs spread over two slabs; A is a strided view, as the integrator
+    passes the contact forces."""
     rng = np.random.default_rng(4)
-    R, U, K, c0 = 5, 6, 7, 2
-    C = c0 + 2 * K + 1  # columns 0, 1 and the last are not pairs
-    base = rng.normal(size=(U, R, C)).astype(dtype)
-    A = base.copy().transpose(1, 0, 2)  # (R, U, C), not contiguous
+    S, R, U, W = 2, 5, 6, 9
+    pairs = np.array([[0, 2], [0, 4], [0, 6], [1, 0], [1, 3], [1, 5], [1, 7]])  # [slab, column]
+    other = np.array([[0, 0], [0, 1], [0, 8], [1, 2]])
+    K = len(pairs)
+    base = rng.normal(size=(S, U, R, W)).astype(dtype)
+    A = base.copy().transpose(0, 2, 1, 3)  # (S, R, U, W), not contiguous
     phase = np.exp(1j * rng.uniform(0, 2 * np.pi, size=(U, K)))
     rows, ref, first, stop = np.array([0, 2, 3]), 1, 3, 5
-    other = np.array([0, 1, C - 1])
-    ref_out = base.transpose(1, 0, 2).astype(np.float64).copy()
-    src = ref_out[rows, ref]
-    z = src[:, c0:c0 + 2 * K:2] + 1j * src[:, c0 + 1:c0 + 2 * K:2]
-    for u in range(first, stop):
-        w = z * (phase[u] * np.conj(phase[ref]))[None, :]
-        ref_out[rows, u, c0:c0 + 2 * K:2] = w.real
-        ref_out[rows, u, c0 + 1:c0 + 2 * K:2] = w.imag
-        ref_out[rows[:, None], u, other[None, :]] = src[:, other]
-    mirror_units(A, rows, ref, first, stop, phase, c0, other)
+    ref_out = base.transpose(0, 2, 1, 3).astype(np.float64).copy()
+    for k, (sl, c) in enumerate(pairs):
+        z = ref_out[sl, rows, ref, c] + 1j * ref_out[sl, rows, ref, c + 1]
+        for u in range(first, stop):
+            v = z * phase[u, k] * np.conj(phase[ref, k])
+            ref_out[sl, rows, u, c], ref_out[sl, rows, u, c + 1] = v.real, v.imag
+    for sl, c in other:
+        for u in range(first, stop):
+            ref_out[sl, rows, u, c] = ref_out[sl, rows, ref, c]
+    mirror_units(A, rows, ref, first, stop, phase, pairs, other)
     eps = np.finfo(dtype).eps
     np.testing.assert_allclose(A, ref_out, rtol=0, atol=4 * eps * np.abs(base).max())

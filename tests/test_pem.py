@@ -8,7 +8,7 @@ import pytest
 
 from pem.case import load_case
 from pem.model import build_model
-from pem.pseudo_excitation import PseudoExcitation, run_pem
+from pem.pseudo_excitation import PseudoExcitation, plan_pem, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=12"]
@@ -162,21 +162,23 @@ def test_wheel_force_rate_covariances():
             assert np.linalg.eigvalsh(R).min() > -1e-8
 
 
-def test_chunked_and_parallel_runs_equal_one_pass():
-    case = load_case("paper", SMALL)
+def test_chunked_and_parallel_runs_equal_one_pass_bit_for_bit():
+    """The slabs' arithmetic does not depend on the run they are in and their sums are added
+    exactly, so chunks, jobs and lockstep blocks change no bit of any statistic."""
+    case = load_case("paper", SMALL[:-1] + ["track.n_frequencies=30"])  # 4 slabs of 8 points, 2 padded
     one = run_pem(case)
-    chunked = run_pem(case, chunk_size=5)
-    parallel = run_pem(case, chunk_size=5, n_jobs=2)
-    blocks = run_pem(case, block_columns=12)  # 2 points a block: 6 blocks in lockstep
-    default = run_pem(case, n_jobs=2)  # the first, larger chunk here, the other on a worker
-    assert default.timings["columns"] == [1 + 6 * 7, 6 * 5]  # 12 points: ceil(12 (1/2 + 0.04)) = 7
-    for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "pq_rate_cov", "spectral_moments"):
-        x = getattr(one, a)
-        for other in (chunked, blocks, default):
-            np.testing.assert_allclose(getattr(other, a), x, rtol=1e-11, atol=1e-13 * np.abs(x).max())
-        assert np.array_equal(getattr(parallel, a), getattr(chunked, a))  # n_jobs changes nothing at all
-    np.testing.assert_allclose(chunked.psd, one.psd, rtol=1e-5)
-    np.testing.assert_allclose(blocks.psd, one.psd, rtol=1e-5)
+    runs = {"chunks of 5 points (1 slab)": run_pem(case, chunk_size=5),
+            "chunks of 16 points, 2 jobs": run_pem(case, chunk_size=16, n_jobs=2),
+            "blocks of 1 slab in lockstep": run_pem(case, block_columns=48),
+            "default split on 2 jobs": run_pem(case, n_jobs=2)}
+    assert runs["chunks of 5 points (1 slab)"].timings["columns"] == [1 + 48, 48, 48, 48]
+    # the first, larger chunk here (ceil(4 (1/2 + 0.04)) = 3 slabs and the mean), the other on a worker
+    assert runs["default split on 2 jobs"].timings["columns"] == [1 + 3 * 48, 48]
+    for name, other in runs.items():
+        for a in ("mean", "std", "std_by_type", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov",
+                  "spectral_moments", "psd"):
+            assert np.array_equal(getattr(other, a), getattr(one, a)), (name, a)
+    assert one.psd.shape[1] == 30  # the padding points are not reported
     with pytest.raises(ValueError, match="block_columns"):
         run_pem(case, block_columns=0)
 
@@ -305,12 +307,9 @@ def test_units_before_the_bridge_are_integrated_as_one(rigid):
 
     def states(mirror):
         sys_.mirror_units = mirror
-        try:
-            return [(st._mirror is not None, [np.array(a) for a in (st.af, st.lam, st.xf, st.vf, st.aq, st.xq)])
-                    for st in sys_.integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe,
-                                             gravity_weights=gw)]
-        finally:
-            del sys_.mirror_units  # back to the class default
+        return [(st.mirrored_from is not None, [np.array(a) for a in (st.af, st.lam, st.xf, st.vf, st.aq, st.xq)])
+                for st in sys_.integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe,
+                                         gravity_weights=gw)]
 
     mirrored = []
     for (m, a), (_, b) in zip(states(True), states(False)):
@@ -328,23 +327,19 @@ def test_units_before_the_bridge_are_integrated_as_one(rigid):
 @pytest.mark.parametrize("rigid", [False, True])
 def test_pem_statistics_with_mirrored_units_equal_the_full_integration(rigid):
     """The PEM sums of the mirrored units are copied from the unit they mirror (|y~|^2 and the
-    lagged products are invariant under the phase), their outputs not evaluated, and a unit that
-    starts to be advanced gets its two earlier outputs as mirror images: every statistic, the
-    PSD of outputs of mirrored units included, equals the full integration's to round-off, with
-    several column blocks."""
+    products of its differences are invariant under the phase), their outputs not evaluated,
+    and a unit that starts to be advanced gets its two earlier outputs as mirror images: every
+    statistic, the PSD of outputs of mirrored units included, equals the full integration's to
+    round-off, with two chunks."""
     case = load_case("paper", ["train.n_cars=3", "bridge.n_spans=2", "analysis.approach_length=30",
-                               "analysis.duration=1.2", "track.n_frequencies=8", "analysis.precision=float64",
+                               "analysis.duration=1.2", "track.n_frequencies=16", "analysis.precision=float64",
                                f"bridge.rigid={str(rigid).lower()}"])
     psd = ["car3_acc_y", "car2_acc_z", "ws12_force_y", "ws5_force_z_left", "car1_acc_z"]
     res = {}
     for mirror in (True, False):
-        from pem.system import TrainBridgeSystem
-
-        TrainBridgeSystem.mirror_units = mirror
-        try:
-            res[mirror] = run_pem(case, psd_outputs=psd, block_columns=18)  # 3 points a block
-        finally:
-            TrainBridgeSystem.mirror_units = True
+        plan = plan_pem(case, psd_outputs=psd, block_columns=48, chunk_size=8)  # 2 chunks of 1 slab
+        plan.model.system.mirror_units = mirror  # this plan's own model
+        res[mirror] = plan.combine(fn(*args) for fn, args in plan.tasks())
     for a in ("mean", "std", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov", "spectral_moments",
               "psd"):
         x, y = getattr(res[False], a), getattr(res[True], a)

@@ -11,7 +11,7 @@ import pytest
 
 from pem.closed_forms import SimplySupportedModes, fryba_midspan, ss_beam_frequency
 from pem.outputs import build_outputs
-from pem.system import TrainBridgeSystem
+from pem.system import LOW_RANK_LIMIT, TrainBridgeSystem
 from pem.vehicle import VehicleParameters, car_unit, moving_load_unit
 
 L, EI, M_BAR = 31.5, 1.0e11, 42000.0
@@ -104,7 +104,7 @@ def _fe_bridge():
 
 
 @pytest.mark.parametrize("bridge", ["beam", "fe"])
-@pytest.mark.parametrize("low_rank_limit", [0.0, np.inf, TrainBridgeSystem.low_rank_limit],
+@pytest.mark.parametrize("low_rank_limit", [0.0, np.inf, LOW_RANK_LIMIT],
                          ids=["full-solve", "low-rank-solve", "default"])
 def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge):
     """Schur-complement solve (S.4) with many columns == dense Newmark, to round-off, with the
@@ -114,8 +114,8 @@ def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge):
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
     b = _beam(8, 0.02) if bridge == "beam" else _fe_bridge()
-    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=b)
-    sys_.low_rank_limit = low_rank_limit
+    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=b,
+                             low_rank_limit=low_rank_limit)
     exc = MovingSine(V, [0.5, 1.3, 0.9, 2.0], [0, 1, 2, 0])
     C = 4
     gw = np.array([1.0, 0.0, 0.0, 0.5])
