@@ -52,6 +52,7 @@ _I_LO, _I_HI = -21, 22  # bins whose scale factors 2^(+-46 i) are normal doubles
 _NAN = 127  # bin index of a sum with a non-finite value
 #: The finest digit kept: each value loses less than max(2^-46 of the set's largest value, FLOOR).
 FLOOR = 2.0 ** (BIN_BITS * (_I_LO - 1))
+_SCALE = 2.0 ** (BIN_BITS * np.arange(_I_LO - 1, _I_HI + 1))  # 2^(b i), i = _I_LO - 1 .. _I_HI
 
 
 @njit(cache=True, nogil=True)
@@ -106,6 +107,40 @@ def _deposit(part, idx, hi, lo):  # pragma: no cover (compiled)
             lo[j] = 0
 
 
+@njit(cache=True, nogil=True)
+def _merge(ia, ha, la, ib, hb, lb, idx, hi, lo):  # pragma: no cover (compiled)
+    """Elementwise merge of two binned sums (flat arrays) into idx, hi, lo."""
+    for j in range(ia.shape[0]):
+        i1, i2 = np.int64(ia[j]), np.int64(ib[j])
+        if i1 == _NAN or i2 == _NAN:
+            idx[j], hi[j], lo[j] = _NAN, 0, 0
+            continue
+        if i1 < i2:  # the larger bin first
+            i1, i2 = i2, i1
+            h1, l1, h2, l2 = hb[j], lb[j], ha[j], la[j]
+        else:
+            h1, l1, h2, l2 = ha[j], la[j], hb[j], lb[j]
+        idx[j] = i1
+        if i1 == i2:
+            hi[j], lo[j] = h1 + h2, l1 + l2
+        elif i1 == i2 + 1:
+            hi[j], lo[j] = h1, l1 + h2
+        else:
+            hi[j], lo[j] = h1, l1
+
+
+@njit(cache=True, nogil=True)
+def _value(idx, hi, lo, scale, out):  # pragma: no cover (compiled)
+    """out = hi 2^(b i) + lo 2^(b (i - 1)) (NaN for the NaN bin); scale[i - (_I_LO - 1)] = 2^(b i)."""
+    for j in range(idx.shape[0]):
+        i = np.int64(idx[j])
+        if i == _NAN:
+            out[j] = np.nan
+        else:
+            k = i - (_I_LO - 1)
+            out[j] = np.float64(hi[j]) * scale[k] + np.float64(lo[j]) * scale[k - 1]
+
+
 @dataclass
 class BinnedSum:
     """Exact sums of sets of double-precision values, elementwise over an array shape.
@@ -132,25 +167,18 @@ class BinnedSum:
 
     def merge(self, other: "BinnedSum") -> "BinnedSum":
         """The sums of the unions of the sets (exact; commutative and associative)."""
-        top = np.maximum(self.idx, other.idx)
-        H = np.zeros(top.shape, np.int64)
-        L = np.zeros(top.shape, np.int64)
-        for s in (self, other):
-            gap = top.astype(np.int16) - s.idx
-            H += np.where(gap == 0, s.hi, 0)
-            L += np.where(gap == 0, s.lo, np.where(gap == 1, s.hi, 0))
-        nan = (self.idx == _NAN) | (other.idx == _NAN)
-        return BinnedSum(np.where(nan, np.int8(_NAN), top).astype(np.int8), np.where(nan, 0, H),
-                         np.where(nan, 0, L))
+        out = BinnedSum(*(np.empty(self.idx.shape, a.dtype) for a in (self.idx, self.hi, self.lo)))
+        _merge(*(np.ascontiguousarray(a).reshape(-1) for a in (self.idx, self.hi, self.lo, other.idx, other.hi,
+                                                                other.lo)),
+               out.idx.reshape(-1), out.hi.reshape(-1), out.lo.reshape(-1))
+        return out
 
     def value(self) -> np.ndarray:
         """The sums, each rounded once to double precision."""
-        i = self.idx.astype(np.int64)
-        ok = self.idx != _NAN
-        i = np.where(ok, i, 0)
-        v = np.ldexp(self.hi.astype(np.float64), BIN_BITS * i) + np.ldexp(self.lo.astype(np.float64),
-                                                                          BIN_BITS * (i - 1))
-        return np.where(ok, v, np.nan)
+        out = np.empty(self.idx.shape)
+        _value(*(np.ascontiguousarray(a).reshape(-1) for a in (self.idx, self.hi, self.lo)), _SCALE,
+               out.reshape(-1))
+        return out
 
     def arrays(self) -> dict:
         """The three arrays by name (for saving and sending)."""

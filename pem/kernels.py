@@ -73,78 +73,129 @@ LANES = 8
 
 
 @njit(cache=True, nogil=True)
-def pem_step_sums(Y0, Y1, Y2, n_types, w, f0, n_ax, part_o, part_w):  # pragma: no cover (compiled)
+def outputs_by_column(Y, dest, T, Tw):  # pragma: no cover (compiled)
+    """Each slab's outputs by column, for :func:`pem_step_sums`.
+
+    Y : (n_slabs, n_out, W); dest : (n_out, 3) int, [array, row, second row]: output o goes to
+    T[:, :, row] (array 0) or to Tw[:, :, row] (array 1), and to Tw[:, :, second row] too where
+    that is >= 0; T : (n_slabs, W, n_rows), Tw : (n_slabs, W, n_rows_w)."""
+    S, n_out, W = Y.shape
+    for q in range(S):
+        for o in range(n_out):
+            r, r2 = dest[o, 1], dest[o, 2]
+            if dest[o, 0] == 0:
+                for k in range(W):
+                    T[q, k, r] = Y[q, o, k]
+            else:
+                for k in range(W):
+                    Tw[q, k, r] = Y[q, o, k]
+            if r2 >= 0:
+                for k in range(W):
+                    Tw[q, k, r2] = Y[q, o, k]
+
+
+@njit(cache=True, nogil=True)
+def _column_sums(X0, X1, X2, s, n_types, w, A):  # pragma: no cover (compiled)
+    """The per-output sums of slab s over its columns (see pem_step_sums) for the rows of X0,
+    X1, X2 (n_slabs, W, n), added to A (n_types + 4, n)."""
+    W, n = X0.shape[1], X0.shape[2]
+    per = W // n_types
+    for t in range(n_types):
+        hi = (t + 1) * per
+        k = t * per
+        while k < hi:
+            if k + 4 <= hi:
+                w0, w1, w2, w3 = w[s, k], w[s, k + 1], w[s, k + 2], w[s, k + 3]
+                for o in range(n):
+                    e0, e1 = np.float64(X0[s, k, o]), np.float64(X0[s, k + 1, o])
+                    e2, e3 = np.float64(X0[s, k + 2, o]), np.float64(X0[s, k + 3, o])
+                    p0, p1, p2, p3 = e0 * e0, e1 * e1, e2 * e2, e3 * e3
+                    d0, d1 = e0 - np.float64(X2[s, k, o]), e1 - np.float64(X2[s, k + 1, o])
+                    d2, d3 = e2 - np.float64(X2[s, k + 2, o]), e3 - np.float64(X2[s, k + 3, o])
+                    A[t, o] += (p0 + p1) + (p2 + p3)
+                    A[n_types, o] += (w0 * p0 + w1 * p1) + (w2 * p2 + w3 * p3)
+                    A[n_types + 1, o] += (w0 * (w0 * p0) + w1 * (w1 * p1)) + (w2 * (w2 * p2) + w3 * (w3 * p3))
+                    A[n_types + 2, o] += (d0 * d0 + d1 * d1) + (d2 * d2 + d3 * d3)
+                    A[n_types + 3, o] += ((np.float64(X1[s, k, o]) * d0 + np.float64(X1[s, k + 1, o]) * d1)
+                                               + (np.float64(X1[s, k + 2, o]) * d2 + np.float64(X1[s, k + 3, o]) * d3))
+                k += 4
+            else:  # the columns after the last group of four, one at a time
+                wk = w[s, k]
+                for o in range(n):
+                    e = np.float64(X0[s, k, o])
+                    p = e * e
+                    d = e - np.float64(X2[s, k, o])
+                    A[t, o] += p
+                    A[n_types, o] += wk * p
+                    A[n_types + 1, o] += wk * (wk * p)
+                    A[n_types + 2, o] += d * d
+                    A[n_types + 3, o] += np.float64(X1[s, k, o]) * d
+                k += 1
+
+
+@njit(cache=True, nogil=True)
+def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, pos, part_o, part_w):  # pragma: no cover (compiled)
     """One step's sums over the columns of each slab, written to ``part_o`` and ``part_w``.
 
-    Y0, Y1, Y2 : (n_slabs, n_out, W) outputs at t_i, t_i-1, t_i-2 (float32 or float64); a slab's
-        columns are type-major, W // n_types per type.
+    (T0, Tw0), (T1, Tw1), (T2, Tw2) : the outputs at t_i, t_i-1, t_i-2 by column
+        (:func:`outputs_by_column`; float32 or float64): T (n_slabs, W, n_rows) the outputs
+        other than the wheel forces, Tw (n_slabs, W, 4 n_ax) the wheel forces, [P_L of every
+        wheelset, P_R of every wheelset, Q, Q again] (so that both wheels of every wheelset run
+        as one pass); a slab's columns are type-major, W // n_types per type.
     w : (n_slabs, W) circular frequency omega_k of each column (rad/s).
-    f0, n_ax : row of ws1's P_L and the number of wheelsets (rows f0 + 3 j + [0, 1, 2] are
-        P_L, P_R, Q of wheelset j).
+    pos : (n_out,) int, output o's row in [T rows, then Tw rows].
     part_o : (n_slabs, n_out, n_types + 4) out: [sum_k y0^2 per type, sum_k w y0^2,
         sum_k w^2 y0^2, sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)].
     part_w : (n_slabs, n_ax, 2, 4) out: sum_k [P0 Q0, P1 (Q0 - Q2), (P0 - P2) Q1,
         (P0 - P2)(Q0 - Q2)] per wheel (P of the left and right wheel, Q of the wheelset).
 
-    Every sum runs over a slab's columns in a fixed order: LANES partial sums over the columns
-    k = l (mod LANES), then the lanes added in order.
+    Every sum runs over a slab's columns in a fixed order: in groups of four consecutive
+    columns, (c0 + c1) + (c2 + c3) (the wheels' in pairs, c0 + c1), added to the running sum
+    group after group. The loops run across outputs (the rows of T), which the compiler
+    vectorises without reordering a sum.
     """
-    S, n_out, W = Y0.shape
-    per = W // n_types
-    acc = np.empty((5, LANES))
+    S, W, n_o = T0.shape
+    nw = Tw0.shape[2] // 2  # wheels: both sides of every wheelset
+    n_ax = nw // 2
+    A = np.empty((n_types + 4, n_o))
+    Aw = np.empty((n_types + 4, 2 * nw))  # the wheel forces' rows, the second Q included
+    B = np.empty((4, nw))
     for s in range(S):
-        for o in range(n_out):
-            y0, y1, y2, ws = Y0[s, o], Y1[s, o], Y2[s, o], w[s]
-            acc[:] = 0.0
-            for t in range(n_types):
-                acc[0, :] = 0.0
-                lo = t * per
-                for k0 in range(0, per, LANES):
-                    n = min(LANES, per - k0)
-                    for l in range(n):
-                        k = lo + k0 + l
-                        y = np.float64(y0[k])
-                        yy = y * y
-                        wk = ws[k]
-                        d = y - np.float64(y2[k])
-                        acc[0, l] += yy
-                        acc[1, l] += wk * yy
-                        acc[2, l] += wk * wk * yy
-                        acc[3, l] += d * d
-                        acc[4, l] += np.float64(y1[k]) * d
-                v = 0.0
-                for l in range(LANES):
-                    v += acc[0, l]
-                part_o[s, o, t] = v
-            for m in range(4):
-                v = 0.0
-                for l in range(LANES):
-                    v += acc[1 + m, l]
-                part_o[s, o, n_types + m] = v
+        A[:] = 0.0
+        Aw[:] = 0.0
+        B[:] = 0.0
+        _column_sums(T0, T1, T2, s, n_types, w, A)
+        _column_sums(Tw0, Tw1, Tw2, s, n_types, w, Aw)
+        k = 0
+        while k < W:
+            if k + 2 <= W:  # P of a wheel in rows j, Q of its wheelset in rows nw + j: two columns
+                for j in range(nw):
+                    P0, P1 = np.float64(Tw0[s, k, j]), np.float64(Tw0[s, k + 1, j])
+                    Q0, Q1 = np.float64(Tw0[s, k, nw + j]), np.float64(Tw0[s, k + 1, nw + j])
+                    dp0, dp1 = P0 - np.float64(Tw2[s, k, j]), P1 - np.float64(Tw2[s, k + 1, j])
+                    dq0, dq1 = Q0 - np.float64(Tw2[s, k, nw + j]), Q1 - np.float64(Tw2[s, k + 1, nw + j])
+                    B[0, j] += P0 * Q0 + P1 * Q1
+                    B[1, j] += np.float64(Tw1[s, k, j]) * dq0 + np.float64(Tw1[s, k + 1, j]) * dq1
+                    B[2, j] += dp0 * np.float64(Tw1[s, k, nw + j]) + dp1 * np.float64(Tw1[s, k + 1, nw + j])
+                    B[3, j] += dp0 * dq0 + dp1 * dq1
+                k += 2
+            else:  # an odd last column
+                for j in range(nw):
+                    P, Q = np.float64(Tw0[s, k, j]), np.float64(Tw0[s, k, nw + j])
+                    dp, dq = P - np.float64(Tw2[s, k, j]), Q - np.float64(Tw2[s, k, nw + j])
+                    B[0, j] += P * Q
+                    B[1, j] += np.float64(Tw1[s, k, j]) * dq
+                    B[2, j] += dp * np.float64(Tw1[s, k, nw + j])
+                    B[3, j] += dp * dq
+                k += 1
+        for o in range(pos.shape[0]):
+            r = pos[o]
+            for m in range(n_types + 4):
+                part_o[s, o, m] = A[m, r] if r < n_o else Aw[m, r - n_o]
         for j in range(n_ax):
-            q = f0 + 3 * j + 2
-            q0, q1, q2 = Y0[s, q], Y1[s, q], Y2[s, q]
             for side in range(2):
-                p = f0 + 3 * j + side
-                p0, p1, p2 = Y0[s, p], Y1[s, p], Y2[s, p]
-                acc[:4] = 0.0
-                for k0 in range(0, W, LANES):
-                    n = min(LANES, W - k0)
-                    for l in range(n):
-                        k = k0 + l
-                        pk = np.float64(p0[k])
-                        qk = np.float64(q0[k])
-                        dp = pk - np.float64(p2[k])
-                        dq = qk - np.float64(q2[k])
-                        acc[0, l] += pk * qk
-                        acc[1, l] += np.float64(p1[k]) * dq
-                        acc[2, l] += dp * np.float64(q1[k])
-                        acc[3, l] += dp * dq
                 for m in range(4):
-                    v = 0.0
-                    for l in range(LANES):
-                        v += acc[m, l]
-                    part_w[s, j, side, m] = v
+                    part_w[s, j, side, m] = B[m, side * n_ax + j]
 
 
 @njit(cache=True, nogil=True)
@@ -171,23 +222,27 @@ def psd_step(Y, n_types, rows, dw, out):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True)
-def wheel_forces(lam, half, inv_g0, out):  # pragma: no cover (compiled)
+def wheel_forces(lam, n_units, half, inv_g0, out):  # pragma: no cover (compiled)
     """[P_L, P_R, Q] per wheelset from lam = [P_L + P_R, (g0/2)(P_L - P_R), 2 Q] (Eqs. (19)-(21)).
 
-    lam, out : (n_slabs, n_ax, 3, W); half = 0.5 and inv_g0 = 1 / g0 (1/m, g0 the contact
-    spacing) as scalars of lam's dtype, so that the arithmetic runs in the columns' precision.
+    lam : (n_slabs, 3 n_axles_unit, U, W), prescribed coordinate 3 a + component of axle a of
+    unit u (the integrator's layout); out : (n_slabs, 3 n_ax, W), rows 3 j + [0, 1, 2] of
+    wheelset j = u n_axles_unit + a, for the units u < n_units; half = 0.5 and inv_g0 = 1 / g0
+    (1/m, g0 the contact spacing) as scalars of lam's dtype, so that the arithmetic runs in the
+    columns' precision.
     """
-    S, n_ax, _, C = lam.shape
+    S, npu, _, C = lam.shape
+    nau = npu // 3
     for q in range(S):
-        for j in range(n_ax):
-            s, d, y = lam[q, j, 0], lam[q, j, 1], lam[q, j, 2]
-            left, right, lat = out[q, j, 0], out[q, j, 1], out[q, j, 2]
-            for k in range(C):
-                left[k] = half * s[k] + inv_g0 * d[k]
-            for k in range(C):
-                right[k] = half * s[k] - inv_g0 * d[k]
-            for k in range(C):
-                lat[k] = half * y[k]
+        for u in range(n_units):
+            for a in range(nau):
+                j = 3 * (u * nau + a)
+                for k in range(C):
+                    s = lam[q, 3 * a, u, k]
+                    d = lam[q, 3 * a + 1, u, k]
+                    out[q, j, k] = half * s + inv_g0 * d
+                    out[q, j + 1, k] = half * s - inv_g0 * d
+                    out[q, j + 2, k] = half * lam[q, 3 * a + 2, u, k]
 
 
 @njit(cache=True, nogil=True)
@@ -224,110 +279,110 @@ def slab_moments(Y, count, mean, m2):  # pragma: no cover (compiled)
 
 
 # ----------------------------------------------------------------------------- integrator
+# The integrator's work arrays are (n_slabs, rows, U, W); these kernels take them as views
+# (n_slabs, rows, U W), in which a slab's row holds the units' columns one after the other, so
+# that each pass runs over the advanced units' n_units W entries at once.
 @njit(cache=True, nogil=True)
 def predict_rows(Z, Zn, zx, zv, dt, dt2):  # pragma: no cover (compiled)
     """Newmark predictors of the next step from the work rows (the start-up): with a = Z[:, i],
     x = Z[:, zx[i]], v = Z[:, zv[i]] (x~ and v~ of this step), Zn[:, zx[i]] = x + dt v + dt2 a
-    and Zn[:, zv[i]] = v + dt a; Z, Zn (n_slabs, rows, U, W); dt, dt2 = dt^2 as scalars of the
+    and Zn[:, zv[i]] = v + dt a; Z, Zn (n_slabs, rows, U W); dt, dt2 = dt^2 as scalars of the
     arrays' dtype."""
-    S, _, U, C = Z.shape
+    S, _, n = Z.shape
     for q in range(S):
         for i in range(zx.shape[0]):
-            for u in range(U):
-                a, x, v = Z[q, i, u], Z[q, zx[i], u], Z[q, zv[i], u]
-                nx, nv = Zn[q, zx[i], u], Zn[q, zv[i], u]
-                for k in range(C):
-                    nx[k] = x[k] + dt * v[k] + dt2 * a[k]
-                for k in range(C):
-                    nv[k] = v[k] + dt * a[k]
+            a, x, v = Z[q, i], Z[q, zx[i]], Z[q, zv[i]]
+            nx, nv = Zn[q, zx[i]], Zn[q, zv[i]]
+            for k in range(n):
+                nx[k] = x[k] + dt * v[k] + dt2 * a[k]
+            for k in range(n):
+                nv[k] = v[k] + dt * a[k]
 
 
 @njit(cache=True, nogil=True)
-def vehicle_finish(O, T, oR, oy, n_axles_unit, Z, Zn, zx, zv, lam, dt, dt2, n_units):  # pragma: no cover (compiled)
+def vehicle_finish(O, T, oR, oy, Z, Zn, zx, zv, lam, dt, dt2, n):  # pragma: no cover (compiled)
     """End of a step for the vehicle rows (see :mod:`pem.system`).
 
-    O, T : (n_slabs, n_p + n_f, U, W): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed
-    coordinate p and oy[i] for free coordinate i; Z : (n_slabs, rows, U, W) this step's work
+    O, T : (n_slabs, n_p + n_f, U W): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed
+    coordinate p and oy[i] for free coordinate i; Z : (n_slabs, rows, U W) this step's work
     rows: out a_f = y_f - W A in rows 0 .. n_f - 1, reads x~, v~ in rows zx[i], zv[i]; Zn: the
     next step's work rows, out its predictors x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a in the
-    same rows; lam : (n_slabs, U * n_axles_unit, 3, W) out, lambda = Shat A - R_p (prescribed
-    coordinate p of unit u goes to wheelset u * n_axles_unit + p // 3, component p % 3);
-    n_units : the units 0 .. n_units - 1 are advanced (the others mirror one, see mirror_units).
+    same rows; lam : (n_slabs, n_p, U W) out, lambda = Shat A - R_p; n : the first n entries of
+    each row are written (the advanced units' n_units W: the others mirror one, see
+    mirror_units).
     """
     S = O.shape[0]
-    C = O.shape[3]
-    U = n_units
     for q in range(S):
         for p in range(oR.shape[0]):
-            for u in range(U):
-                src_t, src_o = T[q, oR[p], u], O[q, oR[p], u]
-                dst = lam[q, u * n_axles_unit + p // 3, p % 3]
-                for k in range(C):
-                    dst[k] = src_t[k] - src_o[k]
+            src_t, src_o, dst = T[q, oR[p], :n], O[q, oR[p], :n], lam[q, p, :n]
+            for k in range(n):
+                dst[k] = src_t[k] - src_o[k]
         for i in range(oy.shape[0]):
-            for u in range(U):
-                yo, wt = O[q, oy[i], u], T[q, oy[i], u]
-                ai, xi, vi = Z[q, i, u], Z[q, zx[i], u], Z[q, zv[i], u]
-                nxi, nvi = Zn[q, zx[i], u], Zn[q, zv[i], u]
-                for k in range(C):
-                    ai[k] = yo[k] + wt[k]
-                for k in range(C):
-                    nxi[k] = xi[k] + dt * vi[k] + dt2 * ai[k]
-                for k in range(C):
-                    nvi[k] = vi[k] + dt * ai[k]
+            yo, wt = O[q, oy[i], :n], T[q, oy[i], :n]
+            ai, xi, vi = Z[q, i, :n], Z[q, zx[i], :n], Z[q, zv[i], :n]
+            nxi, nvi = Zn[q, zx[i], :n], Zn[q, zv[i], :n]
+            for k in range(n):
+                ai[k] = yo[k] + wt[k]
+            for k in range(n):
+                nxi[k] = xi[k] + dt * vi[k] + dt2 * ai[k]
+            for k in range(n):
+                nvi[k] = vi[k] + dt * ai[k]
 
 
 @njit(cache=True, nogil=True)
-def bridge_finish(Q, Qn, cb, w2, inv_db, d0, tq, mode, dt, dt2):  # pragma: no cover (compiled)
+def bridge_finish(Q, Qn, cb, w2, inv_db, RQ, tq, mode, dt, dt2):  # pragma: no cover (compiled)
     """The modal accelerations of a step, the next step's modal predictors and its modal
     accelerations without the wheels.
 
-    Q, Qn : (n_slabs, 3, n_modes, W) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the
-    next; cb, w2, inv_db : (n_modes,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i +
-    dt^2/4 omega_i^2) (the arrays' dtype); d0 : (n_slabs, n_modes, W) in: this step's
+    Q, Qn : (n_slabs, 3, n_modes W) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the
+    next; cb, w2, inv_db : (n_modes W,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i +
+    dt^2/4 omega_i^2), each repeated over the slab's W columns (the arrays' dtype); RQ :
+    (n_slabs, (n_modes + n_rail) W), whose first n_modes W entries are d0, in: this step's
     -(c v~ + omega^2 x~) / D_i, out: the next step's, -(c v~' + omega^2 x~') / D_i (the modal
     accelerations with no wheel on the bridge, Eq. (S.3)); mode: a_q = Q[:, 0] as given (0),
     a_q = d0 + tq written to Q[:, 0] (1, the low-rank solve's a_q = d0 + D^-1 Gamma^T E with tq
-    its second term), a_q = d0 (2, no wheel on the bridge); tq : (n_slabs, n_modes, W), read in
+    its second term), a_q = d0 (2, no wheel on the bridge); tq : (n_slabs, n_modes W), read in
     mode 1 only.
     """
-    S, _, nm, C = Q.shape
+    S = Q.shape[0]
+    n = cb.shape[0]
     for q in range(S):
-        for m in range(nm):
-            a, x, v = Q[q, 0, m], Q[q, 1, m], Q[q, 2, m]
-            nx, nv, r = Qn[q, 1, m], Qn[q, 2, m], d0[q, m]
-            c, s, g = cb[m], w2[m], inv_db[m]
-            if mode == 1:
-                t = tq[q, m]
-                for k in range(C):
-                    a[k] = r[k] + t[k]
-            elif mode == 2:
-                for k in range(C):
-                    a[k] = r[k]
-            for k in range(C):
-                nx[k] = x[k] + dt * v[k] + dt2 * a[k]
-            for k in range(C):
-                nv[k] = v[k] + dt * a[k]
-            for k in range(C):
-                r[k] = -(c * nv[k] + s * nx[k]) * g
+        a, x, v = Q[q, 0], Q[q, 1], Q[q, 2]
+        nx, nv = Qn[q, 1], Qn[q, 2]
+        r = RQ[q, :n]
+        if mode == 1:
+            t = tq[q]
+            for k in range(n):
+                a[k] = r[k] + t[k]
+        elif mode == 2:
+            for k in range(n):
+                a[k] = r[k]
+        for k in range(n):
+            nx[k] = x[k] + dt * v[k] + dt2 * a[k]
+        for k in range(n):
+            nv[k] = v[k] + dt * a[k]
+        for k in range(n):
+            r[k] = -(cb[k] * nv[k] + w2[k] * nx[k]) * inv_db[k]
 
 
 @njit(cache=True, nogil=True)
-def harmonic_rows(Z, zX, zV, zS, mask, runs, omega, base, t, phase, n_units):  # pragma: no cover (compiled)
+def harmonic_rows(Z, zX, zV, zS, mask, runs, offset, omega, base, t, phase, n_units):  # pragma: no cover (compiled)
     """Write the pseudo-excitations of step time t into the excited work rows.
 
-    Z : (n_slabs, rows, U, W) work rows; zX, zV, zS : (n_p,) rows of X~, V~ and s'' of
-    prescribed coordinate p = 3 j + component of wheelset j of a unit. X~ and V~ get s and s'
-    added to what is there times ``mask`` (1 on the bridge, where the rows hold Gamma x~_q,
-    Gamma v~_q; 0 on rigid track), s'' is overwritten.
-    mask : (n_axles_unit, U); runs : (n_runs, 5) int, [k0, k1, component, slab, column of k0]:
-    pairs k0 .. k1 - 1 excite one component and have their real parts in columns c0, c0 + 2, ...
-    of one slab (imaginary parts in the next column); omega : (K,) rad/s; base :
-    (n_axles_unit, U, K) complex128, s_j(0) of pair k; phase : (K,) complex128 work array;
-    n_units: the rows of units 0 .. n_units - 1 are written.
+    Z : (n_slabs, rows, U, W) work rows, C-contiguous; zX, zV, zS : (n_p,) rows of X~, V~ and
+    s'' of prescribed coordinate p = 3 j + component of wheelset j of a unit. X~ and V~ get s
+    and s' added to what is there times ``mask`` (1 on the bridge, where the rows hold
+    Gamma x~_q, Gamma v~_q; 0 on rigid track), s'' is overwritten.
+    mask : (n_axles_unit, U); runs : (n_runs, 3) int, [k0, k1, component]: pairs k0 .. k1 - 1
+    excite one component; offset : (K,) int, pair k's real part at Z.flat[offset[k] +
+    (row U + u) W] (slab s, column c: offset = s rows U W + c; imaginary part next to it);
+    omega : (K,) rad/s; base : (n_axles_unit, U, K) complex128, s_j(0) of pair k; phase : (K,)
+    complex128 work array; n_units: the rows of units 0 .. n_units - 1 are written.
     """
     K = omega.shape[0]
     n_a = mask.shape[0]
+    _, R, U, W = Z.shape
+    Zf = Z.reshape(-1)
     for k in range(K):
         phase[k] = complex(np.cos(omega[k] * t), np.sin(omega[k] * t))
     for j in range(n_a):
@@ -335,21 +390,20 @@ def harmonic_rows(Z, zX, zV, zS, mask, runs, omega, base, t, phase, n_units):  #
             m = mask[j, u]
             b = base[j, u]
             for q in range(runs.shape[0]):
-                k0, k1, cmp, sl, c0 = runs[q, 0], runs[q, 1], runs[q, 2], runs[q, 3], runs[q, 4]
+                k0, k1, cmp = runs[q, 0], runs[q, 1], runs[q, 2]
                 p = 3 * j + cmp
-                rx, rv, rs = Z[sl, zX[p], u], Z[sl, zV[p], u], Z[sl, zS[p], u]
-                for i in range(k1 - k0):
-                    k = k0 + i
-                    c = c0 + 2 * i
+                ox, ov, os_ = (zX[p] * U + u) * W, (zV[p] * U + u) * W, (zS[p] * U + u) * W
+                for k in range(k0, k1):
                     s = b[k] * phase[k]
                     w = omega[k]
                     sr, si = s.real, s.imag
-                    rx[c] = m * rx[c] + sr
-                    rx[c + 1] = m * rx[c + 1] + si
-                    rv[c] = m * rv[c] - w * si
-                    rv[c + 1] = m * rv[c + 1] + w * sr
-                    rs[c] = -w * w * sr
-                    rs[c + 1] = -w * w * si
+                    c = offset[k]
+                    Zf[ox + c] = m * Zf[ox + c] + sr
+                    Zf[ox + c + 1] = m * Zf[ox + c + 1] + si
+                    Zf[ov + c] = m * Zf[ov + c] - w * si
+                    Zf[ov + c + 1] = m * Zf[ov + c + 1] + w * sr
+                    Zf[os_ + c] = -w * w * sr
+                    Zf[os_ + c + 1] = -w * w * si
 
 
 @njit(cache=True, nogil=True)

@@ -85,7 +85,7 @@ class OutputSet:
         return self._evaluate(st, out, None, st.af_slabs(self.car_dofs), st.lam_slabs())
 
     def _evaluate(self, st, out, n_units, af, lam) -> np.ndarray:
-        S, _, _, W = lam.shape
+        S, W = lam.shape[0], lam.shape[3]
         shape = (S, len(self.names), W)
         if out is None:
             out = np.empty(shape)
@@ -105,10 +105,9 @@ class OutputSet:
                 cars[:, :n, d] = af[:, dof, :n]
             i += 3 * n_u
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
-        n_ax = lam.shape[1] * n // n_u
+        n_ax = lam.shape[1] // 3 * n
         scalar = lam.dtype.type
-        wheel_forces(lam[:, :n_ax], scalar(0.5), scalar(1.0 / self.contact_spacing),
-                     out[:, i:i + 3 * n_ax].reshape(S, n_ax, 3, W))
+        wheel_forces(lam, n, scalar(0.5), scalar(1.0 / self.contact_spacing), out[:, i:i + 3 * n_ax])
         return out
 
 

@@ -64,7 +64,7 @@ import numpy as np
 
 from . import case as case_mod
 from .exactsum import BinnedSum
-from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
+from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, outputs_by_column, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
@@ -337,11 +337,15 @@ class _Block:
         self.w_col = np.ascontiguousarray(np.tile(np.repeat(w, 2, axis=1), (1, 3)))  # (S, W), type-major
         n_out = len(outs.names)
         # the last three outputs, in the columns' precision (zeros before the first step: the
-        # central sums of the first two steps, which the rates do not use, stay finite)
+        # central sums of the first two steps, which the rates do not use, stay finite), and
+        # the same by column for pem.kernels.pem_step_sums
         self.ring = [np.zeros((self.S, n_out, self.W), dtype) for _ in range(3)]
-        self.psd_buf = np.empty((len(psd_idx), self.S, SLAB_POINTS))
         self.n_ax = sys_.n_axles
-        self.f0 = _first_force_row(outs, self.n_ax)
+        self.dest, self.pos = _rows_by_column(outs, self.n_ax)
+        n_o = n_out - 3 * self.n_ax
+        self.ring_by_column = [(np.zeros((self.S, self.W, n_o), dtype), np.zeros((self.S, self.W, 4 * self.n_ax), dtype))
+                               for _ in range(3)]
+        self.psd_buf = np.empty((len(psd_idx), self.S, SLAB_POINTS))
         self.U = sys_.n_units
         self.unit_phase = sys_.unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
         self.pairs = np.ascontiguousarray(np.stack(np.divmod(self.exc.columns.ravel(), self.W), axis=1))
@@ -359,11 +363,11 @@ class _Block:
             self.row_map, self._map_of = rows, m
         return self.row_map
 
-    def _sums(self, k: int, Y0, Y1, Y2, m) -> None:
+    def _sums(self, k: int, T0, T1, T2, m) -> None:
         """Per-slab sums (pem.kernels.pem_step_sums) into part k; the mirrored units' from the
         unit they mirror."""
         po, pw = self.part_o[k], self.part_w[k]
-        pem_step_sums(Y0, Y1, Y2, 3, self.w_col, self.f0, self.n_ax, po, pw)
+        pem_step_sums(*T0, *T1, *T2, 3, self.w_col, self.pos, po, pw)
         if m is not None:
             po[...] = po[:, self._mirror_map(m)]
             ws = pw.reshape(self.S, self.U, -1, *pw.shape[2:])
@@ -380,19 +384,22 @@ class _Block:
         i = st.step
         m = st.mirrored_from
         Y = self.outs.evaluate_slabs(st, out=self.ring[i % 3], n_units=m)
-        Y1, Y2 = self.ring[(i - 1) % 3], self.ring[(i - 2) % 3]
-        for lag, (Yl, ml) in enumerate(zip((Y1, Y2), self.mirrored), start=1):
+        T0, T1, T2 = (self.ring_by_column[(i - lag) % 3] for lag in range(3))
+        outputs_by_column(Y, self.dest, *T0)
+        for lag, (Yl, Tl, ml) in enumerate(zip((self.ring[(i - 1) % 3], self.ring[(i - 2) % 3]), (T1, T2),
+                                               self.mirrored), start=1):
             if ml is not None and i - lag >= 0 and (m is None or m > ml):
                 stop = self.U if m is None else m  # units advanced now that were mirrored then
                 for blk in self.outs.unit_blocks(Yl, self.U, axis=1):
                     mirror_units(blk, np.arange(blk.shape[1]), ml - 1, ml, stop, self.unit_phase, self.pairs,
                                  self.other)
+                outputs_by_column(Yl, self.dest, *Tl)
         self.mirrored = [m, self.mirrored[0]]
-        self._sums(0, Y, Y1, Y2, m)
+        self._sums(0, T0, T1, T2, m)
         if i == 1:  # forward differences at t = 0: (y_1 - y_0)
-            self._sums(1, Y, Y1, Y1, m)
+            self._sums(1, T0, T1, T1, m)
         if i == self.n_steps and i >= 1:  # backward differences at the end: (y_n - y_n-1)
-            self._sums(2, Y, Y, Y1, m)
+            self._sums(2, T0, T0, T1, m)
         if i % self.psd_every == 0 and self.psd_idx.size:
             rows = self.psd_idx if m is None else self._mirror_map(m)[self.psd_idx]
             psd_step(Y, 3, rows, self.dw, self.psd_buf)
@@ -400,15 +407,22 @@ class _Block:
                 self.psd_buf.reshape(len(self.psd_idx), -1)[:, :self.n_real]
 
 
-def _first_force_row(outs, n_ax: int) -> int:
-    """Row of ws1_force_z_left; the wheel forces of a wheelset are consecutive [P_L, P_R, Q]."""
-    if not n_ax:
-        return 0
-    f0 = outs.index("ws1_force_z_left")
-    names = [f"ws{j + 1}_{c}" for j in range(n_ax) for c in ("force_z_left", "force_z_right", "force_y")]
-    if [outs.index(nm) for nm in names] != list(range(f0, f0 + 3 * n_ax)):
-        raise RuntimeError("wheel-force outputs are not consecutive [P_L, P_R, Q] per wheelset")
-    return f0
+def _rows_by_column(outs, n_ax: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where the outputs go by column (pem.kernels.outputs_by_column, pem_step_sums): the
+    outputs other than the wheel forces to T, in their order; the wheel forces to Tw, all P_L,
+    all P_R, all Q, and all Q again. Returns dest (n_out, 3) [array, row, second row or -1] and
+    pos (n_out,), the row in [T rows, Tw rows]."""
+    wheel = {outs.index(f"ws{j + 1}_{c}"): q * n_ax + j
+             for j in range(n_ax) for q, c in enumerate(("force_z_left", "force_z_right", "force_y"))}
+    others = [o for o in range(len(outs.names)) if o not in wheel]
+    dest = np.full((len(outs.names), 3), -1, dtype=np.int64)
+    dest[others, 0], dest[others, 1] = 0, np.arange(len(others))
+    for o, r in wheel.items():
+        dest[o, :2] = 1, r
+        if r >= 2 * n_ax:  # Q, once more after the three blocks
+            dest[o, 2] = n_ax + r
+    pos = np.where(dest[:, 0] == 0, dest[:, 1], len(others) + dest[:, 1])
+    return dest, np.ascontiguousarray(pos)
 
 
 def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,

@@ -219,8 +219,10 @@ class StepState:
     (component-major, so that each unit-level product is one matrix product over all units);
     xq, vq, aq: (n_modes, n_columns) bridge modal coordinates; lam: (n_axles, 3, n_columns)
     generalized contact forces [P_L + P_R (N), (g0/2)(P_L - P_R) (N m), 2 Q (N)] of Eq. (V.3).
-    They are views for one slab and copies for several; :meth:`af_slabs`, :meth:`lam_slabs`,
-    :attr:`aq_slabs` and :meth:`project_xq` give the slab layout itself.
+    They are views for one slab (lam: a copy) and copies for several; :meth:`af_slabs`,
+    :meth:`lam_slabs`, :attr:`aq_slabs` and :meth:`project_xq` give the slab layout itself
+    (lam's component-major: (n_slabs, n_prescribed, n_units, slab_width), prescribed
+    coordinate 3 a + component of axle a of each unit).
 
     The integrator keeps the Newmark predictors (x~, v~) and the accelerations; displacements
     and velocities, x = x~ + dt^2/4 a and v = v~ + dt/2 a, are formed when first asked for
@@ -256,7 +258,7 @@ class StepState:
         return self._af
 
     def lam_slabs(self) -> np.ndarray:
-        """lam in the slab layout (n_slabs, n_axles, 3, slab_width)."""
+        """lam in the slab layout (n_slabs, n_prescribed, n_units, slab_width)."""
         if self._mirror is not None:
             self._mirror("lam")
         return self._lam
@@ -267,7 +269,9 @@ class StepState:
 
     @property
     def lam(self) -> np.ndarray:
-        return to_columns(self.lam_slabs())
+        lam = self.lam_slabs()
+        S, npu, U, W = lam.shape  # wheelset u * n_axles_unit + a, component c <- row 3 a + c of unit u
+        return lam.reshape(S, npu // 3, 3, U, W).transpose(3, 1, 2, 0, 4).reshape(U * npu // 3, 3, S * W)
 
     @property
     def aq(self) -> np.ndarray:
@@ -338,9 +342,8 @@ class _Mirror:
         elif part == "pred":
             A, rows = self.Z, self.rows_f[1]
             self.done.add(part)
-        else:  # (S, U n_axles_unit, 3, W) -> (S, 3 n_axles_unit, U, W) view
-            S, _, _, W = self.lam.shape
-            A = self.lam.reshape(S, self.U, -1, W).transpose(0, 2, 1, 3)
+        else:  # (S, n_prescribed, U, W)
+            A = self.lam
             rows = np.arange(A.shape[1])
             self.done.add(part)
         kernels.mirror_units(A, rows, self.first - 1, self.first, self.U, self.phase, self.pairs, self.other)
@@ -604,9 +607,9 @@ class TrainBridgeSystem:
     def _harmonic_columns(self, h: HarmonicColumns, W: int):
         """The pairs of ``h`` for :func:`pem.kernels.harmonic_rows`, on slabs of W columns.
 
-        Returns (pairs, runs, omega, base): per pair k its [slab, column] of the real part; the
-        runs of consecutive pairs of one contact component in one slab (rows [k0, k1, component,
-        slab, column of k0], for :func:`pem.kernels.harmonic_rows`); omega_k = kappa_k V
+        Returns (pairs, runs, offset, omega, base): per pair k its [slab, column] of the real
+        part; the runs of consecutive pairs of one contact component (rows [k0, k1, component]);
+        each pair's offset s * rows * U * W + column in the flattened work rows; omega_k = kappa_k V
         (rad/s), and base (n_axles per unit, n_units, K) = A_k exp(i kappa_k (x_j(0) - x_ref)),
         so that at step time t the pair's irregularity is s = base exp(i omega t),
         s' = i omega s, s'' = -omega^2 s (real part in the pair's first column, imaginary part
@@ -620,14 +623,14 @@ class TrainBridgeSystem:
         if np.any(col >= W - 1):
             raise ValueError(f"harmonic column pairs must lie within slabs of {W} columns")
         pairs = np.ascontiguousarray(np.stack([slab, col], axis=1))
-        # runs: consecutive pairs of one component, in one slab, in consecutive column pairs
-        cut = np.flatnonzero((np.diff(comp) != 0) | (np.diff(slab) != 0) | (np.diff(col) != 2)) + 1
+        offset = np.ascontiguousarray(slab * (self._layout.n_rows * self.n_units * W) + col)
+        cut = np.flatnonzero(np.diff(comp) != 0) + 1  # runs of pairs exciting one component
         k0 = np.concatenate([[0], cut]).astype(np.int64)
         k1 = np.concatenate([cut, [kappa.size]]).astype(np.int64)
-        runs = np.zeros((0, 5), np.int64)
+        runs = np.zeros((0, 3), np.int64)
         if kappa.size:
-            runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0], slab[k0], col[k0]], axis=1))
-        return pairs, runs, kappa * self.speed, np.ascontiguousarray(base)
+            runs = np.ascontiguousarray(np.stack([k0, k1, comp[k0]], axis=1))
+        return pairs, runs, offset, kappa * self.speed, np.ascontiguousarray(base)
 
     def unit_phases(self, h: HarmonicColumns) -> np.ndarray:
         """(n_units, K) exp(i kappa_k (x_u - x_0)), x_u the units' positions: on rigid track from
@@ -758,18 +761,18 @@ class TrainBridgeSystem:
         Z, Qz = Zb[0], Qb[0]
         Z[:, :nf], Z[:, lay.zx], Z[:, lay.zv] = af, xf - bdt2 * af, vf - gdt * af
         Qz[:, 0], Qz[:, 1], Qz[:, 2] = aq, xq - bdt2 * aq, vq - gdt * aq
-        lam_axles = np.empty((S, self.n_axles, 3, W), dtype)  # contact forces of the yielded states
-        lam_axles[...] = lam_start
+        lam = np.empty((S, npu, U, W), dtype)  # contact forces of the yielded states
+        lam[...] = lam_start
         rows_f = (lay.zx, lay.zv)
-        yield StepState(0, 0.0, Z[:, :nf], Qz[:, 0], lam_axles, (Z, rows_f), (Qz[:, 1], Qz[:, 2]), bdt2, gdt)
+        yield StepState(0, 0.0, Z[:, :nf], Qz[:, 0], lam, (Z, rows_f), (Qz[:, 1], Qz[:, 2]), bdt2, gdt)
 
         steps = range(1, n_steps + 1)
         if progress:
             from tqdm.auto import tqdm
 
             steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
-        cb, w2 = self._cb.astype(dtype), self._omega2.astype(dtype)
-        inv_db = (1.0 / self._Db).astype(dtype)
+        # the modal constants repeated over a slab's columns, for the slab-long passes of bridge_finish
+        cb, w2, inv_db = (np.repeat(c, W).astype(dtype) for c in (self._cb, self._omega2, 1.0 / self._Db))
         sdt, sdt2 = dtype.type(dt), dtype.type(dt * dt)
         n_rail = npu * U  # prescribed rows of the train (component-major: row * U + unit)
         O = np.empty((S, ne, U, W), dtype)  # [R_p; y_f] per group
@@ -782,7 +785,7 @@ class TrainBridgeSystem:
         P2 = np.empty((S, 2, n_rail, W), dtype)
         Acc = np.zeros((S, n_rail, W), dtype)  # Gamma a_q at the wheels, grouped (rows off the bridge stay 0)
         if harmonic is not None:
-            pairs, runs, omega, base = self._harmonic_columns(harmonic, W)
+            pairs, runs, offset, omega, base = self._harmonic_columns(harmonic, W)
             phase = np.empty(omega.size, np.complex128)
             on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
         # Units that have not reached the bridge yet, from rest, under harmonic columns, differ by
@@ -796,17 +799,20 @@ class TrainBridgeSystem:
             paired[np.asarray(harmonic.columns)] = paired[np.asarray(harmonic.columns) + 1] = True
             other = np.ascontiguousarray(np.stack(np.divmod(np.flatnonzero(~paired), W), axis=1))
             rows_mirror = (np.arange(nf), np.concatenate([lay.zx, lay.zv]))
-        Zflat = [Zk.reshape(S, lay.n_rows, UW) for Zk in Zb]  # unit-major within a slab's row: units
-        Oflat, Tflat = O.reshape(S, ne, UW), T.reshape(S, ne, UW)  # 0 .. n_act - 1 are the first n_act W
+        # views with a slab's row flat: unit-major, units 0 .. n_act - 1 are its first n_act W entries
+        Zflat = [Zk.reshape(S, lay.n_rows, UW) for Zk in Zb]
+        Oflat, Tflat, lamflat = O.reshape(S, ne, UW), T.reshape(S, ne, UW), lam.reshape(S, npu, UW)
+        Qflat = [Qk.reshape(S, 3, nm * W) for Qk in Qb]
+        RQflat, tqflat = RQ.reshape(S, -1), tq.reshape(S, -1)
         # predictors of step 1 (later steps get theirs at the end of the step before)
-        kernels.predict_rows(Z, Zb[1], lay.zx, lay.zv, sdt, sdt2)
-        kernels.bridge_finish(Qz, Qb[1], cb, w2, inv_db, d0, tq, 0, sdt, sdt2)
+        kernels.predict_rows(Zflat[0], Zflat[1], lay.zx, lay.zv, sdt, sdt2)
+        kernels.bridge_finish(Qflat[0], Qflat[1], cb, w2, inv_db, RQflat, tqflat, 0, sdt, sdt2)
         on_prev = None
         for n in steps:
             t = n * dt
-            cur, nxt = Zb[n % 2], Zb[(n + 1) % 2]
+            cur = Zb[n % 2]
             curf = cur.reshape(S, lay.n_rows * U, W)
-            qcur, qnxt = Qb[n % 2], Qb[(n + 1) % 2]
+            qcur = Qb[n % 2]
             ops = self._step_operators(n, dtype)
             rows, idx, Gc = ops.rows, ops.idx, ops.G
             r = rows.size
@@ -843,7 +849,8 @@ class TrainBridgeSystem:
                     curf[:, zX_on] = Pr[:, 0]
                     curf[:, zV_on] = Pr[:, 1]
             if harmonic is not None:  # the excited entries: X~ += s, V~ += s', and s''
-                kernels.harmonic_rows(cur, lay.zX, lay.zV, lay.zS, on_mask, runs, omega, base, t, phase, n_act)
+                kernels.harmonic_rows(cur, lay.zX, lay.zV, lay.zS, on_mask, runs, offset, omega, base, t, phase,
+                                      n_act)
             # vehicle elimination: [R_p; y_f] = L z, one product per plane group (see _prepare)
             zcur = Zflat[n % 2]
             for Lg, zr, orows, _, _ in groups:
@@ -874,11 +881,11 @@ class TrainBridgeSystem:
             for _, _, orows, Bg, arows in groups:
                 np.matmul(Bg, Acc[:, arows.start * U:arows.stop * U].reshape(S, -1, UW)[:, :, :nW],
                           out=Tflat[:, orows, :nW])
-            kernels.vehicle_finish(O, T, lay.oR, lay.oy, u.n_axles, cur, nxt, lay.zx, lay.zv, lam_axles,
-                                   sdt, sdt2, n_act)
-            kernels.bridge_finish(qcur, qnxt, cb, w2, inv_db, d0, tq, a_mode, sdt, sdt2)
-            fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam_axles, U, unit_phase, pairs, other)
-            yield StepState(n, t, cur[:, :nf], qcur[:, 0], lam_axles, (cur, rows_f), (qcur[:, 1], qcur[:, 2]),
+            kernels.vehicle_finish(Oflat, Tflat, lay.oR, lay.oy, zcur, Zflat[(n + 1) % 2], lay.zx, lay.zv, lamflat,
+                                   sdt, sdt2, nW)
+            kernels.bridge_finish(Qflat[n % 2], Qflat[(n + 1) % 2], cb, w2, inv_db, RQflat, tqflat, a_mode, sdt, sdt2)
+            fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam, U, unit_phase, pairs, other)
+            yield StepState(n, t, cur[:, :nf], qcur[:, 0], lam, (cur, rows_f), (qcur[:, 1], qcur[:, 2]),
                             bdt2, gdt, fill)
 
     def _step_operators(self, n: int, dtype) -> "_StepOps":
@@ -1020,5 +1027,4 @@ class TrainBridgeSystem:
         lam += (u.C[nf:] @ E.reshape(S, ne, UW)).reshape(S, npu, U, W)
         E[:, :nf], E[:, nf:] = xf, Xp + s
         lam += (u.K[nf:] @ E.reshape(S, ne, UW)).reshape(S, npu, U, W)
-        lam_axles = lam.reshape(S, u.n_axles, 3, U, W).transpose(0, 3, 1, 2, 4).reshape(S, self.n_axles, 3, W)
-        return xf, vf, af, xq, vq, aq, lam_axles
+        return xf, vf, af, xq, vq, aq, lam

@@ -8,8 +8,9 @@ sums are the same bits whatever the other slabs hold and whatever the arrays' st
 import numpy as np
 import pytest
 
-from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step, rail_interp,
-                         slab_moments, wheel_forces)
+from pem.pseudo_excitation import _rows_by_column
+from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, mirror_units, outputs_by_column, pem_step_sums, psd_step,
+                         rail_interp, slab_moments, wheel_forces)
 
 RTOL = 1e-12
 
@@ -18,11 +19,31 @@ def _close(got, ref, scale):
     np.testing.assert_array_less(np.abs(got - ref), RTOL * scale + 1e-300)
 
 
+class _Outputs:
+    """Named outputs as pem.outputs has them: others, then [P_L, P_R, Q] per wheelset."""
+
+    def __init__(self, n_out, f0, n_ax):
+        self.names = [f"y{i}" for i in range(f0)] + [f"ws{j + 1}_{c}" for j in range(n_ax)
+                                                      for c in ("force_z_left", "force_z_right", "force_y")]
+        self.names += [f"z{i}" for i in range(n_out - len(self.names))]
+
+    def index(self, name):
+        return self.names.index(name)
+
+
 def _step_sums(Y, w, f0, n_ax, n_types=3):
-    S, n_out, _ = Y[0].shape
+    """pem_step_sums on outputs Y (n_slabs, n_out, W) whose wheel forces start at row f0."""
+    S, n_out, W = Y[0].shape
+    dest, pos = _rows_by_column(_Outputs(n_out, f0, n_ax), n_ax)
+    T = [(np.empty((S, W, n_out - 3 * n_ax), y.dtype), np.empty((S, W, 4 * n_ax), y.dtype)) for y in Y]
+    for y, (t, tw) in zip(Y, T):
+        outputs_by_column(y, dest, t, tw)
+        both = np.concatenate([t, tw[:, :, :3 * n_ax]], axis=2)
+        np.testing.assert_array_equal(both[:, :, pos], y.transpose(0, 2, 1))
+        np.testing.assert_array_equal(tw[:, :, 3 * n_ax:], tw[:, :, 2 * n_ax:3 * n_ax])
     po = np.full((S, n_out, n_types + len(OUTPUT_SUMS)), np.nan)  # overwritten
     pw = np.full((S, n_ax, 2, len(WHEEL_SUMS)), np.nan)
-    pem_step_sums(*Y, n_types, w, f0, n_ax, po, pw)
+    pem_step_sums(*T[0], *T[1], *T[2], n_types, w, pos, po, pw)
     return po, pw
 
 
@@ -61,18 +82,15 @@ def test_pem_step_sums_match_numpy(dtype, n_ax, per):
 
 
 def test_pem_step_sums_of_a_slab_depend_on_its_columns_only():
-    """The same slab, alone, among other slabs, or as a strided view: the same bits (the
-    order of the additions is the kernel's own); a different order of the same terms (numpy's
-    pairwise sum) does not give those bits everywhere, so the check has power."""
+    """The same slab, alone or among other slabs: the same bits (the order of the additions is
+    the kernel's own); a different order of the same terms (numpy's pairwise sum) does not give
+    those bits everywhere, so the check has power."""
     rng = np.random.default_rng(11)
     n_out, W, n_ax, f0 = 20, 48, 4, 6
     Y = [rng.normal(size=(5, n_out, W)).astype(np.float32) for _ in range(3)]
     w = rng.uniform(1, 600, (5, W))
     po, pw = _step_sums(Y, w, f0, n_ax)
-    big = [np.zeros((2, n_out + 3, 2 * W), np.float32) for _ in range(3)]
-    for b, y in zip(big, Y):
-        b[1, 2:2 + n_out, ::2] = y[3]  # slab 3 as a strided view
-    one_o, one_w = _step_sums([b[1:, 2:2 + n_out, ::2] for b in big], np.ascontiguousarray(w[3:4]), f0, n_ax)
+    one_o, one_w = _step_sums([y[3:4] for y in Y], np.ascontiguousarray(w[3:4]), f0, n_ax)
     assert np.array_equal(one_o[0], po[3]) and np.array_equal(one_w[0], pw[3])
     pairwise = (Y[0][3].astype(np.float64) ** 2).reshape(n_out, 3, -1).sum(-1)
     assert not np.array_equal(pairwise, po[3][:, :3])
@@ -97,16 +115,20 @@ def test_wheel_forces_invert_the_generalized_forces(dtype):
     """lam = [P_L + P_R, (g0/2)(P_L - P_R), 2 Q] back to [P_L, P_R, Q] (Eqs. (19)-(21))."""
     rng = np.random.default_rng(5)
     g0 = 1.5
-    P = rng.normal(7e4, 5e3, size=(2, 6, 2, 13))
-    Q = rng.normal(0, 3e3, size=(2, 6, 13))
-    lam = np.stack([P[:, :, 0] + P[:, :, 1], g0 / 2 * (P[:, :, 0] - P[:, :, 1]), 2 * Q], axis=2).astype(dtype)
-    out = np.empty_like(lam)
+    S, U, nau, W = 2, 3, 4, 13  # wheelset j = u nau + a
+    P = rng.normal(7e4, 5e3, size=(S, U * nau, 2, W))
+    Q = rng.normal(0, 3e3, size=(S, U * nau, W))
+    lam_ws = np.stack([P[:, :, 0] + P[:, :, 1], g0 / 2 * (P[:, :, 0] - P[:, :, 1]), 2 * Q], axis=2)
+    lam = np.ascontiguousarray(lam_ws.reshape(S, U, nau, 3, W).transpose(0, 2, 3, 1, 4)
+                               .reshape(S, 3 * nau, U, W)).astype(dtype)  # the integrator's layout
+    out = np.full((S, 3 * U * nau, W), np.nan, dtype)
     scalar = lam.dtype.type
-    wheel_forces(lam, scalar(0.5), scalar(1 / g0), out)
-    ref = np.stack([P[:, :, 0], P[:, :, 1], Q], axis=2)
+    wheel_forces(lam, U - 1, scalar(0.5), scalar(1 / g0), out)  # the last unit not written
+    ref = np.stack([P[:, :, 0], P[:, :, 1], Q], axis=2).reshape(S, -1, W)
     eps = np.finfo(dtype).eps
-    np.testing.assert_allclose(out, ref, rtol=0, atol=8 * eps * 8e4)
-    assert out.dtype == dtype
+    n = 3 * (U - 1) * nau
+    np.testing.assert_allclose(out[:, :n], ref[:, :n], rtol=0, atol=8 * eps * 8e4)
+    assert np.isnan(out[:, n:]).all() and out.dtype == dtype
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

@@ -6,7 +6,10 @@ round-off u = 6e-8, accumulated as a random walk over the ~1340 steps of these r
 (sqrt(1340) ~ 37) and multiplied by the condition of a step's sums, kappa. The deterministic
 column sums static loads ~10x larger than their dynamic increments, and single columns (the PSD)
 do not average their errors as sigma does, so we take kappa = 50: a bound of 1e-4 on relative
-differences (observed: 1e-6 for sigma, 2e-5 for the mean, 5e-5 for the PSD). A displacement-form
+differences (observed: 1e-6 for sigma, 5e-6 for the Monte Carlo mean, 3e-5 for the PSD; the
+PEM's mean runs in double precision). The same bound holds between the float32 results of two
+CPUs, whose BLAS kernels round the products differently: each is within BOUND of the float64
+result, so they agree within 2 BOUND. A displacement-form
 integrator in float32 would miss it by orders of magnitude (accelerations recovered as
 4/dt^2 (x_n+1 - x_n) - ... lose ~(omega dt)^-2 ~ 1e4 of the unit round-off).
 """
@@ -56,6 +59,28 @@ def test_single_precision_really_is_single(pem_pair):
     """Power check: the difference is round-off of float32, not zero (both runs are not double)."""
     a, b = pem_pair["float64"], pem_pair["float32"]
     assert _rel(a.std, b.std) > 1e-9
+
+
+def test_other_product_rounding_agrees_within_twice_the_bound():
+    """Another CPU's BLAS kernels round the float32 products otherwise. Every float32 result lies
+    within BOUND of the float64 one, so two float32 results of different roundings agree within
+    2 BOUND. Stand-in for another CPU: the same columns integrated as one slab of 72 instead of
+    three slabs of 24 columns (other product shapes, so other kernels and blockings in BLAS)."""
+    model = build_model(load_case("paper", CASE))
+    sys_, outs = model.system, model.outputs
+    P = 4
+    n = np.geomspace(0.02, 2.0, 3 * P)
+    amp = np.sqrt(1e-7 * n**-2 * (n[1] / n[0] - 1) * n)  # sqrt(S dn) of a smooth spectrum
+    exc = PseudoExcitation(np.tile(n, (3, 1)), np.tile(amp, (3, 1)), [0, 1, 2], sys_.axle_positions0[0], sys_.speed,
+                           deterministic=False, slab_points=P)
+    var = {}
+    for W in (exc.slab_width, exc.n_columns):
+        var[W] = np.array([(outs.evaluate(st) ** 2).sum(axis=1)
+                           for st in sys_.integrate(model.n_steps, n_columns=exc.n_columns, slab_width=W,
+                                                    excitation=exc, dtype=np.float32)]).T
+    a, b = (np.sqrt(v) for v in var.values())
+    assert _rel(a, b) < 2 * BOUND
+    assert _rel(a, b) > 1e-9  # power: the roundings really differ
 
 
 def test_integrator_state_dtype_follows_request():
