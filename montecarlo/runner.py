@@ -17,9 +17,11 @@ size (a multiple of the block; other sizes are rounded up).
 Output folder
 -------------
 ``manifest.json`` (case hash, seed, samples, batch size, code version), then one
-``batch_NNNNN.npz`` per finished batch, written atomically: per-block statistics, per-sample
-extremes (max and min of every output) and float32 time histories of the history outputs. With
-``resume`` a batch whose file exists is read, not recomputed.
+``batch_NNNNN.npz`` per finished batch, written atomically with its checksum record
+(:mod:`pem.runfolder`, key: the manifest and the code): per-block statistics, per-sample extremes
+(max and min of every output) and float32 time histories of the history outputs. With ``resume``
+a batch whose file verifies is read, not recomputed; a batch missing, truncated or corrupt is
+recomputed, one line on stderr each.
 """
 
 from __future__ import annotations
@@ -32,13 +34,14 @@ from pathlib import Path
 import numpy as np
 
 from pem import case as case_mod
-from pem.io import atomic_save_npz, atomic_write_text, ensure_dir
+from pem import runfolder
+from pem.io import atomic_write_text, ensure_dir, write_csv
 from pem.spectra import frequency_grid, track_spectra
 
 from .excitation import SampleColumns
 from .hsm import HarmonicSuperposition
 
-__all__ = ["BLOCK", "MCResult", "MCPlan", "plan_mc", "run_mc", "DEFAULT_HISTORY_OUTPUTS"]
+__all__ = ["BLOCK", "MCResult", "MCPlan", "plan_mc", "run_mc", "save_mc", "DEFAULT_HISTORY_OUTPUTS"]
 
 BLOCK = 16
 
@@ -172,20 +175,13 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     }
 
 
-def _batch_task(case, seed, history_outputs, random_offsets, b, first, count, path, model):
-    """Batch b of a Monte Carlo run (:meth:`MCPlan.tasks`), written atomically to ``path``."""
-    res = _run_batch(case, seed, first, count, tuple(history_outputs), random_offsets, model)
-    if path is not None:
-        atomic_save_npz(path, **res)
-    return b, res
-
-
 @dataclass(frozen=True)
 class MCPlan:
     """A Monte Carlo run cut into batch tasks (:func:`plan_mc`): ``tasks()`` lists the batches
     still to compute as ``(function, arguments)`` for :func:`pem.parallel.run_tasks`;
     ``combine(results)`` reduces them, with the batches read back on resume, into the
-    :class:`MCResult`. ``loaded``: the finished batches found in the output folder."""
+    :class:`MCResult`. ``loaded``: the finished batches found in the output folder and verified;
+    ``key``: their record key (:mod:`pem.runfolder`), None without an output folder."""
 
     case: dict
     model: object
@@ -197,20 +193,17 @@ class MCPlan:
     todo: tuple  # (batch, first sample, count, path or None) still to compute
     loaded: dict
     started: float
+    key: str | None = None
 
     def tasks(self) -> list:
-        return [(_batch_task, (self.case, self.seed, self.history_outputs, self.random_offsets, *t, self.model))
-                for t in self.todo]
+        """One task per batch still to compute: the batch, written with its record to its file."""
+        return [(runfolder.run_stored, (b, path, self.key, _run_batch, self.case, self.seed, first, count,
+                                        self.history_outputs, self.random_offsets, self.model))
+                for b, first, count, path in self.todo]
 
     def combine(self, results) -> MCResult:
         """The statistics over every sample; ``results``: the (batch, result) pairs of the tasks."""
-        parts = dict(self.loaded)
-        for b, res in results:
-            parts[b] = res
-        missing = [b for b in range(len(self.starts)) if b not in parts]
-        if missing:
-            raise ValueError(f"Monte Carlo batches {missing} have no result")
-        ordered = [parts[b] for b in range(len(self.starts))]
+        ordered = runfolder.in_order(self.loaded, results, len(self.starts), "Monte Carlo batches")
         blocks = [(int(n), p["block_mean"][i], p["block_m2"][i])
                   for p in ordered for i, n in enumerate(p["block_n"])]
         n, mean, m2 = _combine(blocks)
@@ -255,16 +248,17 @@ def plan_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None
     manifest = {"case_hash": case_mod.case_hash(case), "seed": int(seed), "n_samples": int(n_samples),
                 "batch_size": int(batch_size), "random_offsets": bool(random_offsets),
                 "history_outputs": list(history_outputs), "code_version": __version__}
-    out = None
+    out = key = None
     if out_dir is not None:
         out = Path(ensure_dir(out_dir))
         mpath = out / "manifest.json"
         if resume and mpath.exists():
-            old = json.loads(mpath.read_text())
-            if old != manifest:
+            old = _read_manifest(mpath)
+            if old is not None and old != manifest:
                 diff = sorted(k for k in manifest if old.get(k) != manifest[k])
                 raise case_mod.CaseError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
         atomic_write_text(mpath, json.dumps(manifest, indent=2) + "\n")
+        key = runfolder.key_of("mc batch", manifest)
     elif resume:
         raise ValueError("resume needs out_dir")
     starts = tuple(range(0, n_samples, batch_size))
@@ -272,13 +266,24 @@ def plan_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None
     for b, first in enumerate(starts):
         count = min(batch_size, n_samples - first)
         path = out / f"batch_{b:05d}.npz" if out is not None else None
-        if resume and path is not None and path.exists():
-            with np.load(path) as z:
-                loaded[b] = {k: z[k] for k in z.files}
+        res = runfolder.load_npz(path, key, f"batch {b}") if resume and path is not None else None
+        if res is not None:
+            loaded[b] = res
         else:
             todo.append((b, first, count, path))
     return MCPlan(case, model, int(n_samples), int(seed), tuple(history_outputs), bool(random_offsets),
-                  starts, tuple(todo), loaded, t0)
+                  starts, tuple(todo), loaded, t0, key)
+
+
+def _read_manifest(path: Path) -> dict | None:
+    """The manifest at `path`, or None (said on stderr) if it does not parse: the batches' records
+    still name the run they belong to."""
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        runfolder.notice(f"{path}: unreadable ({type(exc).__name__}), written again")
+        return None
+    return manifest if isinstance(manifest, dict) else None
 
 
 def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
@@ -304,3 +309,13 @@ def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None 
                    resume=resume, history_outputs=history_outputs, random_offsets=random_offsets)
     return plan.combine(run_tasks(plan.tasks(), n_jobs, backend, progress=progress,
                                   desc="MC batches", unit="batch"))
+
+
+def save_mc(res: MCResult, case: dict, folder) -> None:
+    """``folder/mc_stats.csv`` (``time``, ``<output>_mean``, ``<output>_std``) and ``folder/mc.nc``
+    (:meth:`MCResult.to_dataset`) with its checksum record (:mod:`pem.runfolder`)."""
+    folder = Path(folder)
+    df = res.to_dataframe()
+    write_csv(folder / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
+    runfolder.save_netcdf(folder / "mc.nc", res.to_dataset(case),
+                          runfolder.key_of("mc.nc", case_mod.case_hash(case), res.seed, res.n_samples))

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from . import case as case_mod
+from . import runfolder
 from .io import atomic_save_npz, ensure_dir, write_csv
 from .model import build_model, run_deterministic as _run_deterministic
 
@@ -120,23 +121,19 @@ def run_irregularity(case: dict, out_dir, *, length: float, seed: int = 0, index
 def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs: int = 1,
                    batch_size=None, resume: bool = False, backend: str = "loky", scheduler=None,
                    random_offsets: bool = False) -> None:
-    """Monte Carlo: batch files and manifest, ``mc_stats.csv`` (``time``, ``<output>_mean``,
-    ``<output>_std``) and ``mc.nc`` (statistics, per-sample extremes and histories)."""
-    from montecarlo.runner import run_mc
+    """Monte Carlo in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): batch files and
+    manifest, ``mc_stats.csv`` (``time``, ``<output>_mean``, ``<output>_std``) and ``mc.nc``
+    (statistics, per-sample extremes and histories)."""
+    from montecarlo.runner import run_mc, save_mc
 
-    from .io import atomic_save_netcdf
+    with runfolder.locked(out_dir, "mc") as out:
+        kw = dict(batch_size=batch_size, n_jobs=n_jobs, out_dir=out, resume=resume,
+                  random_offsets=random_offsets, progress=True)
+        if backend == "dask":
+            from .parallel import dask_client
 
-    out = Path(ensure_dir(out_dir))
-    kw = dict(batch_size=batch_size, n_jobs=n_jobs, out_dir=out, resume=resume,
-              random_offsets=random_offsets, progress=True)
-    if backend == "dask":
-        from .parallel import dask_client
-
-        with dask_client(scheduler):
-            res = run_mc(case, n_samples, seed, backend="dask", **kw)
-    else:
-        res = run_mc(case, n_samples, seed, **kw)
-    df = res.to_dataframe()
-    write_csv(out / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    ds = res.to_dataset(case)
-    atomic_save_netcdf(out / "mc.nc", ds)
+            with dask_client(scheduler):
+                res = run_mc(case, n_samples, seed, backend="dask", **kw)
+        else:
+            res = run_mc(case, n_samples, seed, **kw)
+        save_mc(res, case, out)
