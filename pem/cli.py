@@ -210,6 +210,8 @@ def _pem_options(p: argparse.ArgumentParser) -> None:
                    help="keep S(omega, t) every M time steps (default 1)")
     p.add_argument("--backend", choices=("loky", "dask"), default="loky",
                    help="joblib backend for the chunks (default loky)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the finished pem.nc or PEM chunks of the same run in --out")
 
 
 def _positive_float(text: str) -> float:
@@ -282,7 +284,7 @@ def _mc(args: argparse.Namespace) -> int:
 def _pem(args: argparse.Namespace) -> int:
     case, commands, out_dir = _prepare_run(args)
     commands.run_pem_command(case, out_dir, n_jobs=args.jobs, chunk_size=args.chunk_size,
-                             psd_every=args.psd_every, backend=args.backend)
+                             psd_every=args.psd_every, backend=args.backend, resume=args.resume)
     return 0
 
 

@@ -75,25 +75,23 @@ def run_deterministic(case: dict, out_dir) -> None:
 
 
 def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, psd_every: int = 1,
-                    backend: str = "loky") -> None:
-    """Nonstationary PEM: ``pem.nc`` (xarray Dataset, h5netcdf) and ``pem_stats.csv``
-    (``time``, then ``<output>_mean`` and ``<output>_std``)."""
-    from .io import atomic_save_netcdf
+                    backend: str = "loky", resume: bool = False) -> None:
+    """Nonstationary PEM in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): the chunk
+    files while it runs, then ``pem.nc`` (xarray Dataset, h5netcdf) and ``pem_stats.csv``
+    (``time``, then ``<output>_mean`` and ``<output>_std``). ``resume``: keep the verified
+    ``pem.nc`` or chunks of the same plan."""
     from .pseudo_excitation import run_pem
 
-    out = Path(ensure_dir(out_dir))
-    if backend == "dask":
-        from .parallel import dask_client
+    with runfolder.locked(out_dir, "pem") as out:
+        kw = dict(chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every, progress=True, out_dir=out,
+                  resume=resume)
+        if backend == "dask":
+            from .parallel import dask_client
 
-        with dask_client():
-            res = run_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, backend="dask",
-                          psd_every=psd_every, progress=True)
-    else:
-        res = run_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every,
-                      progress=True)
-    df = res.to_dataframe()
-    write_csv(out / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    atomic_save_netcdf(out / "pem.nc", res.to_dataset())
+            with dask_client():
+                run_pem(case, backend="dask", **kw)
+        else:
+            run_pem(case, **kw)
 
 
 def run_irregularity(case: dict, out_dir, *, length: float, seed: int = 0, index: int = 0,

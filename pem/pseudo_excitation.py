@@ -41,6 +41,15 @@ Within a chunk the columns run as blocks of :data:`BLOCK_COLUMNS` advanced in lo
 of each block in turn, sharing the step's Schur inverse), which bounds the working set a step
 streams through memory.
 
+Run folder
+----------
+With an output folder (:func:`plan_pem` ``out_dir``) each finished chunk's partial sums are saved
+to ``pem_chunks/chunk_<first>-<last>_<key>.npz`` with a checksum record (:mod:`pem.runfolder`);
+the key is the digest of the case hash, the chunk's grid points and the settings, so a different
+case or chunking never reads it. :meth:`PEMPlan.save` writes ``pem.nc`` (and ``pem_stats.csv``)
+with its record, the key of the whole plan, and then removes the chunk files; with ``resume`` a
+verified ``pem.nc`` of the same plan is read back, else the verified chunks are.
+
 Precision: the columns and the outputs evaluated from them run in ``analysis.precision``
 (float32 by default; the integrator's acceleration form keeps single precision within ~1e-6 of
 double for sigma), while every sum over the columns forms its products and accumulates them in
@@ -49,12 +58,18 @@ double precision (one fused pass per step, :func:`pem.kernels.pem_step_sums`).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from . import case as case_mod
+from . import runfolder
+from .io import ensure_dir, write_csv
 from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
@@ -452,11 +467,20 @@ def _rates_from_lagged_sums(res: dict, dt: float, deterministic: bool) -> None:
             mr[:, n] = (m[:, n] - m[:, n - 1]) / dt
 
 
+#: The chunk files' subfolder of a run folder.
+CHUNK_FOLDER = "pem_chunks"
+
+
 @dataclass(frozen=True)
 class PEMPlan:
-    """A PEM run cut into chunk tasks (:func:`plan_pem`): ``tasks()`` lists them as
-    ``(function, arguments)`` for :func:`pem.parallel.run_tasks` (or any executor), and
-    ``combine(parts)`` adds their partial sums, in chunk order, into the :class:`PEMResult`."""
+    """A PEM run cut into chunk tasks (:func:`plan_pem`): ``tasks()`` lists the chunks still to
+    compute as ``(function, arguments)`` for :func:`pem.parallel.run_tasks` (or any executor), and
+    ``combine(results)`` adds their partial sums, with the chunks read back, in chunk order into
+    the :class:`PEMResult`.
+
+    ``folder``: the run folder (None: nothing is stored); ``keys``: the chunks' record keys and
+    ``key`` the plan's (:mod:`pem.runfolder`); ``loaded``: the chunks read back, verified;
+    ``result``: the verified ``pem.nc`` of this plan read back (then nothing is left to compute)."""
 
     case: dict
     model: object
@@ -466,18 +490,41 @@ class PEMPlan:
     psd_every: int
     block_columns: int
     started: float
+    folder: Path | None = None
+    keys: tuple = ()
+    key: str = ""
+    loaded: dict = field(default_factory=dict)
+    result: PEMResult | None = None
+
+    @property
+    def todo(self) -> tuple:
+        """The indices of the chunks still to compute."""
+        if self.result is not None:
+            return ()
+        return tuple(i for i in range(len(self.chunks)) if i not in self.loaded)
+
+    def chunk_path(self, i: int) -> Path | None:
+        """The file of chunk i in the run folder (None without one)."""
+        if self.folder is None:
+            return None
+        pts = self.chunks[i]
+        return self.folder / CHUNK_FOLDER / f"chunk_{pts[0]:05d}-{pts[-1]:05d}_{self.keys[i][:16]}.npz"
 
     def tasks(self, progress: bool = False) -> list:
-        """One task per chunk; ``progress``: a step bar in the first chunk (serial runs)."""
-        return [(_chunk_stats, (self.case, pts, i == 0, self.psd_outputs, self.psd_every,
-                                progress and i == 0, self.block_columns, self.model))
-                for i, pts in enumerate(self.chunks)]
+        """One task per chunk still to compute, its result saved to its file (if a run folder is
+        given); ``progress``: a step bar in the first of them (serial runs)."""
+        todo = self.todo
+        return [(runfolder.run_stored, (i, self.chunk_path(i), self.keys[i], _chunk_stats, self.case,
+                                        self.chunks[i], i == 0, self.psd_outputs, self.psd_every,
+                                        progress and i == todo[0], self.block_columns, self.model))
+                for i in todo]
 
-    def combine(self, parts) -> PEMResult:
-        """The PEM result from the chunks' partial sums (``parts`` in chunk order)."""
-        parts = list(parts)
-        if len(parts) != len(self.chunks):
-            raise ValueError(f"{len(parts)} chunk results for {len(self.chunks)} chunks")
+    def combine(self, results) -> PEMResult:
+        """The PEM result: the one read back, or the chunks' partial sums added in chunk order
+        (``results``: the (chunk, partial sums) pairs of the tasks)."""
+        if self.result is not None:
+            return self.result
+        parts = runfolder.in_order(self.loaded, results, len(self.chunks), "PEM chunks")
         tot = {k: parts[0][k].copy() for k in ("mean", "var_type", "var_rate", "cov_rate", "mean_rate",
                                                 "pq_cov", "pq_rate_cov", "spectral_moments")}
         for p in parts[1:]:
@@ -494,8 +541,48 @@ class PEMPlan:
             case=self.case,
             timings={"wall_s": round(time.perf_counter() - self.started, 3),
                      "integration_s": [round(p["wall_s"], 3) for p in parts],
-                     "columns": [p["n_columns"] for p in parts]},
+                     "columns": [p["n_columns"] for p in parts], "computed": len(self.todo)},
         )
+
+    def save(self, res: PEMResult, stats: bool = True) -> None:
+        """Write ``pem_stats.csv`` (if ``stats``: ``time``, ``<output>_mean``, ``<output>_std``)
+        and ``pem.nc`` with its record (key: :attr:`key`) into the run folder, then remove the
+        chunk files, which ``pem.nc`` holds."""
+        if stats:
+            df = res.to_dataframe()
+            write_csv(self.folder / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
+        runfolder.save_netcdf(self.folder / "pem.nc", res.to_dataset(), self.key)
+        for i in range(len(self.chunks)):
+            runfolder.discard(self.chunk_path(i))
+        with contextlib.suppress(OSError):  # left if it holds other files
+            (self.folder / CHUNK_FOLDER).rmdir()
+
+
+def _parse_pem(data: bytes) -> PEMResult:
+    """The PEMResult of the bytes of a ``pem.nc``."""
+    import xarray as xr  # 0.4 s to import (measured): only where a netCDF file is read
+
+    with xr.open_dataset(io.BytesIO(data), engine="h5netcdf") as ds:
+        return PEMResult.from_dataset(ds.load())
+
+
+def _stored_chunks(plan: PEMPlan, resume: bool) -> dict:
+    """The plan's verified chunks read back on ``resume`` ({index: partial sums}); removes the
+    chunk files of other plans from the run folder."""
+    paths = [plan.chunk_path(i) for i in range(len(plan.chunks))]
+    store = ensure_dir(plan.folder / CHUNK_FOLDER)
+    names = {p.name for p in paths} | {p.name + runfolder.RECORD_SUFFIX for p in paths}
+    for other in store.glob("chunk_*"):
+        if other.name not in names:
+            other.unlink()
+    if not resume:
+        return {}
+    loaded = {}
+    for i, (pts, path) in enumerate(zip(plan.chunks, paths)):
+        res = runfolder.load_npz(path, plan.keys[i], f"PEM chunk {i} (points {pts[0]}-{pts[-1]})")
+        if res is not None:
+            loaded[i] = res
+    return loaded
 
 
 #: With the default split on loky, the parent integrates the first chunk while n_jobs - 1 workers
@@ -506,10 +593,13 @@ PARENT_SHARE_EXTRA = 0.04
 
 
 def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
-             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_share: float | None = None) -> PEMPlan:
+             psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_share: float | None = None,
+             out_dir=None, resume: bool = False) -> PEMPlan:
     """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once.
     ``first_share``: the first chunk takes this fraction of the grid (rounded up), the rest is
-    split by ``chunk_size`` (default: into ``n_jobs - 1`` equal chunks)."""
+    split by ``chunk_size`` (default: into ``n_jobs - 1`` equal chunks). ``out_dir``: the run
+    folder (module docstring), where ``resume`` reads back this plan's verified ``pem.nc`` or
+    else its verified chunks."""
     from .model import build_model
 
     t0 = time.perf_counter()
@@ -539,12 +629,25 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
         raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
     chunks = (((np.arange(first),) if first else ())
               + tuple(np.arange(a, min(a + chunk_size, N)) for a in range(first, N, chunk_size)))
-    return PEMPlan(case, model, grid, chunks, tuple(psd_outputs), int(psd_every), int(block_columns), t0)
+    settings = [case_mod.case_hash(case), list(psd_outputs), int(psd_every), int(block_columns), __version__]
+    keys = tuple(runfolder.key_of("pem chunk", settings, pts.tolist(), i == 0) for i, pts in enumerate(chunks))
+    plan = PEMPlan(case, model, grid, chunks, tuple(psd_outputs), int(psd_every), int(block_columns), t0,
+                   keys=keys, key=runfolder.key_of("pem.nc", keys))
+    if out_dir is None:
+        if resume:
+            raise ValueError("resume needs out_dir")
+        return plan
+    folder = Path(ensure_dir(out_dir))
+    plan = replace(plan, folder=folder)
+    result = runfolder.load(folder / "pem.nc", plan.key, "PEM result", _parse_pem) if resume else None
+    if result is not None:
+        return replace(plan, result=result)
+    return replace(plan, loaded=_stored_chunks(plan, resume))
 
 
 def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
             psd_outputs=None, psd_every: int = 1, progress: bool = False,
-            block_columns: int = BLOCK_COLUMNS) -> PEMResult:
+            block_columns: int = BLOCK_COLUMNS, out_dir=None, resume: bool = False) -> PEMResult:
     """Nonstationary PEM statistics of a validated case (see the module docstring).
 
     Parameters
@@ -568,6 +671,11 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     block_columns : int
         Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only, results equal
         to round-off).
+    out_dir : path, optional
+        Run folder: the finished chunks are saved there, then ``pem.nc`` and ``pem_stats.csv``
+        (:meth:`PEMPlan.save`); required for ``resume``.
+    resume : bool
+        Read back this plan's verified ``pem.nc`` from ``out_dir``, or else its verified chunks.
     """
     from .parallel import run_tasks, runs_here
 
@@ -575,7 +683,13 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     here = not serial and backend == "loky"  # this process integrates the first chunk meanwhile
     share = min(1.0, 1.0 / n_jobs + PARENT_SHARE_EXTRA) if here and chunk_size is None else None
     plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
-                    psd_every=psd_every, block_columns=block_columns, first_share=share)
+                    psd_every=psd_every, block_columns=block_columns, first_share=share,
+                    out_dir=out_dir, resume=resume)
+    if plan.result is not None:
+        return plan.result
     parts = run_tasks(plan.tasks(progress=progress and serial), n_jobs, backend,
                       progress=progress and not serial, desc="PEM chunks", unit="chunk", here_first=here)
-    return plan.combine(parts)
+    res = plan.combine(parts)
+    if plan.folder is not None:
+        plan.save(res)
+    return res

@@ -16,8 +16,11 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
 * ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
   ``mc_stats.csv`` and the Monte Carlo batch folder ``v<kmh>/mc/``.
 
-With ``resume`` a speed whose ``pem.nc`` belongs to the same case is read back, and finished
-Monte Carlo batches are kept; every file is written atomically.
+``out_dir`` is a run folder (:mod:`pem.runfolder`): locked while the report runs; each finished
+PEM chunk (``v<kmh>/pem_chunks/``, until the speed's ``pem.nc`` is written), Monte Carlo batch,
+``pem.nc`` and ``mc.nc`` has a checksum record. With ``resume`` a speed's verified ``pem.nc`` of
+the same PEM plan is read back, else its verified chunks, and the verified Monte Carlo batches are
+kept; what is damaged is recomputed. Every file is written atomically.
 
 Scheduling: the PEM chunks (:func:`pem.pseudo_excitation.plan_pem`) and Monte Carlo batches
 (:func:`montecarlo.runner.plan_mc`) of every speed go to the joblib workers as one queue
@@ -39,7 +42,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from montecarlo.runner import save_mc
 from pem import case as case_mod
+from pem import runfolder
 
 from . import plots
 from .comparison import SpeedAnalysis, analyse_speed, history_outputs_for
@@ -90,51 +95,17 @@ def _psd_outputs(case):
     return names
 
 
-def _load_pem(case, folder: Path):
-    """The PEM result kept in ``folder/pem.nc`` if it belongs to ``case``, else None."""
-    import xarray as xr
-
-    from pem.pseudo_excitation import PEMResult
-
-    path = folder / "pem.nc"
-    if path.exists():
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            if ds.attrs.get("case_hash") == case_mod.case_hash(case):
-                return PEMResult.from_dataset(ds.load())
-    return None
-
-
-def _save_pem(res, folder: Path) -> None:
-    from pem.io import atomic_save_netcdf, write_csv
-
-    df = res.to_dataframe()
-    write_csv(folder / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    atomic_save_netcdf(folder / "pem.nc", res.to_dataset())
-
-
-def _save_mc(res, case, folder: Path) -> None:
-    from pem.io import atomic_save_netcdf, write_csv
-
-    df = res.to_dataframe()
-    write_csv(folder / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    atomic_save_netcdf(folder / "mc.nc", res.to_dataset(case))
-
-
 @dataclass
 class _SpeedRun:
-    """What one speed of the report computes: the PEM (read back, or a plan) and the MC plan."""
+    """What one speed of the report computes: the PEM plan (its result read back on resume, or
+    chunks to compute) and the MC plan."""
 
     index: int
     speed_kmh: float
     case: dict
     folder: Path
-    pem: object  # PEMResult read back on resume, else None
     pem_plan: object
     mc_plan: object
-
-    @property
-    def n_pem_tasks(self) -> int:
-        return 0 if self.pem_plan is None else len(self.pem_plan.chunks)
 
 
 def _plan_speed(i, v, cv, out: Path, n_samples, seed, n_jobs, resume) -> _SpeedRun:
@@ -143,12 +114,10 @@ def _plan_speed(i, v, cv, out: Path, n_samples, seed, n_jobs, resume) -> _SpeedR
     from pem.pseudo_excitation import plan_pem
 
     folder = Path(ensure_dir(out / speed_folder(v)))
-    pem = _load_pem(cv, folder) if resume else None
-    pem_plan = None if pem is not None else plan_pem(cv, n_jobs=n_jobs, psd_outputs=_psd_outputs(cv))
+    pem_plan = plan_pem(cv, n_jobs=n_jobs, psd_outputs=_psd_outputs(cv), out_dir=folder, resume=resume)
     mc_plan = plan_mc(cv, n_samples, seed, n_jobs=n_jobs, out_dir=folder / "mc", resume=resume,
-                      history_outputs=history_outputs_for(cv),
-                      model=None if pem_plan is None else pem_plan.model)
-    return _SpeedRun(i, v, cv, folder, pem, pem_plan, mc_plan)
+                      history_outputs=history_outputs_for(cv), model=pem_plan.model)
+    return _SpeedRun(i, v, cv, folder, pem_plan, mc_plan)
 
 
 def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: int = 0, n_jobs: int = 1,
@@ -156,10 +125,7 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
                case_name: str = "", sweep_speeds=None) -> Report:
     """Run PEM and Monte Carlo at each speed (km/h) and write the report (module docstring);
     with ``sweep_speeds`` also the speed sweep (:mod:`reliability.sweep`) into ``out_dir/sweep``,
-    linked from the page."""
-    from pem.io import ensure_dir
-    from pem.parallel import run_tasks, runs_here
-
+    linked from the page. ``out_dir`` is locked for the run (:func:`pem.runfolder.locked`)."""
     speeds_kmh = [float(v) for v in speeds_kmh]
     if not speeds_kmh:
         raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
@@ -168,7 +134,18 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     if n_samples < 2:
         raise case_mod.CaseError(f"--samples {n_samples}: must be >= 2 (standard deviations across samples)")
     cases = [case_at_speed(case, v) for v in speeds_kmh]
-    out = Path(ensure_dir(out_dir))
+    with runfolder.locked(out_dir, "report") as out:
+        return _run_report(case, cases, speeds_kmh, out, n_samples=n_samples, seed=seed, n_jobs=n_jobs,
+                           backend=backend, resume=resume, progress=progress, case_name=case_name,
+                           sweep_speeds=sweep_speeds)
+
+
+def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, backend, resume, progress,
+                case_name, sweep_speeds) -> Report:
+    """:func:`run_report` in the locked run folder ``out``, the speeds' cases validated."""
+    from pem.io import ensure_dir
+    from pem.parallel import run_tasks, runs_here
+
     fig_dir = Path(ensure_dir(out / "figures"))
     t_start = time.perf_counter()
     # Every speed's PEM chunks and Monte Carlo batches go to the workers as one queue, the
@@ -180,26 +157,26 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     serial = runs_here(n_jobs, backend)
     tasks = []
     for run in runs:
-        if run.pem_plan is not None:
-            tasks += run.pem_plan.tasks(progress=progress and serial)
+        tasks += run.pem_plan.tasks(progress=progress and serial)
         tasks += run.mc_plan.tasks()
     results = run_tasks(tasks, n_jobs, backend, progress=progress and not serial, desc="report tasks")
     by_index, timings, figures = {}, {}, {}
     t_fig = 0.0
     for run in runs:
         t0 = time.perf_counter()
-        pem = run.pem
-        if pem is None:
-            pem = run.pem_plan.combine([next(results) for _ in range(run.n_pem_tasks)])
-            _save_pem(pem, run.folder)
+        plan = run.pem_plan
+        pem = plan.combine([next(results) for _ in plan.todo])
+        if plan.result is None:
+            plan.save(pem)
         t1 = time.perf_counter()
         mc = run.mc_plan.combine([next(results) for _ in run.mc_plan.todo])
-        _save_mc(mc, run.case, run.folder)
+        save_mc(mc, run.case, run.folder)
         t2 = time.perf_counter()
         a = analyse_speed(run.case, pem, mc)
         t3 = time.perf_counter()
         # waiting for the workers counts to the stage whose results were awaited
-        a.timings = {"pem_s": round(t1 - t0, 2), "pem_loaded": run.pem is not None, "mc_s": round(t2 - t1, 2),
+        a.timings = {"pem_s": round(t1 - t0, 2), "pem_loaded": plan.result is not None,
+                     "pem_chunks_computed": len(plan.todo), "mc_s": round(t2 - t1, 2),
                      "mc_batches_computed": mc.timings.get("computed"), "analysis_s": round(t3 - t2, 2)}
         timings[f"{run.speed_kmh:g} km/h"] = a.timings
         by_index[run.index] = a

@@ -6,8 +6,10 @@ limit, the first-passage probability over the crossing (Poisson; Rice's rate) an
 value not exceeded with probability 99.85 %, each the largest over wheelsets (or cars).
 
 Speeds run in parallel as joblib tasks (loky or dask), one PEM per task; each finished speed is
-written atomically to ``DIR/v<kmh>/pem.nc`` and ``first_passage.csv``, and ``resume`` keeps the
-speeds whose ``pem.nc`` belongs to the same case. ``DIR/sweep.csv`` (speed in m/s, factor,
+written atomically to ``DIR/v<kmh>/pem.nc`` (with its checksum record, after its PEM chunk files,
+:mod:`pem.pseudo_excitation`) and ``first_passage.csv``. ``DIR`` is a run folder
+(:mod:`pem.runfolder`), locked for the sweep; ``resume`` keeps the speeds whose ``pem.nc`` (or
+chunks) of the same PEM plan verify. ``DIR/sweep.csv`` (speed in m/s, factor,
 wheelset, car, side, limit, pointwise_max, first_passage, extreme_value, extreme_probability),
 ``DIR/sweep.png`` and ``DIR/index.html`` summarise; resonance speeds v = f d / i of the first
 vertical span frequency f and the car length d (i = 1, 2, ...) are marked.
@@ -23,6 +25,13 @@ import numpy as np
 import pandas as pd
 
 from pem import case as case_mod
+from pem import runfolder
+from pem.io import atomic_write_text, ensure_dir
+from pem.parallel import run_tasks
+from pem.pseudo_excitation import plan_pem
+
+from .crossings import first_passage_table
+from .report import case_at_speed, speed_folder
 
 __all__ = ["parse_speeds", "resonance_speeds", "run_sweep", "sweep_speed"]
 
@@ -63,24 +72,13 @@ def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float]]:
 
 
 def sweep_speed(case: dict, folder, resume: bool = False) -> pd.DataFrame:
-    """PEM at the case's speed, written to ``folder/pem.nc``; returns its first-passage table."""
-    import xarray as xr
-
-    from pem.io import atomic_save_netcdf, atomic_write_text, ensure_dir
-    from pem.pseudo_excitation import PEMResult, run_pem
-
-    from .crossings import first_passage_table
-
+    """PEM at the case's speed in the run folder ``folder`` (chunk files, then ``pem.nc``; no PSD,
+    no statistics CSV); returns its first-passage table."""
     folder = Path(ensure_dir(folder))
-    path = folder / "pem.nc"
-    pem = None
-    if resume and path.exists():
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            if ds.attrs.get("case_hash") == case_mod.case_hash(case):
-                pem = PEMResult.from_dataset(ds.load())
-    if pem is None:
-        pem = run_pem(case, psd_outputs=[])
-        atomic_save_netcdf(path, pem.to_dataset())
+    plan = plan_pem(case, psd_outputs=[], out_dir=folder, resume=resume)
+    pem = plan.combine(run_tasks(plan.tasks()))
+    if plan.result is None:
+        plan.save(pem, stats=False)
     table = first_passage_table(pem, case)
     table.insert(0, "speed", pem.speed)
     atomic_write_text(folder / "first_passage.csv", table.to_csv(index=False))
@@ -89,17 +87,18 @@ def sweep_speed(case: dict, folder, resume: bool = False) -> pd.DataFrame:
 
 def run_sweep(case: dict, speeds_kmh, out_dir, *, n_jobs: int = 1, backend: str = "loky",
               resume: bool = False, progress: bool = True) -> pd.DataFrame:
-    """Run the sweep (module docstring); returns the summary table (scope "max" rows)."""
-    from pem.io import atomic_write_text, ensure_dir
-    from pem.parallel import run_tasks
-
-    from .report import case_at_speed, speed_folder
-
+    """Run the sweep (module docstring) in the run folder ``out_dir``, locked for the run; returns
+    the summary table (scope "max" rows)."""
     speeds_kmh = parse_speeds(speeds_kmh)
     if not speeds_kmh:
         raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
     cases = [case_at_speed(case, v) for v in speeds_kmh]
-    out = Path(ensure_dir(out_dir))
+    with runfolder.locked(out_dir, "sweep") as out:
+        return _run_sweep(case, cases, speeds_kmh, out, n_jobs, backend, resume, progress)
+
+
+def _run_sweep(case, cases, speeds_kmh, out: Path, n_jobs, backend, resume, progress) -> pd.DataFrame:
+    """:func:`run_sweep` in the locked run folder ``out``, the speeds' cases validated."""
     t0 = time.perf_counter()
     tasks = [(sweep_speed, (c, out / speed_folder(v), resume)) for v, c in zip(speeds_kmh, cases)]
     results = run_tasks(tasks, n_jobs, backend, progress=progress, desc="sweep speeds", unit="speed")
@@ -118,8 +117,6 @@ def run_sweep(case: dict, speeds_kmh, out_dir, *, n_jobs: int = 1, backend: str 
 
 
 def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -> None:
-    from pem.io import atomic_write_text
-
     from .report import _CSS, _html_table
 
     df = summary.copy()
