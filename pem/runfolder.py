@@ -62,6 +62,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from .case import CaseError
 from .io import atomic_save_netcdf, atomic_save_npz, atomic_write_text, ensure_dir
@@ -87,8 +88,8 @@ class FolderInUse(CaseError):
 
 
 def notice(message: str) -> None:
-    """One line ``pemvbi: <message>`` on stderr."""
-    print(f"pemvbi: {message}", file=sys.stderr, flush=True)
+    """One line ``pemvbi: <message>`` on stderr, on a line of its own beside progress bars."""
+    tqdm.write(f"pemvbi: {message}", file=sys.stderr)
 
 
 # --------------------------------------------------------------------------- lock
