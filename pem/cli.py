@@ -17,8 +17,9 @@ conventions (SI units, x forward / y left / z up, wheelsets numbered from the fr
 right as seen in the direction of travel).
 
 Exit status: 0 on success; 2 for an error in the user's input (invalid case, missing file,
-bad argument value, unwritable output), reported as one line ``pemvbi: error: <message>`` on
-stderr with no traceback; argparse's own usage errors also exit with 2; 1 if a command is not
+bad argument value, unwritable output, an output folder another run holds:
+:mod:`pem.runfolder`), reported as one line ``pemvbi: error: <message>`` on stderr with no
+traceback; argparse's own usage errors also exit with 2; 1 if a command is not
 available in this installation.
 
 Adding a subcommand: write ``run(args) -> int | None`` and register it with :func:`command`
