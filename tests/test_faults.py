@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pem import runfolder
-from pem.case import CaseError
+from pem import pseudo_excitation, runfolder
+from pem.case import CaseError, load_case
 
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=24"]
 SETS = [x for s in SMALL for x in ("--set", s)]
@@ -146,6 +146,47 @@ def test_lock_is_exclusive_and_released(tmp_path, capsys):
     with runfolder.locked(folder, "again"):
         pass
     assert capsys.readouterr().err == ""
+
+
+PEM_FIELDS = ("mean", "std", "std_by_type", "std_rate", "cov_rate", "mean_rate", "psd", "pq_cov", "pq_rate_cov",
+              "spectral_moments")
+
+
+def test_pem_resume_reuses_only_this_plans_chunks(tmp_path, monkeypatch):
+    """A PEM run stopped in its second chunk keeps the first; --resume computes the others and
+    gives the uninterrupted result to the bit, then reads pem.nc back; a plan with another
+    chunking reads none of the chunk files and removes them."""
+    case = load_case("paper", SMALL)
+    full = pseudo_excitation.run_pem(case, chunk_size=8)
+    real, calls = pseudo_excitation._chunk_stats, []
+
+    def stopped_in_second_chunk(*args):
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    out = tmp_path / "pem"
+    monkeypatch.setattr(pseudo_excitation, "_chunk_stats", stopped_in_second_chunk)
+    with pytest.raises(KeyboardInterrupt):
+        pseudo_excitation.run_pem(case, chunk_size=8, out_dir=out)
+    monkeypatch.undo()
+    chunk_dir = out / pseudo_excitation.CHUNK_FOLDER
+    assert [p.name[:17] for p in sorted(chunk_dir.glob("*.npz"))] == ["chunk_00000-00007"]
+    # another chunking (in a copy of the folder): the 8-point chunk is not read, and is removed
+    shutil.copytree(out, tmp_path / "other")
+    twelve = pseudo_excitation.plan_pem(case, chunk_size=12, out_dir=tmp_path / "other", resume=True)
+    assert twelve.result is None and twelve.loaded == {} and twelve.todo == (0, 1)
+    assert list((tmp_path / "other" / pseudo_excitation.CHUNK_FOLDER).iterdir()) == []
+    resumed = pseudo_excitation.run_pem(case, chunk_size=8, out_dir=out, resume=True)
+    assert resumed.timings["computed"] == 2
+    for name in PEM_FIELDS:
+        assert np.array_equal(getattr(resumed, name), getattr(full, name)), name
+    assert not chunk_dir.exists() and (out / "pem.nc").exists()  # pem.nc holds the chunks
+    again = pseudo_excitation.plan_pem(case, chunk_size=8, out_dir=out, resume=True)
+    assert again.todo == () and set(again.keys).isdisjoint(twelve.keys)
+    for name in PEM_FIELDS:
+        assert np.array_equal(getattr(again.result, name), getattr(full, name)), name
 
 
 # --------------------------------------------------------------------------- mc
