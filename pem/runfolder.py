@@ -7,9 +7,9 @@ Lock
 ----
 :func:`locked` holds an exclusive :func:`fcntl.flock` on ``<folder>/.pemvbi.lock`` for the whole
 run, and writes the holder into that file as one line of JSON (pid, host, command, start time).
-A second run into the folder fails at once with :class:`FolderInUse`, a
-:class:`pem.case.CaseError` (the CLI's one-line ``pemvbi: error: ...`` naming the folder and the
-holder's pid, exit status 2), before it writes anything. The kernel releases a flock when its
+A second run into the folder, or into a folder above or below it, fails at once with
+:class:`FolderInUse`, a :class:`pem.case.CaseError` (the CLI's one-line ``pemvbi: error: ...``
+naming the folder and the holder's pid, exit status 2), before it writes anything. The kernel releases a flock when its
 holder ends, however it ends (SIGKILL too), so the lock of a dead process is simply taken; a
 holder that ended without releasing the lock (which empties the file) left its line behind, and
 the run that takes over names it on stderr. The lock's file descriptor is not inherited by
@@ -19,9 +19,8 @@ shared by several hosts is not protected.
 Stale temporary files
 ---------------------
 The atomic writes of :mod:`pem.io` go through ``.<name>.<random>.tmp`` next to their target, and
-a killed process leaves them behind. With the lock held, :func:`locked` removes them from the
-folder and its subfolders (except a subfolder whose own lock another run holds), one line each on
-stderr.
+a killed process leaves them behind. With the lock held (and no other run in a folder below),
+:func:`locked` removes them from the folder and its subfolders, one line each on stderr.
 
 Verified store
 --------------
@@ -96,7 +95,8 @@ def notice(message: str) -> None:
 
 
 def _holder_line(fd: int) -> dict | None:
-    """The holder written in the lock file, None if the file is empty or not a holder line."""
+    """The holder line of the lock file as a dict (``{"text": ...}`` if it is not JSON), None if
+    the file is empty."""
     text = os.pread(fd, 4096, 0).decode("utf-8", "replace").strip()
     if not text:
         return None
@@ -116,34 +116,47 @@ def _describe(holder: dict | None) -> str:
             f"(pemvbi {holder.get('command', '?')}, started {holder.get('started', '?')})")
 
 
-def _lock_is_held(lock_path: Path) -> bool:
-    """Whether another open file holds the flock of `lock_path` (False if there is no such file)."""
+#: The run folders (resolved) whose lock this process holds.
+_HELD: set[Path] = set()
+
+
+def _other_holder(folder: Path) -> str | None:
+    """Who holds the lock of run folder `folder`, if another open file does (None if nobody, if
+    this process does, or if `folder` has no lock file)."""
+    if folder.resolve() in _HELD:
+        return None
     try:
-        fd = os.open(lock_path, os.O_RDONLY)
+        fd = os.open(folder / LOCK_FILE, os.O_RDONLY)
     except OSError:
-        return False
+        return None
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _describe(_holder_line(fd))
+        return None
     finally:
         os.close(fd)  # closing releases a lock this probe took
-    return False
+
+
+def _nested_run(path: Path) -> tuple[Path, str] | None:
+    """A run folder above or below `path` whose lock another run holds, and its holder."""
+    below = (Path(d) for d, _, files in os.walk(path) if LOCK_FILE in files and Path(d) != path)
+    for folder in (*path.resolve().parents, *below):
+        holder = _other_holder(folder)
+        if holder is not None:
+            return folder, holder
+    return None
 
 
 def remove_stale_temporaries(folder) -> list[Path]:
-    """Remove the temporary files of pem.io's atomic writes below `folder` (a subfolder whose
-    lock another run holds is left alone), one line each on stderr; return the paths."""
-    root = Path(folder)
+    """Remove the temporary files of pem.io's atomic writes below `folder`, one line each on
+    stderr; return the paths."""
     removed = []
-    for dirpath, dirnames, filenames in os.walk(root):
-        here = Path(dirpath)
-        if here != root and LOCK_FILE in filenames and _lock_is_held(here / LOCK_FILE):
-            dirnames[:] = []
-            continue
+    for dirpath, _, filenames in os.walk(folder):
         for name in sorted(filenames):
             if STALE_TEMPORARY.match(name):
-                path = here / name
+                path = Path(dirpath) / name
                 with contextlib.suppress(FileNotFoundError):
                     path.unlink()
                     removed.append(path)
@@ -151,19 +164,26 @@ def remove_stale_temporaries(folder) -> list[Path]:
     return removed
 
 
+def _in_use(path: Path, holder: str, folder: Path | None = None) -> FolderInUse:
+    where = path if folder is None else f"{path}: the run folder {folder}"
+    return FolderInUse(f"{where} is in use by {holder}; wait for that run to end or choose another --out")
+
+
 @contextlib.contextmanager
 def locked(folder, command: str) -> Iterator[Path]:
     """Hold the lock of run folder `folder` (created if needed) for the ``with`` block.
 
-    Raises :class:`FolderInUse` (writing nothing) if another run holds it. Taking the lock, this
-    writes the holder line (pid, host, ``command``, start time), names on stderr the holder that
-    ended without releasing it, if any, and removes stale temporary files
-    (:func:`remove_stale_temporaries`). Leaving the block empties the lock file and releases it.
-    Yields the folder as a Path.
+    Raises :class:`FolderInUse`, writing nothing, if another run holds the lock of `folder` or of
+    a run folder above or below it. Taking the lock, this writes the holder line (pid, host,
+    ``command``, start time), names on stderr the holder that ended without releasing it, if any,
+    and removes stale temporary files (:func:`remove_stale_temporaries`). Leaving the block
+    empties the lock file and releases it. Yields the folder as a Path.
     """
     path = ensure_dir(folder)
-    lock_path = path / LOCK_FILE
-    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+    nested = _nested_run(path)
+    if nested is not None:
+        raise _in_use(path, nested[1], nested[0])
+    fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -173,8 +193,7 @@ def locked(folder, command: str) -> Iterator[Path]:
                 time.sleep(0.05)
                 waited += 0.05
                 holder = _holder_line(fd)
-            raise FolderInUse(f"{path} is in use by {_describe(holder)}; wait for that run to end "
-                              f"or choose another --out") from None
+            raise _in_use(path, _describe(holder)) from None
         left = _holder_line(fd)
         if left is not None:
             notice(f"{path}: taking over the lock of {_describe(left)}, which ended without releasing it")
@@ -182,10 +201,12 @@ def locked(folder, command: str) -> Iterator[Path]:
                            "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds")})
         os.ftruncate(fd, 0)
         os.pwrite(fd, (line + "\n").encode(), 0)
+        _HELD.add(path.resolve())
         try:
             remove_stale_temporaries(path)
             yield path
         finally:
+            _HELD.discard(path.resolve())
             os.ftruncate(fd, 0)
     finally:
         os.close(fd)  # releases the lock

@@ -285,6 +285,19 @@ def test_locked_folder_is_refused_and_left_untouched(tmp_path, args):
         assert _tree(out) == before
 
 
+@pytest.mark.parametrize("held, target", [("outer", "outer/inner"), ("outer/inner", "outer")],
+                         ids=["inside", "around"])
+def test_folder_inside_or_around_a_locked_one_is_refused(tmp_path, held, target):
+    """A run into a folder inside a locked run folder, or around one, is refused in one line
+    naming the locked folder and its holder, exit status 2."""
+    with runfolder.locked(tmp_path / held, "test"):
+        r = _run(MC, tmp_path / target)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith(f"pemvbi: error: {tmp_path / target}: the run folder {tmp_path / held} is in use "
+                               f"by pid {os.getpid()} on "), r.stderr
+    assert not (tmp_path / target / runfolder.LOCK_FILE).exists()
+
+
 # --------------------------------------------------------------------------- report and sweep
 
 
