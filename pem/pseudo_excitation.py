@@ -552,6 +552,10 @@ class PEMPlan:
             df = res.to_dataframe()
             write_csv(self.folder / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
         runfolder.save_netcdf(self.folder / "pem.nc", res.to_dataset(), self.key)
+        self.discard_chunks()
+
+    def discard_chunks(self) -> None:
+        """Remove the chunk files of this plan, and their folder if that leaves it empty."""
         for i in range(len(self.chunks)):
             runfolder.discard(self.chunk_path(i))
         with contextlib.suppress(OSError):  # left if it holds other files
@@ -641,6 +645,7 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     plan = replace(plan, folder=folder)
     result = runfolder.load(folder / "pem.nc", plan.key, "PEM result", _parse_pem) if resume else None
     if result is not None:
+        plan.discard_chunks()  # left by a run killed after its pem.nc was recorded
         return replace(plan, result=result)
     return replace(plan, loaded=_stored_chunks(plan, resume))
 
