@@ -246,23 +246,6 @@ def test_damaged_batches_and_stale_temporaries(mc_reference, tmp_path):
     _same_mc(out, mc_reference)
 
 
-def test_second_run_is_refused_while_the_first_finishes(mc_reference, tmp_path):
-    """A second mc run into the folder of a running one: the one-line error naming the folder and
-    the first run's pid, exit status 2; the first run ends with the uninterrupted run's files."""
-    out = tmp_path / "mc"
-    first = _start(MC, out)
-    lock = out / runfolder.LOCK_FILE
-    deadline = time.monotonic() + TIMEOUT
-    while not (lock.exists() and lock.read_text()):
-        assert first.poll() is None and time.monotonic() < deadline
-        time.sleep(0.02)
-    r = _run(MC, out)
-    assert r.returncode == 2, r.stderr
-    assert r.stderr.count("\n") == 1 and r.stderr.startswith(f"pemvbi: error: {out} is in use by pid {first.pid} ")
-    _finish(first)
-    _same_mc(out, mc_reference)
-
-
 def _tree(folder: Path) -> dict:
     return {str(p.relative_to(folder)): (p.stat().st_mtime_ns, p.stat().st_size) for p in folder.rglob("*")}
 
@@ -303,10 +286,20 @@ def test_folder_inside_or_around_a_locked_one_is_refused(tmp_path, held, target)
 
 def test_report_killed_then_resumed_equals_uninterrupted(tmp_path):
     """SIGKILL once a PEM chunk or Monte Carlo batch is finished; --resume computes only what was
-    not recorded and writes the uninterrupted report's tables and data."""
+    not recorded and writes the uninterrupted report's tables and data. A second run into the
+    folder of the uninterrupted one while it runs gets the one-line error naming its pid, exit
+    status 2, and the first run ends with the same files as the resumed one."""
     ref, out = tmp_path / "ref", tmp_path / "killed"
     reference = _start(REPORT, ref)
     proc = _start(REPORT, out)
+    lock, deadline = ref / runfolder.LOCK_FILE, time.monotonic() + TIMEOUT
+    while not (lock.exists() and lock.read_text()):
+        assert reference.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    second = _run(REPORT, ref)
+    assert second.returncode == 2, second.stderr
+    assert second.stderr.count("\n") == 1
+    assert second.stderr.startswith(f"pemvbi: error: {ref} is in use by pid {reference.pid} "), second.stderr
     recorded = _kill_when(proc, out, ["v300/pem_chunks/*.sha256", "v300/mc/*.sha256", "v300/pem.nc.sha256"])
     pem_done = "v300/pem.nc.sha256" in recorded
     chunks_done = sum(r.startswith("v300/pem_chunks/") for r in recorded)
