@@ -17,8 +17,9 @@ conventions (SI units, x forward / y left / z up, wheelsets numbered from the fr
 right as seen in the direction of travel).
 
 Exit status: 0 on success; 2 for an error in the user's input (invalid case, missing file,
-bad argument value, unwritable output), reported as one line ``pemvbi: error: <message>`` on
-stderr with no traceback; argparse's own usage errors also exit with 2; 1 if a command is not
+bad argument value, unwritable output, an output folder another run holds:
+:mod:`pem.runfolder`), reported as one line ``pemvbi: error: <message>`` on stderr with no
+traceback; argparse's own usage errors also exit with 2; 1 if a command is not
 available in this installation.
 
 Adding a subcommand: write ``run(args) -> int | None`` and register it with :func:`command`
@@ -210,6 +211,8 @@ def _pem_options(p: argparse.ArgumentParser) -> None:
                    help="keep S(omega, t) every M time steps (default 1)")
     p.add_argument("--backend", choices=("loky", "dask"), default="loky",
                    help="joblib backend for the chunks (default loky)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the finished pem.nc or PEM chunks of the same run in --out")
 
 
 def _positive_float(text: str) -> float:
@@ -282,7 +285,7 @@ def _mc(args: argparse.Namespace) -> int:
 def _pem(args: argparse.Namespace) -> int:
     case, commands, out_dir = _prepare_run(args)
     commands.run_pem_command(case, out_dir, n_jobs=args.jobs, chunk_size=args.chunk_size,
-                             psd_every=args.psd_every, backend=args.backend)
+                             psd_every=args.psd_every, backend=args.backend, resume=args.resume)
     return 0
 
 

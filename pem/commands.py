@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from . import case as case_mod
+from . import runfolder
 from .io import atomic_save_npz, ensure_dir, write_csv
 from .model import build_model, run_deterministic as _run_deterministic
 
@@ -74,25 +75,23 @@ def run_deterministic(case: dict, out_dir) -> None:
 
 
 def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, psd_every: int = 1,
-                    backend: str = "loky") -> None:
-    """Nonstationary PEM: ``pem.nc`` (xarray Dataset, h5netcdf) and ``pem_stats.csv``
-    (``time``, then ``<output>_mean`` and ``<output>_std``)."""
-    from .io import atomic_save_netcdf
+                    backend: str = "loky", resume: bool = False) -> None:
+    """Nonstationary PEM in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): the chunk
+    files while it runs, then ``pem.nc`` (xarray Dataset, h5netcdf) and ``pem_stats.csv``
+    (``time``, then ``<output>_mean`` and ``<output>_std``). ``resume``: keep the verified
+    ``pem.nc`` or chunks of the same plan."""
     from .pseudo_excitation import run_pem
 
-    out = Path(ensure_dir(out_dir))
-    if backend == "dask":
-        from .parallel import dask_client
+    with runfolder.locked(out_dir, "pem") as out:
+        kw = dict(chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every, progress=True, out_dir=out,
+                  resume=resume)
+        if backend == "dask":
+            from .parallel import dask_client
 
-        with dask_client():
-            res = run_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, backend="dask",
-                          psd_every=psd_every, progress=True)
-    else:
-        res = run_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every,
-                      progress=True)
-    df = res.to_dataframe()
-    write_csv(out / "pem_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    atomic_save_netcdf(out / "pem.nc", res.to_dataset())
+            with dask_client():
+                run_pem(case, backend="dask", **kw)
+        else:
+            run_pem(case, **kw)
 
 
 def run_irregularity(case: dict, out_dir, *, length: float, seed: int = 0, index: int = 0,
@@ -120,23 +119,19 @@ def run_irregularity(case: dict, out_dir, *, length: float, seed: int = 0, index
 def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs: int = 1,
                    batch_size=None, resume: bool = False, backend: str = "loky", scheduler=None,
                    random_offsets: bool = False) -> None:
-    """Monte Carlo: batch files and manifest, ``mc_stats.csv`` (``time``, ``<output>_mean``,
-    ``<output>_std``) and ``mc.nc`` (statistics, per-sample extremes and histories)."""
-    from montecarlo.runner import run_mc
+    """Monte Carlo in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): batch files and
+    manifest, ``mc_stats.csv`` (``time``, ``<output>_mean``, ``<output>_std``) and ``mc.nc``
+    (statistics, per-sample extremes and histories)."""
+    from montecarlo.runner import run_mc, save_mc
 
-    from .io import atomic_save_netcdf
+    with runfolder.locked(out_dir, "mc") as out:
+        kw = dict(batch_size=batch_size, n_jobs=n_jobs, out_dir=out, resume=resume,
+                  random_offsets=random_offsets, progress=True)
+        if backend == "dask":
+            from .parallel import dask_client
 
-    out = Path(ensure_dir(out_dir))
-    kw = dict(batch_size=batch_size, n_jobs=n_jobs, out_dir=out, resume=resume,
-              random_offsets=random_offsets, progress=True)
-    if backend == "dask":
-        from .parallel import dask_client
-
-        with dask_client(scheduler):
-            res = run_mc(case, n_samples, seed, backend="dask", **kw)
-    else:
-        res = run_mc(case, n_samples, seed, **kw)
-    df = res.to_dataframe()
-    write_csv(out / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    ds = res.to_dataset(case)
-    atomic_save_netcdf(out / "mc.nc", ds)
+            with dask_client(scheduler):
+                res = run_mc(case, n_samples, seed, backend="dask", **kw)
+        else:
+            res = run_mc(case, n_samples, seed, **kw)
+        save_mc(res, case, out)
