@@ -8,7 +8,10 @@ Measures
     products, from the system's dimensions and the wheelsets on the bridge at each step);
   * the ratio against a per-frequency loop (one (type, frequency) per time-stepping pass, two
     real columns, as in the literature) at equal grid, measured on a reduced grid and, since a
-    pass costs the same whatever the grid, extrapolated to the default grid.
+    pass costs the same whatever the grid, extrapolated to the default grid;
+  * the cost of the fixed-shape slabs: the time stepping of the default grid's pseudo columns
+    alone (no outputs or sums), in slabs of 48 columns against one slab of all columns,
+    alternated in one process.
 
 Usage: python benchmarks/bench_pem.py [--reduced 6] [--skip-serial]
 Writes benchmarks/results/pem.json.
@@ -26,7 +29,7 @@ from threadpoolctl import threadpool_limits
 
 from pem.case import load_case
 from pem.model import build_model
-from pem.pseudo_excitation import PseudoExcitation, run_pem
+from pem.pseudo_excitation import SLAB_POINTS, PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
 
@@ -87,6 +90,24 @@ def per_frequency_pass(case, rtype, point):
     return acc
 
 
+def stepping_only(case, slab_width):
+    """Time-stepping of the default grid's pseudo columns (slab layout) with no outputs: s."""
+    model = build_model(case)
+    sys_ = model.system
+    grid, spectra = frequency_grid(case), track_spectra(case)
+    N = -(-len(grid) // SLAB_POINTS) * SLAB_POINTS
+    n = np.resize(grid.n, N)
+    amp = np.array([np.sqrt(spectra[r](n) * np.resize(grid.dn, N)) for r in IRREGULARITY_TYPES])
+    exc = PseudoExcitation(np.tile(n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
+                           sys_.axle_positions0[0], sys_.speed, deterministic=False, slab_points=SLAB_POINTS)
+    dtype = np.dtype(case["analysis"]["precision"])
+    t = time.perf_counter()
+    for _ in sys_.integrate(model.n_steps, n_columns=exc.n_columns, slab_width=slab_width or exc.n_columns,
+                            excitation=exc, dtype=dtype):
+        pass
+    return time.perf_counter() - t
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reduced", type=int, default=6, help="grid points of the reduced comparison")
@@ -98,7 +119,7 @@ def main(argv=None):
     case = load_case("paper")
     model = build_model(case)
     N = len(frequency_grid(case))
-    cols = 1 + 6 * N
+    cols = 1 + 6 * (-(-N // SLAB_POINTS) * SLAB_POINTS)
     res.update({"n_steps": model.n_steps, "n_frequencies": N, "columns": cols,
                 "precision": case["analysis"]["precision"],
                 "n_dofs": model.system.n_dofs, "n_modes": model.system.n_modes})
@@ -139,6 +160,15 @@ def main(argv=None):
         "per_pass_s": round(t_loop / (3 * args.reduced), 3),
         "default_grid_per_frequency_loop_s_extrapolated": round(t_loop / (3 * args.reduced) * 3 * N, 1),
     })
+    # slabs of 48 columns against one slab, alternated (the host's speed drifts)
+    width = 6 * SLAB_POINTS
+    times = {width: [], None: []}
+    for _ in range(2):
+        for w in (width, None):
+            times[w].append(stepping_only(case, w))
+    res["stepping_slabs_48_s"] = round(min(times[width]), 2)
+    res["stepping_one_slab_s"] = round(min(times[None]), 2)
+    res["slab_cost_ratio"] = round(min(times[width]) / min(times[None]), 3)
     best = min(v for k, v in res.items() if k in ("serial_wall_s", "jobs2_wall_s"))
     res["default_grid_speedup_vs_loop"] = round(res["default_grid_per_frequency_loop_s_extrapolated"] / best, 1)
     save("pem", res)

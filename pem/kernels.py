@@ -95,10 +95,10 @@ def outputs_by_column(Y, dest, T, Tw):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True)
-def _column_sums(X0, X1, X2, s, n_types, w, A):  # pragma: no cover (compiled)
-    """The per-output sums of slab s over its columns (see pem_step_sums) for the rows of X0,
-    X1, X2 (n_slabs, W, n), added to A (n_types + 4, n)."""
-    W, n = X0.shape[1], X0.shape[2]
+def _column_sums(X0, X1, X2, n, s, n_types, w, A):  # pragma: no cover (compiled)
+    """The per-output sums of slab s over its columns (see pem_step_sums) for the first n rows
+    of X0, X1, X2 (n_slabs, W, rows), added to A (n_types + 4, >= n)."""
+    W = X0.shape[1]
     per = W // n_types
     for t in range(n_types):
         hi = (t + 1) * per
@@ -158,14 +158,14 @@ def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, pos, part_o, part_w):  
     nw = Tw0.shape[2] // 2  # wheels: both sides of every wheelset
     n_ax = nw // 2
     A = np.empty((n_types + 4, n_o))
-    Aw = np.empty((n_types + 4, 2 * nw))  # the wheel forces' rows, the second Q included
+    Aw = np.empty((n_types + 4, 3 * n_ax))  # the wheel forces' rows
     B = np.empty((4, nw))
     for s in range(S):
         A[:] = 0.0
         Aw[:] = 0.0
         B[:] = 0.0
-        _column_sums(T0, T1, T2, s, n_types, w, A)
-        _column_sums(Tw0, Tw1, Tw2, s, n_types, w, Aw)
+        _column_sums(T0, T1, T2, n_o, s, n_types, w, A)
+        _column_sums(Tw0, Tw1, Tw2, 3 * n_ax, s, n_types, w, Aw)  # P_L, P_R, Q
         k = 0
         while k < W:
             if k + 2 <= W:  # P of a wheel in rows j, Q of its wheelset in rows nw + j: two columns

@@ -60,9 +60,21 @@ r^2 < 0.6 n_modes^2), the Woodbury identity turns the solve into products with G
 r x r solve (:meth:`TrainBridgeSystem._step_operators`). Per column and step the work is a few
 products with Gamma and with the units' small constant matrices.
 
+Column slabs
+------------
+The columns are kept as slabs of ``slab_width`` W columns: every array with a column axis has
+the shape (n_slabs, ..., W), column c = s W + w (the vehicle's work rows (n_slabs, rows,
+n_units, W), the modes' (n_slabs, 3, n_modes, W), the contact forces (n_slabs, n_prescribed,
+n_units, W)). Every matrix product runs as a stacked product with one item per slab, whose
+shape, strides and BLAS call are the same for every slab and every number of slabs; the
+start-up solves slab by slab; BLAS runs on one thread; and the compiled passes do not
+reassociate. So a column's arithmetic depends on its own slab's columns only: an integration
+of slabs gives the same bits for each slab whatever the other slabs, their number, or the
+process they run in. (The PEM and the Monte Carlo runner rely on this for results that do not
+depend on chunks, batches or jobs; another CPU's BLAS kernels round otherwise.)
+
 Organisation of a step (all columns at once; most work is matrix products, and the elementwise
-passes over the (rows, n_units, n_columns) arrays are fused in compiled kernels,
-:mod:`pem.kernels`):
+passes over the slabs' rows are fused in compiled kernels, :mod:`pem.kernels`):
 
 * the vehicle work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] (X~ = Gamma x~_q + s,
   V~ = Gamma v~_q + s' at every wheelset, g the gravity weight) sit in one of two buffers
@@ -101,8 +113,10 @@ mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact 
 initial state advance every unit.
 
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
-of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache);
-the rail map and the Schur inverse of the last step are kept, so each step is factorised once.
+of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache,
+and to integrate its mean in double precision beside its single-precision columns); the rail
+map and the Schur inverse of the last steps are kept, in double precision and rounded per
+dtype, so each step is factorised once.
 """
 
 from __future__ import annotations
@@ -948,7 +962,10 @@ class TrainBridgeSystem:
                 S = G64.T @ Shat @ G64
                 S[np.diag_indices(nm)] += self._Db
                 Si = _spd_inverse(S)
-                out = _StepOps(rows, idx, G64, SG=np.hstack([Si * self._Db[None, :], Si @ G64.T]))
+                SG = np.empty((nm, nm + r))
+                np.multiply(Si, self._Db[None, :], out=SG[:, :nm])
+                np.matmul(Si, G64.T, out=SG[:, nm:])
+                out = _StepOps(rows, idx, G64, SG=SG)
         else:
             out = _StepOps(rows, np.zeros(0, dtype=int))
         return out

@@ -183,6 +183,18 @@ def test_chunked_and_parallel_runs_equal_one_pass_bit_for_bit():
         run_pem(case, block_columns=0)
 
 
+def test_mean_is_the_deterministic_run():
+    """The PEM's mean is the smooth-track run in double precision, integrated beside the
+    single-precision pseudo columns: the same bits as run_deterministic."""
+    from pem.model import run_deterministic
+
+    case = load_case("paper", SMALL)
+    res = run_pem(case, n_jobs=2)
+    det = run_deterministic(build_model(case))
+    assert res.mean.dtype == np.float64
+    assert np.array_equal(res.mean, det.outputs.T)
+
+
 def _where(i):
     import os
 
