@@ -33,6 +33,12 @@ Case-file format
   ``false`` and are never accepted as numbers; NaN and infinities are rejected
   everywhere.  ``analysis.duration`` is a number of seconds or the string
   ``"auto"``; ``bridge.rayleigh_frequencies`` is a list of two numbers.
+* Ranges: every number has a lower and an upper bound in :data:`SCHEMA`, what a
+  railway vehicle, bridge or track can physically be (the counts of spans and
+  elements: what the dense bridge model affords); keys that depend on each other
+  are then checked together (:func:`validate_case`), e.g. the span frequencies
+  against the span length (:func:`span_frequency_bounds`).  Every check runs
+  before anything is computed.
 * Command-line overrides ``KEY=VALUE`` (``pemvbi ... --set KEY=VALUE``) are
   applied after the file: KEY is a dotted key (``analysis.speed_kmh``), VALUE
   is read as a TOML value (``300``, ``true``, ``[6, 14]``, ``"log"``) and, if
@@ -63,7 +69,8 @@ Public API
 :func:`speed_ms`, :func:`n_wheelsets`, :func:`train_length`,
 :func:`bridge_length`, :func:`duration_s`, :func:`n_steps`,
 :func:`excitation_band_hz`, :func:`case_summary`, :func:`paper_text`,
-:func:`builtin_cases`, :func:`schema_markdown`.
+:func:`builtin_cases`, :func:`schema_markdown`, :func:`format_value`,
+:func:`span_frequency_bounds`.
 """
 
 from __future__ import annotations
@@ -103,6 +110,8 @@ __all__ = [
     "excitation_band_hz",
     "case_summary",
     "schema_markdown",
+    "format_value",
+    "span_frequency_bounds",
 ]
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
@@ -110,6 +119,8 @@ PAPER_PATH = DATA_DIR / "paper.toml"
 
 #: Minimum number of time steps per period of the highest excitation frequency.
 STEPS_PER_PERIOD = 8
+#: Most time steps of one analysis (duration / dt): every output is kept at every step.
+MAX_STEPS = 1_000_000
 
 
 class CaseError(ValueError):
@@ -128,7 +139,8 @@ class Field:
 
     kind: ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"float2"`` (list of two
     numbers) or ``"duration"`` (number of seconds or ``"auto"``).
-    lo / hi: bounds (None: unbounded); lo_open / hi_open: exclusive bounds.
+    lo / hi: bounds (None: unbounded; every number key has both); lo_open / hi_open: exclusive
+    bounds.
     choices: allowed strings (``"str"`` only).  even: integer must be even.
     """
 
@@ -157,133 +169,169 @@ class Field:
         return ""
 
 
-def _pos(unit: str, description: str) -> Field:  # physical quantity, zero non-physical
-    return Field("float", unit, description, lo=0.0, lo_open=True)
+def _between(unit: str, description: str, lo: float, hi: float) -> Field:
+    """A float key allowed in the closed range [lo, hi]."""
+    return Field("float", unit, description, lo=lo, hi=hi)
 
 
-def _nonneg(unit: str, description: str) -> Field:  # zero is physical (damping, offsets)
-    return Field("float", unit, description, lo=0.0)
+def _count(description: str, lo: int, hi: int, even: bool = False) -> Field:
+    """An integer key allowed in [lo, hi]."""
+    return Field("int", "-", description, lo=lo, hi=hi, even=even)
 
 
-def _real(unit: str, description: str) -> Field:  # any finite number
-    return Field("float", unit, description)
-
-
-def _count(description: str, lo: int = 1, even: bool = False) -> Field:
-    return Field("int", "-", description, lo=lo, even=even)
-
+# Every range holds what a railway vehicle, a railway bridge or a track can physically be, with a
+# margin of several times beyond the lightest / heaviest, shortest / longest built (the paper case
+# sits well inside): a value outside is a typo or a unit mix-up (kN for N, mm for m, t for kg).
+# Where the physically possible value of a key depends on others (the span frequencies on the span
+# length, the piers' strength on the deck's weight, ...), the cross-key checks of
+# :func:`_check_consistency` narrow it further.  The counts of spans and elements are bounded by
+# the model's cost: the bridge's FE matrices are dense and its calibration solves them some twenty
+# times (ten spans of 16 elements: about 1,300 DOFs); a span's response hardly depends on the spans
+# beyond its neighbours' piers, and 16 elements resolve a span's low modes (mesh convergence test).
 
 #: Schema of every case key, by table, in the order of ``paper.toml``.
 SCHEMA: dict[str, dict[str, Field]] = {
     "vehicle": {
-        "car_body_mass": _pos("kg", "car body mass"),
-        "car_body_roll_inertia": _pos("kg*m^2", "car body moment of inertia about x"),
-        "car_body_pitch_inertia": _pos("kg*m^2", "car body moment of inertia about y"),
-        "car_body_yaw_inertia": _pos("kg*m^2", "car body moment of inertia about z"),
-        "bogie_mass": _pos("kg", "bogie mass"),
-        "bogie_roll_inertia": _pos("kg*m^2", "bogie moment of inertia about x"),
-        "bogie_pitch_inertia": _pos("kg*m^2", "bogie moment of inertia about y"),
-        "bogie_yaw_inertia": _pos("kg*m^2", "bogie moment of inertia about z"),
-        "wheelset_mass": _pos("kg", "wheelset mass"),
-        "wheelset_roll_inertia": _pos("kg*m^2", "wheelset moment of inertia about x"),
-        "wheel_radius": _pos("m", "wheel rolling radius"),
-        "half_wheelbase": _pos("m", "bogie centre to wheelset, longitudinal (d1)"),
-        "half_bogie_spacing": _pos("m", "car body centre to bogie centre, longitudinal"),
-        "half_primary_spacing": _pos("m", "track centre to primary spring, lateral (b1)"),
-        "half_secondary_spacing": _pos("m", "track centre to secondary spring, lateral (b2)"),
-        "car_body_cg_to_secondary": _nonneg(
-            "m", "vertical, car body centre of mass down to secondary suspension"),
-        "secondary_to_bogie_cg": _nonneg(
-            "m", "vertical, secondary suspension down to bogie centre of mass"),
-        "bogie_cg_to_primary": _nonneg(
-            "m", "vertical, bogie centre of mass down to primary suspension"),
-        "primary_above_axle": _nonneg("m", "vertical, axle up to primary suspension"),
-        "primary_stiffness_x": _pos("N/m", "primary stiffness, longitudinal, per axle box"),
-        "primary_stiffness_y": _pos("N/m", "primary stiffness, lateral, per axle box"),
-        "primary_stiffness_z": _pos("N/m", "primary stiffness, vertical, per axle box (k1)"),
-        "primary_damping_x": _nonneg("N*s/m", "primary damping, longitudinal, per axle box"),
-        "primary_damping_y": _nonneg("N*s/m", "primary damping, lateral, per axle box"),
-        "primary_damping_z": _nonneg("N*s/m", "primary damping, vertical, per axle box (c1)"),
-        "secondary_stiffness_x": _pos("N/m", "secondary stiffness, longitudinal, per side of each bogie"),
-        "secondary_stiffness_y": _pos("N/m", "secondary stiffness, lateral, per side of each bogie"),
-        "secondary_stiffness_z": _pos("N/m", "secondary stiffness, vertical, per side of each bogie"),
-        "secondary_damping_x": _nonneg("N*s/m", "secondary damping, longitudinal, per side of each bogie"),
-        "secondary_damping_y": _nonneg("N*s/m", "secondary damping, lateral, per side of each bogie"),
-        "secondary_damping_z": _nonneg("N*s/m", "secondary damping, vertical, per side of each bogie"),
-        "contact_spacing": _pos("m", "lateral distance between the two wheel-rail contact points (g0)"),
-        "lateral_creep_coefficient": _pos(
-            "N", "lateral Kalker creep coefficient f22 per wheel; creep damping c_c = f22/V"),
+        # car bodies of 10 t (light rail) to 130 t (loaded heavy-haul wagon); bogies 2 to 12 t;
+        # wheelsets 0.5 to 3 t; inertias from radii of gyration of 0.3 m to half the car length
+        "car_body_mass": _between("kg", "car body mass", 1e3, 2e5),
+        "car_body_roll_inertia": _between("kg*m^2", "car body moment of inertia about x", 1e2, 1e7),
+        "car_body_pitch_inertia": _between("kg*m^2", "car body moment of inertia about y", 1e3, 1e8),
+        "car_body_yaw_inertia": _between("kg*m^2", "car body moment of inertia about z", 1e3, 1e8),
+        "bogie_mass": _between("kg", "bogie mass", 1e2, 3e4),
+        "bogie_roll_inertia": _between("kg*m^2", "bogie moment of inertia about x", 10.0, 1e5),
+        "bogie_pitch_inertia": _between("kg*m^2", "bogie moment of inertia about y", 10.0, 1e5),
+        "bogie_yaw_inertia": _between("kg*m^2", "bogie moment of inertia about z", 10.0, 1e5),
+        "wheelset_mass": _between("kg", "wheelset mass", 1e2, 1e4),
+        "wheelset_roll_inertia": _between("kg*m^2", "wheelset moment of inertia about x", 10.0, 1e4),
+        # wheel diameters 0.33 to 1.25 m; bogie wheelbases 1.5 to 4 m; bogie centres up to 19 m apart;
+        # lateral and vertical offsets within a loading gauge of about 3.4 m by 5 m
+        "wheel_radius": _between("m", "wheel rolling radius", 0.1, 1.0),
+        "half_wheelbase": _between("m", "bogie centre to wheelset, longitudinal (d1)", 0.3, 5.0),
+        "half_bogie_spacing": _between("m", "car body centre to bogie centre, longitudinal", 0.5, 25.0),
+        "half_primary_spacing": _between("m", "track centre to primary spring, lateral (b1)", 0.2, 2.5),
+        "half_secondary_spacing": _between("m", "track centre to secondary spring, lateral (b2)", 0.2, 2.5),
+        "car_body_cg_to_secondary": _between(
+            "m", "vertical, car body centre of mass down to secondary suspension", 0.0, 5.0),
+        "secondary_to_bogie_cg": _between(
+            "m", "vertical, secondary suspension down to bogie centre of mass", 0.0, 2.0),
+        "bogie_cg_to_primary": _between(
+            "m", "vertical, bogie centre of mass down to primary suspension", 0.0, 2.0),
+        "primary_above_axle": _between("m", "vertical, axle up to primary suspension", 0.0, 1.0),
+        # suspension stiffnesses of 0.1 to 100 MN/m (primary; secondary air springs from 10 kN/m),
+        # dampers up to 1 MN*s/m (zero: no damper)
+        "primary_stiffness_x": _between("N/m", "primary stiffness, longitudinal, per axle box", 1e4, 1e9),
+        "primary_stiffness_y": _between("N/m", "primary stiffness, lateral, per axle box", 1e4, 1e9),
+        "primary_stiffness_z": _between("N/m", "primary stiffness, vertical, per axle box (k1)", 1e4, 1e9),
+        "primary_damping_x": _between("N*s/m", "primary damping, longitudinal, per axle box", 0.0, 1e7),
+        "primary_damping_y": _between("N*s/m", "primary damping, lateral, per axle box", 0.0, 1e7),
+        "primary_damping_z": _between("N*s/m", "primary damping, vertical, per axle box (c1)", 0.0, 1e7),
+        "secondary_stiffness_x": _between(
+            "N/m", "secondary stiffness, longitudinal, per side of each bogie", 1e3, 1e8),
+        "secondary_stiffness_y": _between(
+            "N/m", "secondary stiffness, lateral, per side of each bogie", 1e3, 1e8),
+        "secondary_stiffness_z": _between(
+            "N/m", "secondary stiffness, vertical, per side of each bogie", 1e3, 1e8),
+        "secondary_damping_x": _between(
+            "N*s/m", "secondary damping, longitudinal, per side of each bogie", 0.0, 1e7),
+        "secondary_damping_y": _between(
+            "N*s/m", "secondary damping, lateral, per side of each bogie", 0.0, 1e7),
+        "secondary_damping_z": _between(
+            "N*s/m", "secondary damping, vertical, per side of each bogie", 0.0, 1e7),
+        # track gauges 0.6 to 1.676 m; Kalker's f22 is about 1e7 N for a wheel load of 70 kN
+        "contact_spacing": _between(
+            "m", "lateral distance between the two wheel-rail contact points (g0)", 0.5, 2.5),
+        "lateral_creep_coefficient": _between(
+            "N", "lateral Kalker creep coefficient f22 per wheel; creep damping c_c = f22/V", 1e5, 1e9),
     },
     "train": {
-        "n_cars": _count("number of identical cars"),
-        "car_length": _pos("m", "car centre to car centre"),
+        # up to two coupled 16-car sets; cars of 5 m (short wagons) to 50 m
+        "n_cars": _count("number of identical cars", 1, 32),
+        "car_length": _between("m", "car centre to car centre", 5.0, 50.0),
     },
     "bridge": {
         "rigid": Field("bool", "-", "true: no bridge, the whole track is rigid"),
-        "n_spans": _count("number of simply supported spans (on n_spans - 1 piers)"),
-        "span_length": _pos("m", "span length, bearing to bearing"),
-        "overhang": _nonneg("m", "beam end to bearing"),
-        "gap": _nonneg("m", "gap between adjacent beam ends"),
-        "mass_per_length": _pos("kg/m", "span mass per length, with secondary load"),
-        "torsional_inertia_per_length": _pos("kg*m^2/m", "span mass moment of inertia about x per length"),
-        "axial_stiffness": _pos("N", "axial stiffness E*A of the span"),
-        "vertical_frequency": _pos("Hz", "first vertical span mode (calibration target)"),
-        "torsional_frequency": _pos("Hz", "first torsional span mode (calibration target)"),
-        "lateral_frequency": _pos("Hz", "first lateral span mode (calibration target)"),
-        "damping_ratio": Field("float", "-", "Rayleigh damping ratio at the two reference frequencies",
-                               lo=0.0, hi=1.0, hi_open=True),
+        # simply supported spans of 5 to 200 m (steel trusses), girders of 1 to 100 t/m, E*A of
+        # 30 GPa x 0.03 m^2 to 210 GPa x 50 m^2, span frequencies 0.3 to 200 Hz (narrowed by
+        # the span length, see _check_consistency)
+        "n_spans": _count("number of simply supported spans (on n_spans - 1 piers)", 1, 10),
+        "span_length": _between("m", "span length, bearing to bearing", 5.0, 200.0),
+        "overhang": _between("m", "beam end to bearing", 0.0, 5.0),
+        "gap": _between("m", "gap between adjacent beam ends", 0.0, 2.0),
+        "mass_per_length": _between("kg/m", "span mass per length, with secondary load", 1e3, 1e5),
+        "torsional_inertia_per_length": _between(
+            "kg*m^2/m", "span mass moment of inertia about x per length", 1e2, 3e7),
+        "axial_stiffness": _between("N", "axial stiffness E*A of the span", 1e9, 1e13),
+        "vertical_frequency": _between("Hz", "first vertical span mode (calibration target)", 0.3, 100.0),
+        "torsional_frequency": _between("Hz", "first torsional span mode (calibration target)", 0.3, 200.0),
+        "lateral_frequency": _between("Hz", "first lateral span mode (calibration target)", 0.3, 200.0),
+        # structural damping ratios are 0.5 to 5 %
+        "damping_ratio": _between("-", "Rayleigh damping ratio at the two reference frequencies", 0.0, 0.2),
         "rayleigh_frequencies": Field("float2", "Hz", "the two reference frequencies of Rayleigh damping",
-                                      lo=0.0, lo_open=True),
-        "pier_height": _pos("m", "pier base (fixed) to bearing level"),
-        "pier_diameter": _pos("m", "diameter of the solid circular pier section"),
-        "pier_youngs_modulus": _pos("Pa", "Young's modulus of the piers"),
+                                      lo=0.1, hi=500.0),
+        # piers of 1 to 150 m, 0.3 to 20 m across, of concrete to steel (E 1 to 300 GPa,
+        # 1000 to 10000 kg/m^3)
+        "pier_height": _between("m", "pier base (fixed) to bearing level", 1.0, 150.0),
+        "pier_diameter": _between("m", "diameter of the solid circular pier section", 0.3, 20.0),
+        "pier_youngs_modulus": _between("Pa", "Young's modulus of the piers", 1e9, 3e11),
         "pier_poisson_ratio": Field("float", "-", "Poisson's ratio of the piers",
-                                    lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
-        "pier_density": _pos("kg/m^3", "density of the piers"),
-        "elements_per_span": _count("beam elements along each span (between beam ends)", lo=2, even=True),
-        "elements_per_pier": _count("beam elements along each pier"),
-        "mode_cutoff": _pos("Hz", "modal reduction: keep every bridge mode below this frequency"),
+                                    lo=0.0, hi=0.5, hi_open=True),
+        "pier_density": _between("kg/m^3", "density of the piers", 1e3, 1e4),
+        "elements_per_span": _count("beam elements along each span (between beam ends)", 2, 32, even=True),
+        "elements_per_pier": _count("beam elements along each pier", 1, 16),
+        "mode_cutoff": _between("Hz", "modal reduction: keep every bridge mode below this frequency",
+                                1.0, 1000.0),
     },
     "track": {
-        "eccentricity": _real("m", "lateral offset of the track centre from the section centre, + to the left (e)"),
-        "height": _real("m", "height of the rail top above the section centre (h)"),
-        "load_spread": _nonneg("m", "half-width of the triangular longitudinal distribution of a wheel load by the rail (EN 1991-2 6.3.6.1); 0: point load (A4)"),
-        "wavelength_min": _pos("m", "shortest irregularity wavelength"),
-        "wavelength_max": _pos("m", "longest irregularity wavelength"),
+        # the track centre within a deck of up to 20 m each side; irregularity wavelengths of
+        # 0.1 m (short-wave defects) to 1 km
+        "eccentricity": _between(
+            "m", "lateral offset of the track centre from the section centre, + to the left (e)", -10.0, 10.0),
+        "height": _between("m", "height of the rail top above the section centre (h)", -10.0, 10.0),
+        "load_spread": _between("m", "half-width of the triangular longitudinal distribution of a wheel load by the rail (EN 1991-2 6.3.6.1); 0: point load (A4)", 0.0, 5.0),
+        "wavelength_min": _between("m", "shortest irregularity wavelength", 0.1, 1000.0),
+        "wavelength_max": _between("m", "longest irregularity wavelength", 0.1, 1000.0),
         # a frequency band needs at least its two end points
-        "n_frequencies": _count("points of the shared spatial-frequency grid", lo=2),
+        "n_frequencies": _count("points of the shared spatial-frequency grid", 2, 10000),
         "frequency_spacing": Field("str", "-", "spacing of the spatial-frequency grid (loglinear: log cells above the knee wavelength, equal cells in n below it)",
                                    choices=("log", "uniform", "loglinear")),
-        "wavelength_knee": _pos("m", "knee of the loglinear grid: wavelength where the log cells turn into equal cells in n"),
+        "wavelength_knee": _between("m", "knee of the loglinear grid: wavelength where the log cells turn into equal cells in n", 0.1, 1000.0),
         "profile_psd_file": Field("path", "-", 'CSV table (n in 1/m, S in m^2/(1/m)) replacing the TB/T 3352 profile spectrum; "" = the standard'),
         "cross_level_psd_file": Field("path", "-", 'CSV table (n, S of the cross-level c in m^2/(1/m)) replacing the standard; ""= the standard'),
         "alignment_psd_file": Field("path", "-", 'CSV table (n, S in m^2/(1/m)) replacing the TB/T 3352 alignment spectrum; "" = the standard'),
     },
     "analysis": {
-        "speed_kmh": _pos("km/h", "constant train speed"),
-        "dt": _pos("s", "time step (Newmark, average acceleration)"),
+        # wheel-rail speeds up to the 575 km/h record; gravity on the Earth's surface
+        # (9.78 at the equator to 9.83 m/s^2 at the poles)
+        "speed_kmh": _between("km/h", "constant train speed", 1.0, 600.0),
+        "dt": _between("s", "time step (Newmark, average acceleration)", 1e-5, 0.1),
         "precision": Field("str", "-", "floating-point precision of the PEM and Monte Carlo columns "
                            "(the deterministic command runs in float64)", choices=("float32", "float64")),
         "duration": Field("duration", "s", 'analysis duration, or "auto": until the last wheelset has left the bridge',
-                          lo=0.0, lo_open=True),
-        "approach_length": _nonneg("m", "rigid track between the first wheelset at t = 0 and the bridge"),
-        "gravity": _pos("m/s^2", "gravitational acceleration"),
+                          lo=0.0, hi=3600.0, lo_open=True),
+        "approach_length": _between("m", "rigid track between the first wheelset at t = 0 and the bridge",
+                                    0.0, 2000.0),
+        "gravity": _between("m/s^2", "gravitational acceleration", 9.7, 9.9),
     },
     "limits": {
+        # limits in use: Q/P 0.8 to 1.2, lateral force factor 0.85 to 1, car body 0.1 to 0.3 g
         "name": Field("str", "-", "name of the set of running-safety limits (reported)"),
-        "derailment_coefficient": _pos("-", "limit of the derailment coefficient Q/P"),
+        "derailment_coefficient": _between("-", "limit of the derailment coefficient Q/P", 0.1, 3.0),
         "wheel_unloading_rate": Field("float", "-", "limit of the wheel unloading rate 1 - P/P0",
                                       lo=0.0, hi=1.0, lo_open=True),
-        "lateral_axle_force_factor": _pos(
-            "-", "lateral wheel-axle force limit = factor * (15 kN + P_st/3), P_st the static axle load"),
-        "car_body_acc_vertical": _pos("m/s^2", "limit of the vertical car body acceleration"),
-        "car_body_acc_lateral": _pos("m/s^2", "limit of the lateral car body acceleration"),
+        "lateral_axle_force_factor": _between(
+            "-", "lateral wheel-axle force limit = factor * (15 kN + P_st/3), P_st the static axle load",
+            0.1, 3.0),
+        "car_body_acc_vertical": _between("m/s^2", "limit of the vertical car body acceleration", 0.05, 10.0),
+        "car_body_acc_lateral": _between("m/s^2", "limit of the lateral car body acceleration", 0.05, 10.0),
     },
     "outputs": {
-        "span": Field("int", "-", "span whose mid-span is reported (1 = first); 0 = the middle span", lo=0),
-        "wheelset": Field("int", "-", "wheelset whose safety factors Table 6 and the envelopes show (1 = front)", lo=1),
+        "span": _count("span whose mid-span is reported (1 = first); 0 = the middle span", 0, 10),
+        "wheelset": _count("wheelset whose safety factors Table 6 and the envelopes show (1 = front)",
+                           1, 128),
     },
 }
+
 
 #: The tables of a case, in order.
 TABLES: tuple[str, ...] = tuple(SCHEMA)
@@ -292,8 +340,12 @@ TABLES: tuple[str, ...] = tuple(SCHEMA)
 # --------------------------------------------------------------------------- formatting
 
 
-def _num(x: float) -> str:
-    return f"{x:g}"
+def _num(x: float, digits: int = 6) -> str:
+    """x in `digits` significant digits, as TOML reads it back: ``31.5``, ``200000``, ``1e9``,
+    ``1e-5``."""
+    text = f"{x:.{digits}g}"
+    mantissa, e, exponent = text.partition("e")
+    return f"{mantissa}e{int(exponent)}" if e and abs(int(exponent)) >= 5 else text
 
 
 def _toml_string(s: str) -> str:
@@ -337,12 +389,28 @@ def _fmt(value: Any) -> str:
     return repr(value)
 
 
+def format_value(value: Any) -> str:
+    """A case value as the messages show it (TOML-like: ``31.5``, ``"log"``, ``[7.0, 15.0]``)."""
+    return _fmt(value)
+
+
+def _fmt_up(x: float, digits: int = 6) -> str:
+    """x rounded *up* to `digits` significant digits (a lower bound the user can copy)."""
+    return _rounded(x, digits, up=True)
+
+
 def _fmt_down(x: float, digits: int = 6) -> str:
-    """x rounded *down* to `digits` significant digits (a bound the user can copy)."""
+    """x rounded *down* to `digits` significant digits (an upper bound the user can copy)."""
+    return _rounded(x, digits, up=False)
+
+
+def _rounded(x: float, digits: int, up: bool) -> str:
     if x <= 0 or not math.isfinite(x):
         return _num(x)
     q = 10.0 ** (math.floor(math.log10(x)) - digits + 1)
-    return f"{math.floor(x / q * (1 + 1e-15)) * q:.{digits}g}"
+    # the factor keeps a value that is already round from moving by one digit
+    k = math.ceil(x / q * (1 - 1e-15)) if up else math.floor(x / q * (1 + 1e-15))
+    return _num(k * q, digits)
 
 
 # --------------------------------------------------------------------------- sources
@@ -483,9 +551,13 @@ def _check_value(table: str, key: str, f: Field, value: Any) -> Any:
 
     if f.kind == "path":
         if not isinstance(value, str):
-            raise CaseError(f"{name} = {_fmt(value)}: must be a file path (string), or \"\" for none")
-        if value and not Path(value).is_file():
-            raise CaseError(f"{name} = {_fmt(value)}: file not found (paths are relative to the "
+            raise CaseError(f"{name}: must be a file path (string), or \"\" for none")
+        try:
+            found = not value or Path(value).is_file()
+        except OSError as exc:  # e.g. a name too long for the file system
+            raise CaseError(f"{name}: not a usable file path ({exc.strerror}); \"\" for none") from None
+        if not found:
+            raise CaseError(f"{name}: file not found (paths are relative to the "
                             f"working directory; \"\" for none)")
         return value
 
@@ -555,6 +627,14 @@ def _check_consistency(c: dict) -> None:
             f"{_fmt(veh['half_wheelbase'])} = {_num(reach)} m: must be < train.car_length / 2 = "
             f"{_num(trn['car_length'] / 2)} m (the wheelsets must lie inside the car)")
 
+    if not veh["half_wheelbase"] < veh["half_bogie_spacing"]:
+        raise CaseError(
+            f"vehicle.half_wheelbase = {_fmt(veh['half_wheelbase'])}: must be < vehicle.half_bogie_spacing = "
+            f"{_fmt(veh['half_bogie_spacing'])} m (the two bogies of a car must not overlap)")
+
+    if not br["rigid"]:
+        _check_bridge(br, an["gravity"])
+
     if out["span"] > br["n_spans"]:
         raise CaseError(
             f"outputs.span = {out['span']}: must be in [0, bridge.n_spans] = [0, {br['n_spans']}] "
@@ -577,6 +657,101 @@ def _check_consistency(c: dict) -> None:
     if an["duration"] != "auto" and not an["duration"] > an["dt"]:
         raise CaseError(f"analysis.duration = {_fmt(an['duration'])}: must be > analysis.dt = "
                         f"{_fmt(an['dt'])} s (or \"auto\")")
+
+    steps = n_steps(c)
+    if steps > MAX_STEPS:
+        raise CaseError(
+            f"analysis.dt = {_fmt(an['dt'])}: {steps} time steps over the duration of {duration_s(c):.6g} s "
+            f"(analysis.duration = {_fmt(an['duration'])}, analysis.speed_kmh = {_fmt(an['speed_kmh'])}); "
+            f"at most {MAX_STEPS} allowed: dt must be >= {_fmt_up(duration_s(c) / MAX_STEPS)} s")
+
+
+#: E/rho and G/rho of steel (m^2/s^2), the stiffest structural material per mass: a girder's
+#: EI/m <= E/rho r^2 and GJ/I_m <= G/rho, whatever its section (m includes the secondary load).
+STEEL_E_PER_RHO = 2.1e11 / 7850.0
+STEEL_G_PER_RHO = 8.1e10 / 7850.0
+#: Bounds of a railway girder: depth at most a quarter of the span (radius of gyration of
+#: bending L/8), sag under its own weight at most L/100, radius of gyration about x
+#: sqrt(I_m/m) from 0.5 m (a narrow plate girder) to 15 m (half the widest deck).
+GIRDER_DEPTH_PER_SPAN = 0.25
+GIRDER_SAG_PER_SPAN = 0.01
+GIRDER_RADIUS = (0.5, 15.0)
+#: Shortest overhang (m) that is not 0: the beam element over a bearing's plinth.
+OVERHANG_MIN = 0.1
+
+
+def _check_between(what: str, value: float, lo: float, hi: float, unit: str, why: str) -> None:
+    """Raise CaseError ``WHAT: must be in [lo, hi] UNIT (WHY)`` unless lo <= value <= hi."""
+    if not lo <= value <= hi:
+        raise CaseError(f"{what}: must be in [{_fmt_up(lo)}, {_fmt_down(hi)}] {unit} ({why})")
+
+
+def span_frequency_bounds(bridge: Mapping, gravity: float) -> dict[str, tuple[float, float]]:
+    """The first span frequencies (Hz) that a girder of the bridge's span length can have.
+
+    Simply supported girder of span L (bearing to bearing): f_vertical = pi / (2 L^2) sqrt(EI/m),
+    f_lateral likewise with the lateral EI, f_torsion = sqrt(GJ / I_m) / (2 L).  Upper bounds: a
+    section of steel (:data:`STEEL_E_PER_RHO`, :data:`STEEL_G_PER_RHO`), a depth of at most
+    L / 4 (vertical), a lateral radius of gyration of at most ``GIRDER_RADIUS[1]`` (lateral);
+    lower bound of the vertical frequency: the sag under its own weight,
+    5 m g L^4 / (384 EI), at most L / 100.  The other bounds are the keys' own.
+
+    Returns ``{"vertical_frequency": (lo, hi), "torsional_frequency": ..., "lateral_frequency": ...}``.
+    """
+    L = float(bridge["span_length"])
+    sag = GIRDER_SAG_PER_SPAN * L
+    radius = GIRDER_DEPTH_PER_SPAN * L / 2.0  # all of the section at its top and bottom
+    vertical = (0.5 * math.pi * math.sqrt(5.0 * gravity / (384.0 * sag)),
+                math.pi * math.sqrt(STEEL_E_PER_RHO) * radius / (2.0 * L * L))
+    torsional = (0.0, math.sqrt(STEEL_G_PER_RHO) / (2.0 * L))
+    lateral = (0.0, math.pi * math.sqrt(STEEL_E_PER_RHO) * GIRDER_RADIUS[1] / (2.0 * L * L))
+    out = {}
+    for key, (lo, hi) in (("vertical_frequency", vertical), ("torsional_frequency", torsional),
+                          ("lateral_frequency", lateral)):
+        f = SCHEMA["bridge"][key]
+        out[key] = (max(lo, f.lo), min(hi, f.hi))
+    return out
+
+
+def _check_bridge(br: Mapping, gravity: float) -> None:
+    """Cross-key checks of a (not rigid) bridge: geometry, girder and piers."""
+    L, o = br["span_length"], br["overhang"]
+    if 0.0 < o < OVERHANG_MIN:
+        raise CaseError(f"bridge.overhang = {_fmt(o)}: must be 0 or in [{_num(OVERHANG_MIN)}, "
+                        f"{_num(SCHEMA['bridge']['overhang'].hi)}] m (an overhang is one beam element)")
+    _check_between(f"bridge.overhang = {_fmt(o)}", o, 0.0, L / 4, "m",
+                   f"at most a quarter of bridge.span_length = {_fmt(L)} m")
+    if o > 0 and br["elements_per_span"] < 4:
+        raise CaseError(f"bridge.elements_per_span = {br['elements_per_span']}: must be >= 4 with "
+                        f"bridge.overhang = {_fmt(o)} m > 0 (one element per overhang, two at least "
+                        f"between the bearings)")
+
+    radius = math.sqrt(br["torsional_inertia_per_length"] / br["mass_per_length"])
+    _check_between(f"bridge.torsional_inertia_per_length = {_fmt(br['torsional_inertia_per_length'])}",
+                   br["torsional_inertia_per_length"], GIRDER_RADIUS[0] ** 2 * br["mass_per_length"],
+                   GIRDER_RADIUS[1] ** 2 * br["mass_per_length"], "kg*m^2/m",
+                   f"a radius of gyration sqrt(I_m / bridge.mass_per_length) = {radius:.4g} m; allowed "
+                   f"{_num(GIRDER_RADIUS[0])} to {_num(GIRDER_RADIUS[1])} m")
+
+    for key, (lo, hi) in span_frequency_bounds(br, gravity).items():
+        _check_between(f"bridge.{key} = {_fmt(br[key])}", br[key], lo, hi, "Hz",
+                       f"what a simply supported girder of bridge.span_length = {_fmt(L)} m can have")
+
+    if br["n_spans"] > 1:
+        # a pier carries half of each adjacent span: one span's weight, against the Euler load of a
+        # column fixed at its base and free at its top
+        weight = br["mass_per_length"] * gravity * (L + 2.0 * o)
+        D, H = br["pier_diameter"], br["pier_height"]
+        euler = math.pi ** 2 * br["pier_youngs_modulus"] * (math.pi * D ** 4 / 64.0) / (4.0 * H * H)
+        if not weight < euler:
+            d_min = (weight * 4.0 * H * H * 64.0 / (math.pi ** 3 * br["pier_youngs_modulus"])) ** 0.25
+            raise CaseError(
+                f"bridge.pier_diameter = {_fmt(D)}: the piers would buckle under the weight of a span "
+                f"({weight:.4g} N of bridge.mass_per_length = {_fmt(br['mass_per_length'])} kg/m over "
+                f"bridge.span_length + 2 bridge.overhang > the Euler load {euler:.4g} N of a pier of "
+                f"bridge.pier_height = {_fmt(H)} m, bridge.pier_youngs_modulus = "
+                f"{_fmt(br['pier_youngs_modulus'])} Pa): must be > {_fmt_up(d_min)} m, or the pier "
+                f"shorter or stiffer, or the span lighter")
 
 
 def validate_case(case: Mapping) -> dict:
@@ -792,12 +967,16 @@ def schema_markdown() -> str:
     kinds = {"float": "float", "int": "int", "bool": "bool", "str": "string", "path": "path",
              "float2": "[float, float]", "duration": 'float or "auto"'}
     rows = ["| key | type | unit | allowed | description |", "|---|---|---|---|---|"]
+    extra = {"float2": ", distinct", "duration": ', or "auto"'}
     for table, fields in SCHEMA.items():
         for key, f in fields.items():
             allowed = f.range_text() or "any finite"
-            if f.even:
-                allowed += ", even"
+            allowed += (", even" if f.even else "") + extra.get(f.kind, "")
             if f.kind == "bool":
                 allowed = "true, false"
+            elif f.kind == "path":
+                allowed = '"" or a CSV file'
+            elif f.kind == "str" and not f.choices:
+                allowed = "non-empty"
             rows.append(f"| `{table}.{key}` | {kinds[f.kind]} | {f.unit} | {allowed} | {f.description} |")
     return "\n".join(rows) + "\n"

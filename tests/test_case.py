@@ -205,7 +205,7 @@ def test_render_paper_is_paper_text(paper):
     ["bridge.rigid=true", "track.frequency_spacing=uniform", "bridge.rayleigh_frequencies=[6,14]",
      "analysis.duration=2.25", "train.n_cars=3", "vehicle.car_body_mass=41234.5678901234"],
     ['limits.name="odd \\"name\\" # with hash\\tand tab"', "track.eccentricity=-2.5",
-     "vehicle.primary_damping_z=1e-7", "bridge.axial_stiffness=1.23456789e300"],
+     "vehicle.primary_damping_z=1e-7", "bridge.axial_stiffness=3.21987654321e12"],
 ])
 def test_render_round_trip(overrides, tmp_path):
     c = load_case("paper", overrides)
@@ -247,33 +247,33 @@ def test_case_hash(paper):
 
 ERRORS = [
     # (overrides, substrings of the message)
-    (["analysis.speed_kmh=-5"], ["analysis.speed_kmh = -5", "> 0", "km/h"]),
-    (["analysis.speed_kmh=0"], ["analysis.speed_kmh = 0", "> 0"]),
+    (["analysis.speed_kmh=-5"], ["analysis.speed_kmh = -5", "in [1, 600]", "km/h"]),
+    (["analysis.speed_kmh=0"], ["analysis.speed_kmh = 0", "in [1, 600]"]),
     (["analysis.speed_kmh=true"], ["analysis.speed_kmh = true", "number"]),
     (["analysis.speed_kmh=fast"], ["analysis.speed_kmh", '"fast"', "number"]),
-    (["vehicle.car_body_mass=-40000"], ["vehicle.car_body_mass = -40000", "> 0", "kg"]),
+    (["vehicle.car_body_mass=-40000"], ["vehicle.car_body_mass = -40000", "in [1000, 200000]", "kg"]),
     (["vehicle.bogie_mass=nan"], ["vehicle.bogie_mass = nan", "finite"]),
     (["vehicle.bogie_mass=inf"], ["vehicle.bogie_mass = inf", "finite"]),
-    (["vehicle.primary_damping_z=-1"], ["vehicle.primary_damping_z = -1", ">= 0"]),
-    (["bridge.damping_ratio=1.0"], ["bridge.damping_ratio = 1.0", "[0, 1)"]),
-    (["bridge.damping_ratio=-0.01"], ["bridge.damping_ratio = -0.01", "[0, 1)"]),
+    (["vehicle.primary_damping_z=-1"], ["vehicle.primary_damping_z = -1", "in [0, 1e7]"]),
+    (["bridge.damping_ratio=1.0"], ["bridge.damping_ratio = 1.0", "[0, 0.2]"]),
+    (["bridge.damping_ratio=-0.01"], ["bridge.damping_ratio = -0.01", "[0, 0.2]"]),
     (["train.n_cars=2.5"], ["train.n_cars = 2.5", "integer"]),
-    (["train.n_cars=0"], ["train.n_cars = 0", ">= 1"]),
+    (["train.n_cars=0"], ["train.n_cars = 0", "in [1, 32]"]),
     (["train.n_cars=true"], ["train.n_cars = true", "integer"]),
     (["bridge.rigid=3"], ["bridge.rigid = 3", "true or false"]),
     (["bridge.rigid=yes"], ["bridge.rigid", "yes", "true or false"]),
     (["bridge.elements_per_span=15"], ["bridge.elements_per_span = 15", "even"]),
-    (["bridge.elements_per_span=0"], ["bridge.elements_per_span = 0", ">= 2"]),
+    (["bridge.elements_per_span=0"], ["bridge.elements_per_span = 0", "in [2, 32]"]),
     (["bridge.rayleigh_frequencies=[7,7]"], ["bridge.rayleigh_frequencies = [7, 7]", "distinct"]),
     (["bridge.rayleigh_frequencies=[7]"], ["bridge.rayleigh_frequencies = [7]", "two"]),
-    (["bridge.rayleigh_frequencies=[0,7]"], ["bridge.rayleigh_frequencies = [0, 7]", "> 0"]),
+    (["bridge.rayleigh_frequencies=[0,7]"], ["bridge.rayleigh_frequencies = [0, 7]", "in [0.1, 500]"]),
     (["bridge.rayleigh_frequencies=[nan,7]"], ["bridge.rayleigh_frequencies = [nan, 7]"]),
-    (["bridge.pier_poisson_ratio=0.5"], ["bridge.pier_poisson_ratio = 0.5", "(-1, 0.5)"]),
+    (["bridge.pier_poisson_ratio=0.5"], ["bridge.pier_poisson_ratio = 0.5", "[0, 0.5)"]),
     (["track.frequency_spacing=linear"], ["track.frequency_spacing", "linear", '"log", "uniform"']),
-    (["track.n_frequencies=1"], ["track.n_frequencies = 1", ">= 2"]),
+    (["track.n_frequencies=1"], ["track.n_frequencies = 1", "in [2, 10000]"]),
     (["track.wavelength_knee=0.5"], ["track.wavelength_knee = 0.5", "track.wavelength_min = 1.0",
                                      "track.wavelength_max = 80.0", "loglinear"]),
-    (["track.wavelength_knee=0"], ["track.wavelength_knee = 0", "> 0"]),
+    (["track.wavelength_knee=0"], ["track.wavelength_knee = 0", "in [0.1, 1000]"]),
     (["analysis.duration=-1"], ["analysis.duration = -1", '"auto"']),
     (["analysis.duration=forever"], ["analysis.duration", "forever", '"auto"']),
     (["analysis.duration=0.0005"], ["analysis.duration = 0.0005", "> analysis.dt"]),
@@ -282,7 +282,7 @@ ERRORS = [
     (["track.wavelength_min=80"], ["track.wavelength_min = 80.0", "track.wavelength_max = 80.0"]),
     (["track.wavelength_min=90"], ["track.wavelength_min = 90.0", "<"]),
     (["outputs.span=6"], ["outputs.span = 6", "bridge.n_spans", "[0, 5]"]),
-    (["outputs.span=-1"], ["outputs.span = -1", ">= 0"]),
+    (["outputs.span=-1"], ["outputs.span = -1", "in [0, 10]"]),
     (["train.car_length=20"], ["vehicle.half_bogie_spacing + vehicle.half_wheelbase", "train.car_length",
                               "10"]),
     (["limits.name="], ["limits.name", "non-empty"]),
@@ -295,7 +295,31 @@ ERRORS = [
 ]
 
 
-@pytest.mark.parametrize("overrides, parts", ERRORS, ids=[" ".join(o) for o, _ in ERRORS])
+#: Keys checked against each other (the cross-key checks).
+CROSS = [
+    (["bridge.overhang=0.01"], ["bridge.overhang = 0.01", "must be 0 or in [0.1, 5] m"]),
+    (["bridge.span_length=5", "bridge.overhang=2", "bridge.vertical_frequency=30"],
+     ["bridge.overhang = 2.0", "in [0, 1.25] m", "bridge.span_length = 5.0"]),
+    (["bridge.elements_per_span=2"], ["bridge.elements_per_span = 2", ">= 4", "bridge.overhang = 0.55"]),
+    (["bridge.torsional_inertia_per_length=2e7"],
+     ["bridge.torsional_inertia_per_length = 20000000.0", "in [10500, 9.45e6] kg*m^2/m", "21.82 m"]),
+    (["bridge.span_length=200"], ["bridge.vertical_frequency = 7.0", "in [0.396971, 5.07778] Hz",
+                                  "bridge.span_length = 200.0"]),
+    (["bridge.vertical_frequency=0.5"], ["bridge.vertical_frequency = 0.5", "in [1.00028, 32.2399] Hz"]),
+    (["bridge.span_length=150", "bridge.vertical_frequency=3"],
+     ["bridge.torsional_frequency = 15.0", "in [0.3, 10.7074] Hz"]),
+    (["bridge.span_length=100", "bridge.vertical_frequency=3", "bridge.torsional_frequency=8"],
+     ["bridge.lateral_frequency = 25.0", "in [0.3, 12.1866] Hz"]),
+    (["bridge.pier_diameter=0.5", "bridge.pier_height=60"],
+     ["bridge.pier_diameter = 0.5", "bridge.pier_height = 60.0", "buckle", "bridge.mass_per_length"]),
+    (["vehicle.half_wheelbase=3", "vehicle.half_bogie_spacing=2.5"],
+     ["vehicle.half_wheelbase = 3.0", "< vehicle.half_bogie_spacing = 2.5", "overlap"]),
+    (["analysis.dt=1e-5", "analysis.duration=20", "analysis.speed_kmh=100"],
+     ["analysis.dt = 1e-05", "2000000 time steps", "at most 1000000", ">= 2e-5 s"]),
+]
+
+
+@pytest.mark.parametrize("overrides, parts", ERRORS + CROSS, ids=[" ".join(o) for o, _ in ERRORS + CROSS])
 def test_invalid_override(overrides, parts):
     with pytest.raises(CaseError) as info:
         load_case("paper", overrides)
@@ -320,9 +344,15 @@ FILE_ERRORS = [
     ("bridge = 3\n", ["bridge = 3", "must be a table"]),
     ("[bridge.piers]\nn = 4\n", ["bridge.piers", "unknown key"]),
     ("[train]\nn_cars = 2.5\n", ["train.n_cars = 2.5", "integer"]),
-    ("[analysis]\nspeed_kmh = -5.0\n", ["analysis.speed_kmh = -5.0: must be > 0 (km/h)"]),
+    ("[analysis]\nspeed_kmh = -5.0\n", ["analysis.speed_kmh = -5.0: must be in [1, 600] (km/h)"]),
     ("[bridge\nn_spans = 5\n", ["bad.toml", "invalid TOML", "line 1"]),
     ("[analysis]\nspeed_kmh = 300\nspeed_kmh = 250\n", ["bad.toml", "invalid TOML"]),
+    # truncated or garbage
+    ('[bridge]\nn_spans = 3\nspan_len', ["bad.toml", "invalid TOML", "at end of document"]),
+    ('[limits]\nname = "TB 106', ["bad.toml", "invalid TOML", "Unterminated string"]),
+    ('[bridge]\nrayleigh_frequencies = [7.0, 1', ["bad.toml", "invalid TOML"]),
+    ('[bri', ["bad.toml", "invalid TOML", "at end of document"]),
+    ('\x00\x01garbage', ["bad.toml", "invalid TOML"]),
 ]
 
 
@@ -361,6 +391,88 @@ def test_validate_case_rejects_missing_and_extra_keys(paper):
         validate_case(broken)
     with pytest.raises(CaseError, match="unknown table"):
         validate_case({**paper, "wind": {}})
+
+
+# --------------------------------------------------------------------------- physical ranges
+
+NUMERIC = [(t, k, f) for t, fields in SCHEMA.items() for k, f in fields.items()
+           if f.kind in ("float", "int", "float2", "duration")]
+
+
+@pytest.mark.parametrize("table, key, f", NUMERIC, ids=[f"{t}.{k}" for t, k, _ in NUMERIC])
+def test_every_number_has_a_lower_and_an_upper_bound(table, key, f):
+    assert f.lo is not None and f.hi is not None, (table, key)
+    assert f.lo < f.hi
+    # the paper value lies inside, and the message names the key, the value and the range
+    paper_value = tomllib.loads(pc.paper_text())[table][key]
+    for value in ([paper_value] if not isinstance(paper_value, list) else paper_value):
+        if isinstance(value, (int, float)):
+            assert f.lo <= value <= f.hi, (table, key, value)
+    outside = f.hi + 1 if f.kind == "int" else f.hi * 10
+    bad = f"[{outside}, {outside * 2}]" if f.kind == "float2" else repr(outside)
+    with pytest.raises(CaseError) as info:
+        load_case("paper", [f"{table}.{key}={bad}"])
+    msg = str(info.value)
+    assert msg.startswith(f"{table}.{key} = ") and f.range_text() in msg, msg
+
+
+@pytest.mark.parametrize("text", ["nan", "inf", "-inf", "1e400", '""', "{a = 1}", '"abc"', "true"])
+@pytest.mark.parametrize("table, key, f", NUMERIC, ids=[f"{t}.{k}" for t, k, _ in NUMERIC])
+def test_no_number_key_takes_a_non_number(table, key, f, text):
+    with pytest.raises(CaseError) as info:
+        load_case("paper", [f"{table}.{key}={text}"])
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith(f"{table}.{key} = ") and f.range_text() in msg, msg
+
+
+def test_the_range_bounds_read_back_as_the_same_number():
+    for f in (SCHEMA["bridge"]["axial_stiffness"], SCHEMA["analysis"]["dt"], SCHEMA["train"]["car_length"]):
+        text = f.range_text()
+        lo, hi = (float(x) for x in text[4:-1].split(", "))
+        assert (lo, hi) == (f.lo, f.hi), text
+    assert SCHEMA["bridge"]["axial_stiffness"].range_text() == "in [1e9, 1e13]"
+
+
+def test_bounds_of_a_cross_check_are_copyable():
+    """The bounds that a cross-check message gives are accepted (rounded inwards)."""
+    with pytest.raises(CaseError) as info:
+        load_case(overrides=["bridge.span_length=200"])
+    lo, hi = str(info.value).split("must be in [", 1)[1].split("]", 1)[0].split(", ")
+    for f in (lo, hi):
+        case = load_case(overrides=["bridge.span_length=200", f"bridge.vertical_frequency={f}",
+                                    "bridge.torsional_frequency=8", "bridge.lateral_frequency=3"])
+        assert case["bridge"]["vertical_frequency"] == float(f)
+
+
+def test_bridge_cross_checks_do_not_apply_on_rigid_track():
+    case = load_case(overrides=["bridge.rigid=true", "bridge.span_length=200", "bridge.overhang=0.01"])
+    assert case["bridge"]["span_length"] == 200.0
+
+
+def test_one_span_has_no_pier_to_buckle():
+    case = load_case(overrides=["bridge.n_spans=1", "bridge.pier_diameter=0.5", "bridge.pier_height=60",
+                                "outputs.span=1"])
+    assert case["bridge"]["pier_height"] == 60.0
+
+
+def test_path_that_cannot_be_a_file_is_one_line():
+    with pytest.raises(CaseError, match=r"track\.profile_psd_file = .*not a usable file path"):
+        load_case(overrides=[f'track.profile_psd_file="{"x" * 5000}"'])
+    with pytest.raises(CaseError, match=r"^track\.alignment_psd_file = 3: must be a file path"):
+        load_case(overrides=["track.alignment_psd_file=3"])
+
+
+def test_truncated_inside_a_number_is_the_case_written(tmp_path):
+    f = tmp_path / "cut.toml"
+    f.write_text("[analysis]\nspeed_kmh = 3", encoding="utf-8")  # from 300: TOML cannot tell
+    assert load_case(f)["analysis"]["speed_kmh"] == 3.0
+
+
+def test_truncated_utf8_case_file(tmp_path):
+    f = tmp_path / "cut.toml"
+    f.write_bytes('[limits]\nname = "Gotthard–Basis"\n'.encode("utf-8")[:26])  # inside the dash
+    with pytest.raises(CaseError, match="not UTF-8"):
+        load_case(f)
 
 
 def test_schema_markdown_lists_every_key():
@@ -476,3 +588,4 @@ def test_ensure_dir(tmp_path):
         pio.ensure_dir(f)
     with pytest.raises(FileNotFoundError):
         pio.atomic_write_text(tmp_path / "missing" / "x.txt", "x")
+

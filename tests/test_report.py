@@ -131,7 +131,8 @@ def test_psd_map_cells_are_the_grid_cells(spacing):
 
 @pytest.mark.parametrize("args, needle", [
     (["--speeds", "0"], "must be a finite number > 0"),
-    (["--speeds", "5000"], "analysis.dt"),
+    (["--speeds", "5000"], "analysis.speed_kmh = 5000.0: must be in [1, 600] (km/h)"),
+    (["--speeds", "500"], "analysis.dt"),
     (["--samples", "1"], "--samples 1"),
     (["--speeds", "300", "300"], "distinct"),
 ])
