@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .case import CaseError, format_value
+
 __all__ = [
     "PowerLawSpectrum",
     "TabulatedSpectrum",
@@ -94,21 +96,78 @@ class TabulatedSpectrum:
         return np.exp(np.interp(np.log(n), np.log(self.n), np.log(self.S)))
 
     @classmethod
-    def from_csv(cls, path, name: str = "") -> "TabulatedSpectrum":
-        """Read a CSV with a header and two columns: n (1/m) and S(n) (m^2/(1/m), SI)."""
+    def from_csv(cls, path, name: str = "", label: str | None = None) -> "TabulatedSpectrum":
+        """Read a CSV table: a header row (the two column names), then rows ``n, S``, n the spatial
+        frequency (1/m) > 0, strictly increasing, and S(n) (m^2/(1/m), SI) > 0, both finite; at
+        least two rows.  Blank lines and lines starting with ``#`` are skipped.
+
+        A file that breaks any of this raises :class:`pem.case.CaseError`, one line starting with
+        `label` (default: the path), naming the line and column and what is allowed.
+        """
         path = Path(path)
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+        where = label or repr(str(path))
         try:
-            data = np.array([[float(a), float(b)] for a, b in rows[1:]])
-        except (ValueError, IndexError) as exc:
-            raise ValueError(f"{path}: expected a header and two numeric columns n, S ({exc})") from None
-        if data.ndim != 2 or len(data) < 2:
-            raise ValueError(f"{path}: needs at least two rows of n, S")
-        n, S = data[:, 0], data[:, 1]
-        if np.any(np.diff(n) <= 0) or np.any(n <= 0) or np.any(S <= 0) or not np.all(np.isfinite(data)):
-            raise ValueError(f"{path}: n must be positive and increasing, S positive and finite")
-        return cls(n, S, name or path.stem)
+            with path.open(newline="", encoding="utf-8") as fh:
+                rows = list(_csv_rows(fh))
+        except OSError as exc:
+            raise CaseError(f"{where}: cannot read: {exc.strerror or exc}") from None
+        except UnicodeDecodeError as exc:
+            raise CaseError(f"{where}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        except csv.Error as exc:
+            raise CaseError(f"{where}: not a CSV table ({exc})") from None
+        expected = f"2 columns: {_PSD_COLUMNS[0]}, {_PSD_COLUMNS[1]}"
+        if not rows:
+            raise CaseError(f"{where}: empty file; expected a header row and at least two rows of {expected}")
+        line, header = rows[0]
+        if len(header) != 2 or all(_is_number(v) for v in header):
+            raise CaseError(f"{where}: line {line}: {_fields(header)}; expected a header row of the names "
+                            f"of the {expected}")
+        data = np.empty((len(rows) - 1, 2))
+        for i, (line, row) in enumerate(rows[1:]):
+            if len(row) != 2:
+                raise CaseError(f"{where}: line {line}: {_fields(row)}; expected {expected}")
+            for j, text in enumerate(row):
+                column = f"line {line}, column {j + 1} ({_PSD_COLUMNS[j]})"
+                try:
+                    value = float(text)
+                except ValueError:
+                    raise CaseError(f"{where}: {column}: {text.strip()!r} is not a number") from None
+                if not (np.isfinite(value) and value > 0):
+                    raise CaseError(f"{where}: {column}: {text.strip()}: must be a finite number > 0")
+                data[i, j] = value
+            if i and not data[i, 0] > data[i - 1, 0]:
+                what = "repeats" if data[i, 0] == data[i - 1, 0] else "is below"
+                raise CaseError(f"{where}: line {line}, column 1 ({_PSD_COLUMNS[0]}): {row[0].strip()} "
+                                f"{what} n = {data[i - 1, 0]:g} of the row before; n must increase "
+                                f"strictly (sorted, no duplicates)")
+        if len(data) < 2:
+            raise CaseError(f"{where}: {len(data)} row{'s' if len(data) != 1 else ''} of data; at least 2 rows "
+                            f"of {expected} needed")
+        return cls(data[:, 0], data[:, 1], name or path.stem)
+
+
+#: The columns of a PSD table, with their units.
+_PSD_COLUMNS = ("n (1/m)", "S (m^2/(1/m))")
+
+
+def _csv_rows(fh):
+    """(line number, fields) of each CSV row that is neither blank nor a ``#`` comment."""
+    reader = csv.reader(fh)
+    for row in reader:
+        if row and any(v.strip() for v in row) and not row[0].lstrip().startswith("#"):
+            yield reader.line_num, row
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _fields(row) -> str:
+    return f"{len(row)} column{'s' if len(row) != 1 else ''} ({', '.join(v.strip() for v in row)[:60]})"
 
 
 def _mm(values):
@@ -237,14 +296,26 @@ def track_spectra(case: dict, roll: bool = True) -> dict:
     Returns ``{"profile": S_delta, "cross_level": S_beta, "alignment": S_eps}`` as callables of n;
     with ``roll`` (default) the cross-level spectrum is converted to roll, S_beta = S_c / g0^2
     (g0 = ``vehicle.contact_spacing``), else it stays the rails' height difference c (m).
-    User tables (``track.<type>_psd_file``) replace the standard.
+    User tables (``track.<type>_psd_file``) replace the standard; a table that cannot be read
+    (:meth:`TabulatedSpectrum.from_csv`) or does not cover the case's band
+    [1 / track.wavelength_max, 1 / track.wavelength_min] raises :class:`pem.case.CaseError`.
     """
     tr = case["track"]
     g0 = float(case["vehicle"]["contact_spacing"])
+    lo, hi = 1.0 / float(tr["wavelength_max"]), 1.0 / float(tr["wavelength_min"])
     out = {}
     for name in IRREGULARITY_TYPES:
-        path = tr.get(f"{name}_psd_file", "")
-        base = TabulatedSpectrum.from_csv(path, name) if path else TBT3352[name]
+        key = f"{name}_psd_file"
+        path = tr.get(key, "")
+        if path:
+            label = f"track.{key} = {format_value(path)}"
+            base = TabulatedSpectrum.from_csv(path, name, label=label)
+            if base.n[0] > lo * (1 + 1e-12) or base.n[-1] < hi * (1 - 1e-12):
+                raise CaseError(f"{label}: the table covers n = {base.n[0]:g} to {base.n[-1]:g} 1/m; the "
+                                f"case's band needs {lo:g} to {hi:g} 1/m (1 / track.wavelength_max to "
+                                f"1 / track.wavelength_min)")
+        else:
+            base = TBT3352[name]
         out[name] = _Scaled(base, 1.0 / g0**2) if (name == "cross_level" and roll) else base
     return out
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pem.case import load_case
+from pem.case import CaseError, load_case
 from pem.spectra import TBT3352, FrequencyGrid, TabulatedSpectrum, frequency_grid, track_spectra
 
 
@@ -116,3 +116,65 @@ def test_case_psd_file_replaces_the_standard(tmp_path, monkeypatch):
     from pem.case import CaseError
     with pytest.raises(CaseError, match="file not found"):
         load_case("paper", ["track.alignment_psd_file=missing.csv"])
+
+
+GOOD = "n,S\n0.005,1e-2\n0.1,1e-5\n2,1e-8\n"
+
+#: (file content, substrings of the message after the key and the file name)
+DAMAGED = [
+    ("n,S\n0.005,1e-2\nnan,1e-5\n2,1e-8\n", ["line 3, column 1 (n (1/m))", "nan: must be a finite number > 0"]),
+    ("n,S\n-0.005,1e-2\n0.1,1e-5\n2,1e-8\n", ["line 2, column 1", "-0.005: must be a finite number > 0"]),
+    ("n,S\n0.005,1e-2\n0.5,1e-5\n0.1,1e-6\n2,1e-8\n", ["line 4, column 1", "0.1 is below n = 0.5",
+                                                       "increase strictly"]),
+    ("n,S\n0.005,1e-2\n0.1,1e-5\n0.1,1e-5\n2,1e-8\n", ["line 4, column 1", "0.1 repeats n = 0.1",
+                                                       "no duplicates"]),
+    ("n,S\n0.005,1e-2\n0.1,-1e-5\n2,1e-8\n", ["line 3, column 2 (S (m^2/(1/m)))", "-1e-5: must be a finite"]),
+    ("n,S\n0.005,1e-2\n0.1,nan\n2,1e-8\n", ["line 3, column 2", "nan: must be a finite number > 0"]),
+    ("n,S\n0.005,1e-2\n0.1,inf\n2,1e-8\n", ["line 3, column 2", "inf: must be a finite number > 0"]),
+    ("n,S\n0.005,1e-2\n", ["1 row of data", "at least 2 rows"]),
+    ("n,S\n", ["0 rows of data"]),
+    ("n,S\n0.005,1e-2\n0.1\n2,1e-8\n", ["line 3: 1 column (0.1)", "expected 2 columns: n (1/m), S"]),
+    ("n,S\n0.005,1e-2,7\n2,1e-8\n", ["line 2: 3 columns", "expected 2 columns"]),
+    ("n,S\n0.005,1e-2\n0.1,abc\n2,1e-8\n", ["line 3, column 2", "'abc' is not a number"]),
+    ("", ["empty file", "header row"]),
+    ("# only a comment\n\n", ["empty file"]),
+    ("0.005,1e-2\n0.1,1e-5\n2,1e-8\n", ["line 1", "expected a header row"]),
+    ("n\n0.005\n2\n", ["line 1: 1 column (n)", "expected a header row"]),
+]
+
+
+@pytest.mark.parametrize("text, parts", DAMAGED, ids=[t.replace("\n", "|")[:40] for t, _ in DAMAGED])
+def test_damaged_psd_table_is_one_line_naming_file_and_place(text, parts, tmp_path, monkeypatch):
+    (tmp_path / "psd.csv").write_text(text, encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    case = load_case("paper", ["track.profile_psd_file=psd.csv"])  # the file exists
+    with pytest.raises(CaseError) as info:
+        track_spectra(case)
+    msg = str(info.value)
+    assert msg.startswith('track.profile_psd_file = "psd.csv": ') and "\n" not in msg, msg
+    for part in parts:
+        assert part in msg, (part, msg)
+
+
+def test_psd_table_not_text_or_not_covering_the_band(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bin.csv").write_bytes(b"n,S\n\xff\xfe0.1,1\n")
+    (tmp_path / "narrow.csv").write_text("n,S\n0.05,1e-4\n0.5,1e-6\n", encoding="utf-8")
+    with pytest.raises(CaseError, match=r'^track\.alignment_psd_file = "bin\.csv": not UTF-8 text'):
+        track_spectra(load_case("paper", ["track.alignment_psd_file=bin.csv"]))
+    with pytest.raises(CaseError, match=r'^track\.cross_level_psd_file = "narrow\.csv": the table covers '
+                                        r'n = 0\.05 to 0\.5 1/m; the case\'s band needs 0\.0125 to 1 1/m'):
+        track_spectra(load_case("paper", ["track.cross_level_psd_file=narrow.csv"]))
+    # the same table is enough for a band inside it
+    case = load_case("paper", ["track.cross_level_psd_file=narrow.csv", "track.wavelength_max=20",
+                               "track.wavelength_min=2.5", "track.wavelength_knee=5"])
+    assert track_spectra(case, roll=False)["cross_level"](np.array([0.1])) > 0
+
+
+def test_psd_table_with_comments_and_blank_lines(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("# measured, line 7\n\nn,S\n0.005,1e-2\n\n# a note\n2,1e-8\n", encoding="utf-8")
+    T = TabulatedSpectrum.from_csv(path)
+    np.testing.assert_array_equal(T.n, [0.005, 2.0])
+    with pytest.raises(CaseError, match=r"^'.*x\.csv': cannot read"):
+        TabulatedSpectrum.from_csv(tmp_path / "x.csv")
