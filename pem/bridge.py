@@ -132,6 +132,7 @@ from . import beam
 
 __all__ = [
     "BridgeParameters",
+    "BridgeModelError",
     "SpanSection",
     "FEModel",
     "BridgeModes",
@@ -165,6 +166,22 @@ DOMINANCE = 0.5
 # --------------------------------------------------------------------------------------------
 # parameters
 # --------------------------------------------------------------------------------------------
+
+class BridgeModelError(RuntimeError):
+    """Bridge parameters that the model cannot realise: a span frequency target that the
+    calibration cannot reach, or no mode below the modal cutoff.
+
+    Raised only where the parameters ask for what the model cannot give (a failure of the user's
+    input, which :func:`pem.model.case_bridge` reports as a :class:`pem.case.CaseError`), never
+    for a fault of the code.  ``keys``: the :class:`BridgeParameters` fields that decide it, the
+    one to change first; ``reason``: what failed, one line.
+    """
+
+    def __init__(self, keys: tuple[str, ...], reason: str):
+        super().__init__(f"{keys[0]}: {reason}")
+        self.keys = tuple(keys)
+        self.reason = reason
+
 
 @dataclass(frozen=True)
 class BridgeParameters:
@@ -506,6 +523,27 @@ _TARGETS = (("span_vertical", "EI_vertical", "vertical_frequency"),
             ("span_torsion", "GJ", "torsional_frequency"),
             ("span_lateral", "EI_lateral", "lateral_frequency"))
 _SPAN_CLASSES = tuple(c for c, _, _ in _TARGETS)
+#: The search for the lowest mode of a class stops at this multiple of the highest target.
+_SEARCH_FACTOR = 8.0
+#: The parameters besides its target that decide whether a class can be calibrated: the span
+#: (its length, inertia and mesh) and the piers that it rests on.
+_DECIDING = {
+    "span_vertical": ("span_length", "mass_per_length", "elements_per_span", "pier_height",
+                      "pier_diameter", "pier_youngs_modulus"),
+    "span_torsion": ("span_length", "torsional_inertia_per_length", "elements_per_span", "pier_height",
+                     "pier_diameter", "pier_youngs_modulus"),
+    "span_lateral": ("span_length", "mass_per_length", "elements_per_span", "pier_height",
+                     "pier_diameter", "pier_youngs_modulus"),
+}
+
+
+def _calibration_error(p: BridgeParameters, classes, reason: str) -> BridgeModelError:
+    """The BridgeModelError of the bridge `p` whose classes (indices into _TARGETS) cannot be
+    calibrated; the pier parameters are named only for a bridge with piers."""
+    targets = tuple(_TARGETS[c][2] for c in classes)
+    deciding = tuple(k for c in classes for k in _DECIDING[_SPAN_CLASSES[c]]
+                     if p.n_spans > 1 or not k.startswith("pier_"))
+    return BridgeModelError(tuple(dict.fromkeys(targets + deciding)), reason)
 
 
 _IN_PLANE = (0, 2, 4)      # ux, uz, ry: vertical plane x–z
@@ -557,8 +595,10 @@ class _Evaluator:
     """Class frequencies as a function of the log-scales u, solving only the partition that holds
     the class (memoised per partition and per relevant scale)."""
 
-    def __init__(self, fe: FEModel, targets: np.ndarray, history: list):
+    def __init__(self, fe: FEModel, targets: np.ndarray, history: list, bridge: BridgeParameters,
+                 label: str = "the assembled model"):
         self.fe, self.targets, self.history = fe, targets, history
+        self.bridge, self.label = bridge, label  # the bridge calibrated, and what fe models of it
         self.parts = _partitions(fe)
         self.sub = {}
         for name, idx in self.parts.items():
@@ -589,7 +629,7 @@ class _Evaluator:
             self.n_solves += 1
             fr = strain_energy_fractions(scaled_sp, phi)
             idx = {c: _first_of_class(fr, _SPAN_CLASSES[c]) for c in classes}
-            if all(i is not None for i in idx.values()) or f_max >= 8.0 * self.targets.max():
+            if all(i is not None for i in idx.values()) or f_max >= _SEARCH_FACTOR * self.targets.max():
                 break
             f_max *= 2.0
         out = {}
@@ -632,7 +672,10 @@ def _solve_1d(ev: _Evaluator, u: np.ndarray, c: int, tol: float, max_iter: int):
     for _ in range(max_iter):
         f = ev.value(u, c)
         if not np.isfinite(f):
-            raise RuntimeError(f"calibration: no mode of class {_SPAN_CLASSES[c]} found")
+            raise _calibration_error(
+                ev.bridge, [c], f"no mode of {ev.label} below {_SEARCH_FACTOR * ev.targets.max():.4g} Hz has most of "
+                     f"its strain energy in {CLASS_NAMES[_SPAN_CLASSES[c]]}, whose frequency the "
+                     f"calibration sets")
         if abs(f / ev.targets[c] - 1.0) < tol:
             return u, "converged"
         g = math.log(f)
@@ -680,10 +723,11 @@ def _solve_scales(ev: _Evaluator, active: list, u0: np.ndarray, tol: float, max_
                 status[c] = "infeasible"
                 return result()
             if st == "not converged":
-                raise RuntimeError(f"calibration of {_SPAN_CLASSES[c]} did not converge in "
-                                   f"{max_iter} iterations (last {ev.history[-1]})")
+                raise _calibration_error(ev.bridge, [c], f"the calibration on {ev.label} does not converge in "
+                                              f"{max_iter} iterations")
             u = u_new
-    raise RuntimeError(f"calibration sweeps did not converge (last {ev.history[-1]})")
+    raise _calibration_error(ev.bridge, [c for c, a in enumerate(active) if a],
+                             f"the calibration sweeps on {ev.label} do not converge in {max_iter} sweeps")
 
 
 def _calibrate(p: BridgeParameters, tol: float, max_iter: int, basis: str = "assembled"):
@@ -693,7 +737,7 @@ def _calibrate(p: BridgeParameters, tol: float, max_iter: int, basis: str = "ass
     targets = np.array([getattr(p, tf) for _, _, tf in _TARGETS], dtype=float)
     history: list = []
     fe = build_fe(p, sec0)
-    ev = _Evaluator(fe, targets, history)
+    ev = _Evaluator(fe, targets, history, p)
     f_closed_form = ev(np.zeros(3)).copy()
     ev1 = None
     u1 = np.zeros(3)
@@ -701,10 +745,15 @@ def _calibrate(p: BridgeParameters, tol: float, max_iter: int, basis: str = "ass
     def span_level(classes):
         nonlocal ev1, u1
         if ev1 is None:
-            ev1 = _Evaluator(build_fe(dataclasses.replace(p, n_spans=1), sec0), targets, [])
+            ev1 = _Evaluator(build_fe(dataclasses.replace(p, n_spans=1), sec0), targets, [], p,
+                             label="one span on rigid bearings")
         u1, st1 = _solve_scales(ev1, classes, u1, tol, max_iter)
-        if any(s != "converged" for s, b in zip(st1, classes) if b):
-            raise RuntimeError(f"span-level calibration failed: {st1}")
+        failed = [c for c, (s, b) in enumerate(zip(st1, classes)) if b and s != "converged"]
+        if failed:
+            also = "" if basis == "span" or p.n_spans == 1 else " (as on the assembled model)"
+            raise _calibration_error(
+                p, failed, f"out of reach on one span on rigid bearings{also}: the frequency of the "
+                        f"lowest mode of its class jumps past the target as the stiffness grows")
         return u1
 
     bad = [basis == "span"] * 3
@@ -746,7 +795,18 @@ def _calibrate(p: BridgeParameters, tol: float, max_iter: int, basis: str = "ass
 
 @functools.lru_cache(maxsize=32)
 def _calibrate_cached(p: BridgeParameters, tol: float, max_iter: int, basis: str):
-    return _calibrate(p, tol, max_iter, basis)
+    try:
+        return _calibrate(p, tol, max_iter, basis)
+    except BridgeModelError as exc:  # as much a result of the parameters as a section: kept too
+        return exc
+
+
+def _calibrated(p: BridgeParameters, tol: float, max_iter: int, basis: str):
+    """(section, report) of :func:`_calibrate`, cached; a BridgeModelError, cached, raised anew."""
+    result = _calibrate_cached(p, float(tol), int(max_iter), str(basis))
+    if isinstance(result, BridgeModelError):
+        raise BridgeModelError(result.keys, result.reason)
+    return result
 
 
 def calibrate_section(p: BridgeParameters, tol: float = 1e-8, max_iter: int = 30,
@@ -758,7 +818,7 @@ def calibrate_section(p: BridgeParameters, tol: float = 1e-8, max_iter: int = 30
     bearings instead, with a RuntimeWarning (see :func:`calibration_report`).  basis="span": all
     three on one span on rigid bearings (the span-level reading of "frequencies are assigned to
     the span beams", Zhang et al. 2021, Section 3)."""
-    return _calibrate_cached(p, float(tol), int(max_iter), str(basis))[0]
+    return _calibrated(p, tol, max_iter, basis)[0]
 
 
 def calibration_report(p: BridgeParameters, tol: float = 1e-8, max_iter: int = 30,
@@ -767,7 +827,7 @@ def calibration_report(p: BridgeParameters, tol: float = 1e-8, max_iter: int = 3
     the closed-form stiffnesses and class frequencies/energy fractions per partition solve), status
     per class, fallbacks, the closed-form section, and the class frequencies of the assembled model
     with the closed-form section and after calibration."""
-    return _calibrate_cached(p, float(tol), int(max_iter), str(basis))[1]
+    return _calibrated(p, tol, max_iter, basis)[1]
 
 
 # --------------------------------------------------------------------------------------------
@@ -992,10 +1052,14 @@ def bridge_modes(p: BridgeParameters, calibration: str = "assembled") -> BridgeM
     classify them and add Rayleigh modal damping.
 
     Pure function of its arguments (cached); the returned arrays are read-only."""
-    section, info = _calibrate_cached(p, 1e-8, 30, str(calibration))
+    section, info = _calibrated(p, 1e-8, 30, calibration)
     fe = build_fe(p, section)
     f, phi = _eig_partitioned(fe, fe.K, p.mode_cutoff)
     keep = f < p.mode_cutoff
+    if not keep.any():
+        lowest = float(_eig_partitioned(fe, fe.K, None)[0][0])
+        raise BridgeModelError(("mode_cutoff",), f"no bridge mode below the cutoff: it must be > the "
+                                                 f"lowest mode, {lowest:.6g} Hz")
     f, phi = f[keep], phi[:, keep]
     shapes_full = fe.T @ phi
     # deterministic sign: largest |component| positive

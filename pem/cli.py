@@ -16,10 +16,12 @@ or a bare string (``uniform``, ``auto``).  See :mod:`pem.case` for the case-file
 conventions (SI units, x forward / y left / z up, wheelsets numbered from the front, left and
 right as seen in the direction of travel).
 
-Exit status: 0 on success; 2 for an error in the user's input (invalid case, missing file,
-bad argument value, unwritable output), reported as one line ``pemvbi: error: <message>`` on
-stderr with no traceback; argparse's own usage errors also exit with 2; 1 if a command is not
-available in this installation.
+Exit status: 0 on success; 2 for an error in the user's input (invalid case, a bridge whose
+frequency targets the calibration cannot reach, missing or damaged input file, bad argument
+value, unwritable output), reported as one line ``pemvbi: error: <message>`` on stderr with no
+traceback; argparse's own usage errors also exit with 2; 1 if a command is not available in this
+installation.  The commands that compute build the bridge and read the PSD tables
+(:func:`pem.model.check_inputs`) before they create the output folder.
 
 Adding a subcommand: write ``run(args) -> int | None`` and register it with :func:`command`
 (or :func:`_case_runner` for "load a case, call ``pem.commands.<func>(case, out_dir)``").
@@ -111,6 +113,14 @@ def _load(source, overrides) -> dict:
     return load_case(source, overrides or ())
 
 
+def _load_buildable(source, overrides) -> dict:
+    """The case, with what its model reads besides the case built and checked
+    (:func:`pem.model.check_inputs`): a failure shows before an output folder is created."""
+    case = _load(source, overrides)
+    _lazy_module("pem.model").check_inputs(case)
+    return case
+
+
 def _lazy_module(name: str, *, optional: bool = False):
     """Import `name`; None if it is absent and optional (other import errors propagate)."""
     try:
@@ -169,7 +179,7 @@ def _case_runner(name: str, function: str, help: str) -> None:
     """Register ``pemvbi <name> --case CASE [--set ...] --out DIR`` -> pem.commands.<function>."""
 
     def run(args: argparse.Namespace) -> int:
-        case = _load(args.case, args.set)
+        case = _load_buildable(args.case, args.set)
         commands = _lazy_module("pem.commands")
         out_dir = _ensure_out(args.out)
         getattr(commands, function)(case, out_dir)
@@ -234,7 +244,7 @@ def _irregularity_options(p: argparse.ArgumentParser) -> None:
 @command("irregularity", help="one harmonic-superposition irregularity sample (profile, alignment, cross-level)",
          parents=(CASE_OPTIONS, OUT_OPTIONS), configure=_irregularity_options)
 def _irregularity(args: argparse.Namespace) -> int:
-    case = _load(args.case, args.set)
+    case = _load_buildable(args.case, args.set)
     commands = _lazy_module("pem.commands")
     out_dir = _ensure_out(args.out)
     commands.run_irregularity(case, out_dir, length=args.length, seed=args.seed,
@@ -247,7 +257,7 @@ def _prepare_run(args: argparse.Namespace):
     sets = list(args.set or [])
     if getattr(args, "speed", None) is not None:
         sets.append(f"analysis.speed_kmh={args.speed!r}")
-    case = _load(args.case, sets)
+    case = _load_buildable(args.case, sets)
     return case, _lazy_module("pem.commands"), _ensure_out(args.out)
 
 
@@ -309,7 +319,7 @@ def _case_name(source: str) -> str:
 @command("report", help="PEM and Monte Carlo at several speeds: safety factors, Table 6, envelopes, HTML report",
          parents=(CASE_OPTIONS,), configure=_report_options)
 def _report(args: argparse.Namespace) -> int:
-    case = _load(args.case, args.set)
+    case = _load_buildable(args.case, args.set)
     name = _case_name(args.case)
     out_dir = _ensure_out(args.out if args.out is not None else Path("reports") / name)
     report = _lazy_module("reliability.report")
@@ -357,7 +367,7 @@ def _speed_list(items):
 @command("sweep", help="PEM at many speeds: exceedance, first-passage probability and extreme values against speed",
          parents=(CASE_OPTIONS, OUT_OPTIONS), configure=_sweep_options)
 def _sweep(args: argparse.Namespace) -> int:
-    case = _load(args.case, args.set)
+    case = _load_buildable(args.case, args.set)
     speeds = _speed_list(args.speeds)
     sweep = _lazy_module("reliability.sweep")
     out_dir = _ensure_out(args.out)

@@ -10,7 +10,8 @@ import numpy as np
 
 from . import case as case_mod
 from .io import atomic_save_npz, ensure_dir, write_csv
-from .model import build_model, run_deterministic as _run_deterministic
+from .model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
+from .vehicle import vehicle_modes
 
 __all__ = ["run_modes", "run_deterministic", "modes_table", "run_pem_command", "run_irregularity",
            "run_mc_command"]
@@ -19,17 +20,12 @@ __all__ = ["run_modes", "run_deterministic", "modes_table", "run_pem_command", "
 def modes_table(case: dict) -> tuple[np.ndarray, list[str]]:
     """Natural frequencies (Hz) and descriptions: bridge modes kept by the modal reduction,
     then the modes of one car on rigid track."""
-    from .bridge import BridgeParameters, bridge_modes
-    from .vehicle import VehicleParameters, car_unit, vehicle_modes
-
     freqs, desc = [], []
-    if not case["bridge"]["rigid"]:
-        bm = bridge_modes(BridgeParameters.from_case(case))
+    bm = case_bridge(case)
+    if bm is not None:
         freqs.extend(bm.frequencies_hz)
         desc.extend(f"bridge: {d}" for d in bm.descriptions)
-    unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
-                    gravity=float(case["analysis"]["gravity"]))
-    f, d = vehicle_modes(unit)
+    f, d = vehicle_modes(case_car(case))
     freqs.extend(f)
     desc.extend(f"vehicle: {x}" for x in d)
     return np.asarray(freqs), desc

@@ -15,12 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import case as case_mod
-from .bridge import BridgeParameters, bridge_modes
+from .bridge import BridgeModelError, BridgeModes, BridgeParameters, bridge_modes
 from .outputs import OutputSet, build_outputs
+from .spectra import track_spectra
 from .system import TrainBridgeSystem
-from .vehicle import VehicleParameters, car_unit
+from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
-__all__ = ["Model", "build_model", "axle_positions0", "run_deterministic", "DeterministicResult"]
+__all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "axle_positions0",
+           "run_deterministic", "DeterministicResult"]
 
 
 @dataclass(frozen=True)
@@ -37,10 +39,49 @@ class Model:
         return np.arange(self.n_steps + 1) * self.system.dt
 
 
+def case_car(case: dict) -> VehicleUnit:
+    """The car unit (:func:`pem.vehicle.car_unit`) of a validated case, at the case's speed."""
+    return car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
+                    gravity=float(case["analysis"]["gravity"]))
+
+
+def case_bridge(case: dict) -> BridgeModes | None:
+    """The bridge modes of a validated case, calibrated and cached (:func:`pem.bridge.bridge_modes`);
+    None on rigid track.
+
+    A bridge that the model cannot realise (:class:`pem.bridge.BridgeModelError`: a span frequency
+    target that the calibration cannot reach, no mode below the cutoff) is a failure of the case's
+    input: it is raised as a :class:`pem.case.CaseError` naming the bridge keys that decide it, with
+    their values.  Any other exception is a fault of the code and propagates.
+    """
+    if case["bridge"]["rigid"]:
+        return None
+    try:
+        return bridge_modes(BridgeParameters.from_case(case))
+    except BridgeModelError as exc:
+        bridge = case["bridge"]
+        first, *others = exc.keys
+        message = f"bridge.{first} = {case_mod.format_value(bridge[first])}: {exc.reason}"
+        if others:
+            message += ("; it depends on " + ", ".join(f"bridge.{k} = {case_mod.format_value(bridge[k])}"
+                                                       for k in others)
+                        + ": another target, or other values of these keys, are needed")
+        raise case_mod.CaseError(message) from None
+
+
+def check_inputs(case: dict) -> None:
+    """Build what the model of a validated case reads besides the case's own values, so that a
+    failure shows before anything is computed or written: the bridge modes (:func:`case_bridge`)
+    and the track spectra (the user's PSD tables read and checked against the case's band,
+    :func:`pem.spectra.track_spectra`).  Raises :class:`pem.case.CaseError`."""
+    case_bridge(case)
+    track_spectra(case)
+
+
 def _train(case: dict):
     """The car unit and the x of each car's reference point at t = 0 (m), front car first."""
     a = case["analysis"]
-    unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case), gravity=float(a["gravity"]))
+    unit = case_car(case)
     car_length = float(case["train"]["car_length"])
     front = -float(a["approach_length"])
     return unit, front - unit.axle_offsets[0] - car_length * np.arange(int(case["train"]["n_cars"]))
@@ -58,7 +99,7 @@ def build_model(case: dict) -> Model:
     a = case["analysis"]
     speed = case_mod.speed_ms(case)
     unit, unit_positions = _train(case)
-    bridge = None if case["bridge"]["rigid"] else bridge_modes(BridgeParameters.from_case(case))
+    bridge = case_bridge(case)
     system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
                                load_spread=float(case["track"]["load_spread"]))
     outputs = build_outputs(system, int(case["outputs"]["span"]))

@@ -1,23 +1,35 @@
-"""Model summary for ``pemvbi case check``: DOF counts and natural frequencies."""
+"""Model summary for ``pemvbi case check``: DOF counts, natural frequencies and track spectra.
+
+It builds everything of the model that the case's values can make fail (the calibrated bridge
+modes, the user's PSD tables), so that ``case check`` reports such a failure as ``pemvbi: error``.
+"""
 
 from __future__ import annotations
 
-
-from . import case as case_mod
+from .model import case_bridge, case_car
+from .spectra import TabulatedSpectrum, track_spectra
+from .vehicle import vehicle_modes
 
 __all__ = ["model_summary"]
 
 
 def model_summary(case: dict) -> list[tuple[str, str]]:
-    """Label/value lines: vehicle and bridge DOFs, modes kept, calibrated span frequencies,
-    lowest bridge mode, car-body bounce and pitch frequencies."""
-    from .bridge import BridgeParameters, bridge_modes
-    from .vehicle import VehicleParameters, car_unit, vehicle_modes
+    """Label/value lines: the track spectra, vehicle and bridge DOFs, modes kept, calibrated span
+    frequencies, lowest bridge mode, car-body bounce and pitch frequencies.
 
-    unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
-                    gravity=float(case["analysis"]["gravity"]))
+    Raises :class:`pem.case.CaseError` for a bridge that cannot be calibrated or a PSD table that
+    cannot be used."""
+    lines = []
+    for name, spectrum in track_spectra(case, roll=False).items():
+        if isinstance(spectrum, TabulatedSpectrum):
+            text = (f"table {case['track'][name + '_psd_file']} ({len(spectrum.n)} rows, "
+                    f"n = {spectrum.n[0]:g} - {spectrum.n[-1]:g} 1/m)")
+        else:
+            text = spectrum.name
+        lines.append((f"{name.replace('_', '-')} spectrum", text))
+    unit = case_car(case)
     n_cars = int(case["train"]["n_cars"])
-    lines = [
+    lines += [
         ("vehicle DOFs per car", f"{unit.n_free} free (car body, 2 bogies: y z rx ry rz; "
                                  f"4 wheelset y) + {unit.n_prescribed} contact coordinates"),
         ("vehicle DOFs, train", f"{unit.n_free * n_cars}"),
@@ -30,7 +42,7 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
         lines.append(("bridge", "rigid track (no bridge DOFs)"))
         lines.append(("system DOFs", f"{unit.n_free * n_cars}"))
         return lines
-    bm = bridge_modes(BridgeParameters.from_case(case))
+    bm = case_bridge(case)
     fe = bm.fe
     lines += [
         ("bridge FE DOFs", f"{fe.n_reduced} (after bearing constraints; {fe.n_full} nodal)"),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 import tomllib
 import warnings
 from pathlib import Path
@@ -21,6 +22,7 @@ import pytest
 from pem import beam
 from pem.bridge import (
     CLASSES,
+    BridgeModelError,
     BridgeModes,
     BridgeParameters,
     SpanSection,
@@ -378,3 +380,38 @@ def test_pickled_modes_keep_the_modes_not_the_fe_model(paper):
     np.testing.assert_array_equal(b.track_shapes(x), paper.track_shapes(x))
     np.testing.assert_array_equal(b.frequencies_hz, paper.frequencies_hz)
     assert b.descriptions == paper.descriptions
+
+
+# ------------------------------------------------------------------------------------------
+# 7. parameters the model cannot realise
+# ------------------------------------------------------------------------------------------
+
+def test_no_mode_below_the_cutoff_is_a_bridge_model_error():
+    with pytest.raises(BridgeModelError) as info:
+        bridge_modes(BridgeParameters(n_spans=2, mode_cutoff=1.0))
+    assert info.value.keys == ("mode_cutoff",)
+    assert "lowest mode, 2.5" in info.value.reason
+    assert isinstance(info.value, RuntimeError)
+
+
+def test_target_out_of_reach_names_the_target_first_and_is_cached():
+    """A 0.1 m overhang and a 0.3 Hz torsion target: the class frequency of the lowest torsion mode
+    jumps past the target on the assembled model and on the single span."""
+    p = BridgeParameters(overhang=0.1, torsional_frequency=0.3)
+    for _ in range(2):
+        t = time.perf_counter()
+        with pytest.raises(BridgeModelError) as info:
+            bridge_modes(p)
+    assert time.perf_counter() - t < 0.5  # the failure, too, is remembered
+    keys = info.value.keys
+    assert keys[0] == "torsional_frequency"
+    assert {"span_length", "torsional_inertia_per_length", "pier_height", "pier_diameter"} <= set(keys)
+    assert "vertical_frequency" not in keys and "out of reach" in info.value.reason
+    with pytest.raises(BridgeModelError):
+        calibrate_section(p)
+
+
+def test_one_span_names_no_pier():
+    with pytest.raises(BridgeModelError) as info:
+        bridge_modes(BridgeParameters(n_spans=1, overhang=0.1, torsional_frequency=0.3))
+    assert not any(k.startswith("pier_") for k in info.value.keys)

@@ -31,7 +31,17 @@ BAD = {
     "bad_table.toml": "[wind]\nspeed = 20.0\n",
     "bad_syntax.toml": "[analysis]\nspeed_kmh = = 300\n",
     "bad_type.toml": "[train]\nn_cars = 2.5\n",
+    "truncated.toml": '[bridge]\nn_spans = 3\nrayleigh_frequencies = [7.0, 1',
+    "unsorted.csv": "n,S\n0.01,1e-5\n0.5,1e-7\n0.2,1e-7\n2,1e-9\n",
+    "empty.csv": "",
 }
+
+#: A bridge inside every range and cross-check whose torsion target the calibration cannot
+#: reach: a short overhang (one 0.1 m element) and a very low torsional frequency.
+OUT_OF_REACH = ["--set", "bridge.overhang=0.1", "--set", "bridge.torsional_frequency=0.3"]
+#: What such a bridge's error names: the target, and the keys that decide it with their values.
+OUT_OF_REACH_PARTS = ["bridge.torsional_frequency = 0.3", "out of reach", "bridge.span_length = 31.5",
+                      "bridge.torsional_inertia_per_length = 600000.0", "bridge.pier_diameter = 4.0"]
 
 # (id, argv, substrings stderr must contain: the key or file name, and the offending value)
 ERRORS = [
@@ -71,21 +81,72 @@ ERRORS = [
      ["analysis.speed_kmh", "KEY=VALUE"]),
     ("override without = (deterministic)", ["deterministic", "--set", "bridge.rigid", "--out", "o"],
      ["bridge.rigid"]),
+    ("truncated case file", ["case", "check", "truncated.toml"], ["truncated.toml", "invalid TOML"]),
+    # values that collapse the geometry or defeat the calibration: out of range before any build
+    ("span collapses", ["case", "check", "paper", "--set", "bridge.span_length=1e-30"],
+     ["bridge.span_length = 1e-30", "in [5, 200] (m)"]),
+    ("pier collapses", ["modes", "--set", "bridge.pier_height=1e-30", "--out", "o"],
+     ["bridge.pier_height = 1e-30", "in [1, 150] (m)"]),
+    ("heavy span", ["case", "check", "paper", "--set", "bridge.mass_per_length=1e30"],
+     ["bridge.mass_per_length = 1e+30", "in [1000, 100000] (kg/m)"]),
+    ("lateral target", ["case", "check", "paper", "--set", "bridge.lateral_frequency=1e30"],
+     ["bridge.lateral_frequency = 1e+30", "in [0.3, 200] (Hz)"]),
+    ("torsional target", ["case", "check", "paper", "--set", "bridge.torsional_frequency=1e30"],
+     ["bridge.torsional_frequency = 1e+30", "in [0.3, 200] (Hz)"]),
+    ("span frequency for the span length", ["case", "check", "paper", "--set", "bridge.span_length=150"],
+     ["bridge.vertical_frequency = 7.0", "bridge.span_length = 150.0"]),
 ]
+
+
+def assert_one_error_line(stdout: str, stderr: str, parts) -> None:
+    """stderr is one line ``pemvbi: error: ...`` holding every part; stdout is empty."""
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pemvbi: error: "), stderr
+    for part in parts:
+        assert part in lines[0], (part, lines[0])
+    assert stdout == ""
 
 
 @pytest.mark.parametrize("argv, parts", [(a, p) for _, a, p in ERRORS], ids=[i for i, _, _ in ERRORS])
 def test_user_error_is_one_line_exit_2(argv, parts, tmp_path):
     r = run_cli(argv, tmp_path, BAD)
     assert r.returncode == 2, (r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr
-    lines = r.stderr.splitlines()
-    assert len(lines) == 1, r.stderr
-    assert lines[0].startswith("pemvbi: error: ")
-    for part in parts:
-        assert part in lines[0], (part, lines[0])
-    assert r.stdout == ""
+    assert_one_error_line(r.stdout, r.stderr, parts)
     assert not (tmp_path / "o").exists()  # an invalid case creates no output directory
+
+
+#: Failures of the model build and of the PSD tables, for every command that computes:
+#: (id, argv, substrings of the one stderr line).
+BUILD_ERRORS = [
+    ("calibration out of reach (check)", ["case", "check", "paper", *OUT_OF_REACH], OUT_OF_REACH_PARTS),
+    ("calibration out of reach (modes)", ["modes", *OUT_OF_REACH, "--out", "o"], OUT_OF_REACH_PARTS),
+    ("calibration out of reach (pem)", ["pem", *OUT_OF_REACH, "--out", "o"], OUT_OF_REACH_PARTS),
+    ("calibration out of reach (mc)", ["mc", *OUT_OF_REACH, "--samples", "2", "--out", "o"],
+     OUT_OF_REACH_PARTS),
+    ("calibration out of reach (sweep)", ["sweep", *OUT_OF_REACH, "--speeds", "300", "--out", "o"],
+     OUT_OF_REACH_PARTS),
+    ("calibration out of reach (report)", ["report", *OUT_OF_REACH, "--out", "o"], OUT_OF_REACH_PARTS),
+    ("no mode below the cutoff", ["deterministic", "--set", "bridge.mode_cutoff=1", "--out", "o"],
+     ["bridge.mode_cutoff = 1.0", "no bridge mode below the cutoff", "lowest mode, 2.586"]),
+    ("unsorted PSD table (check)", ["case", "check", "paper", "--set", "track.profile_psd_file=unsorted.csv"],
+     ['track.profile_psd_file = "unsorted.csv"', "line 4, column 1", "0.2 is below n = 0.5"]),
+    ("empty PSD table (irregularity)", ["irregularity", "--set", "track.alignment_psd_file=empty.csv",
+                                        "--length", "10", "--out", "o"],
+     ['track.alignment_psd_file = "empty.csv"', "empty file"]),
+    ("unsorted PSD table (mc)", ["mc", "--set", "track.cross_level_psd_file=unsorted.csv", "--samples", "2",
+                                 "--out", "o"], ['track.cross_level_psd_file = "unsorted.csv"', "line 4"]),
+]
+
+
+@pytest.mark.parametrize("argv, parts", [(a, p) for _, a, p in BUILD_ERRORS], ids=[i for i, _, _ in BUILD_ERRORS])
+def test_build_failure_is_one_line_exit_2_nothing_written(argv, parts, tmp_path, monkeypatch, capsys):
+    """In-process (the bridge calibration is cached between the commands)."""
+    for name, text in BAD.items():
+        (tmp_path / name).write_text(text, encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(argv) == 2
+    assert_one_error_line(*capsys.readouterr(), parts)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(BAD)  # no output folder
 
 
 @pytest.mark.parametrize("argv", [["case"], ["case", "check"], ["nosuchcommand"],

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
-from pem.bridge import BridgeParameters, bridge_modes
-from pem.case import load_case
+from pem import model as model_mod
+from pem.bridge import BridgeModelError, BridgeParameters, bridge_modes
+from pem.case import CaseError, load_case
 from pem.closed_forms import fryba_midspan
 from pem.coupling import RailShapes
-from pem.model import build_model, run_deterministic
+from pem.model import build_model, case_bridge, check_inputs, run_deterministic
 from pem.outputs import build_outputs
 from pem.system import TrainBridgeSystem
 from pem.vehicle import moving_load_unit
@@ -137,3 +138,41 @@ def test_point_load_transfer_is_what_makes_cutoff_matter():
             ranges[spread, fc] = np.ptp(r.column("ws1_force_z_left"))
     assert ranges[0.0, 400] > 1.3 * ranges[0.0, 150]
     assert ranges[0.6, 400] == pytest.approx(ranges[0.6, 150], rel=0.05)
+
+
+# --------------------------------------------------------------------------- input failures
+
+
+def test_bridge_model_error_becomes_a_case_error_naming_keys_and_values(monkeypatch):
+    def refuse(p):
+        raise BridgeModelError(("lateral_frequency", "span_length", "pier_diameter"), "out of reach here")
+
+    monkeypatch.setattr(model_mod, "bridge_modes", refuse)
+    case = load_case(overrides=["bridge.lateral_frequency=20"])
+    for build in (case_bridge, build_model, check_inputs):
+        with pytest.raises(CaseError) as info:
+            build(case)
+        assert str(info.value) == (
+            "bridge.lateral_frequency = 20.0: out of reach here; it depends on bridge.span_length = 31.5, "
+            "bridge.pier_diameter = 4.0: another target, or other values of these keys, are needed")
+
+
+def test_other_failures_of_the_bridge_build_propagate(monkeypatch):
+    """Only what the parameters ask is the user's failure; a fault of the code stays an exception."""
+    def broken(p):
+        raise ZeroDivisionError("bug")
+
+    monkeypatch.setattr(model_mod, "bridge_modes", broken)
+    with pytest.raises(ZeroDivisionError):
+        case_bridge(load_case())
+
+
+def test_rigid_track_builds_no_bridge():
+    assert case_bridge(load_case(overrides=["bridge.rigid=true", "bridge.overhang=0.1",
+                                            "bridge.torsional_frequency=0.3"])) is None
+
+
+def test_real_calibration_failure_is_a_case_error():
+    with pytest.raises(CaseError, match=r"^bridge\.torsional_frequency = 0\.3: out of reach .* "
+                                        r"bridge\.torsional_inertia_per_length = 600000\.0"):
+        build_model(load_case(overrides=["bridge.overhang=0.1", "bridge.torsional_frequency=0.3"]))
