@@ -15,20 +15,30 @@ new directory.  New files get the usual permissions (0666 minus the umask).
 CSV convention (:func:`write_csv`): one header row with the column names, then
 one row per sample, comma-separated, numbers written with ``%.10g``; values in
 SI units (the column name should say which quantity, e.g. ``t_s``).
+
+Reading a result back as input (:func:`read_netcdf`): a file that is missing, truncated,
+not netCDF-4, or of other content than the reader expects is the user's input failure, raised
+as :class:`pem.case.CaseError` (one line naming the file).
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TypeVar
 
 import numpy as np
 
-__all__ = ["ensure_dir", "atomic_write_bytes", "atomic_write_text", "atomic_save_npz", "write_csv"]
+from .case import CaseError
+
+__all__ = ["ensure_dir", "atomic_write_bytes", "atomic_write_text", "atomic_save_npz",
+           "atomic_save_netcdf", "read_netcdf", "write_csv"]
+
+T = TypeVar("T")
 
 CSV_FORMAT = "%.10g"
 
@@ -97,6 +107,53 @@ def atomic_save_netcdf(path: str | os.PathLike, dataset) -> Path:
     with _replacing(path) as tmp_name:
         dataset.to_netcdf(tmp_name, engine="h5netcdf")
     return Path(path)
+
+
+def read_netcdf(source: str | os.PathLike | bytes, convert: Callable[[object], T], *,
+                name: str | None = None) -> T:
+    """Read a netCDF-4 file (h5netcdf engine) into memory and return ``convert(dataset)``, e.g.
+    ``read_netcdf("pem.nc", PEMResult.from_dataset)``.
+
+    Parameters
+    ----------
+    source
+        The file's path, or its content (bytes).
+    convert
+        Turns the loaded :class:`xarray.Dataset` into the result.
+    name
+        The file as messages name it (default: the path; ``"netCDF data"`` for bytes).
+
+    Returns
+    -------
+    What `convert` returns.
+
+    Raises
+    ------
+    pem.case.CaseError
+        One line naming the file, for what a damaged or foreign file gives: an OSError from
+        opening or reading it (missing, truncated, not HDF5), and a KeyError (a variable or
+        attribute missing) or ValueError (values of the wrong shape or kind) from reading it or
+        from `convert`.  Any other exception propagates.
+    """
+    import xarray as xr  # 0.5 s to import: only the commands that read results back need it
+
+    if isinstance(source, bytes):
+        shown, target = name or "netCDF data", io.BytesIO(source)
+    else:
+        shown, target = name or repr(os.fspath(source)), source
+    try:
+        with xr.open_dataset(target, engine="h5netcdf") as ds:
+            return convert(ds.load())
+    except CaseError as exc:
+        raise CaseError(f"{shown}: {exc}") from None
+    except FileNotFoundError:
+        raise CaseError(f"{shown}: file not found") from None
+    except OSError as exc:
+        reason = exc.strerror if exc.strerror and exc.filename is not None else str(exc)
+        raise CaseError(f"{shown}: not a readable netCDF-4 file ({reason or type(exc).__name__})") from None
+    except (KeyError, ValueError) as exc:
+        reason = exc.args[0] if exc.args else type(exc).__name__
+        raise CaseError(f"{shown}: not a result file of this kind ({reason})") from None
 
 
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:

@@ -589,3 +589,31 @@ def test_ensure_dir(tmp_path):
     with pytest.raises(FileNotFoundError):
         pio.atomic_write_text(tmp_path / "missing" / "x.txt", "x")
 
+
+def test_read_netcdf_round_trip_and_damaged_files(tmp_path):
+    import xarray as xr
+
+    path = tmp_path / "r.nc"
+    pio.atomic_save_netcdf(path, xr.Dataset({"x": ("t", np.arange(500.0))}, attrs={"kind": "test"}))
+    total = lambda ds: (float(ds["x"].sum()), ds.attrs["kind"])
+    assert pio.read_netcdf(path, total) == (124750.0, "test")
+    data = path.read_bytes()
+    assert pio.read_netcdf(data, total) == (124750.0, "test")
+    damaged = {"truncated.nc": data[: len(data) // 2], "head.nc": data[:64], "empty.nc": b"",
+               "text.nc": b"time,x\n0,1\n"}
+    for name, content in damaged.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(CaseError, match=rf"^'.*{name}': not a readable netCDF-4 file \(.+\)$"):
+            pio.read_netcdf(tmp_path / name, total)
+    with pytest.raises(CaseError, match=r"^netCDF data: not a readable netCDF-4 file"):
+        pio.read_netcdf(data[:100], total)
+    with pytest.raises(CaseError, match=r"^'.*missing\.nc': file not found$"):
+        pio.read_netcdf(tmp_path / "missing.nc", total)
+    # a netCDF file of another kind: the reader's KeyError or ValueError is the file's fault
+    with pytest.raises(CaseError, match=r"^pem\.nc: not a result file of this kind \(No variable named 'y'"):
+        pio.read_netcdf(path, lambda ds: ds["y"], name="pem.nc")
+    with pytest.raises(CaseError, match=r"not a result file of this kind \(bad shape\)"):
+        pio.read_netcdf(path, lambda ds: (_ for _ in ()).throw(ValueError("bad shape")))
+    # ... and anything else is not
+    with pytest.raises(ZeroDivisionError):
+        pio.read_netcdf(path, lambda ds: 1 / 0)

@@ -6,9 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from pem.case import load_case
+from pem.case import CaseError, load_case
+from pem.io import read_netcdf
 from pem.model import build_model
-from pem.pseudo_excitation import PseudoExcitation, plan_pem, run_pem
+from pem.pseudo_excitation import PEMResult, PseudoExcitation, plan_pem, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=12"]
@@ -233,6 +234,14 @@ def test_pem_command_writes_dataset_and_stats(tmp_path):
         assert ds.attrs["speed_m_s"] == pytest.approx(300 / 3.6)
         assert "speed_kmh = 300" in ds.attrs["case_toml"]
         np.testing.assert_allclose(ds["std"].sel(output="bridge_disp_z").values, df["bridge_disp_z_std"])
+    # read back as a PEMResult; a truncated copy is a one-line CaseError naming the file
+    back = read_netcdf(tmp_path / "p" / "pem.nc", PEMResult.from_dataset)
+    assert back.case == load_case("paper", ["analysis.speed_kmh=300", *SMALL])
+    np.testing.assert_allclose(back.std[back.names.index("bridge_disp_z")], df["bridge_disp_z_std"])
+    cut = tmp_path / "cut.nc"
+    cut.write_bytes((tmp_path / "p" / "pem.nc").read_bytes()[:4096])
+    with pytest.raises(CaseError, match=r"cut\.nc': not a readable netCDF-4 file \(.*truncated"):
+        read_netcdf(cut, PEMResult.from_dataset)
 
 
 def _max_rel(a, b):
