@@ -113,10 +113,9 @@ def _load(source, overrides) -> dict:
     return load_case(source, overrides or ())
 
 
-def _load_buildable(source, overrides) -> dict:
-    """The case, with what its model reads besides the case built and checked
+def _checked(case: dict) -> dict:
+    """The case, once what its model reads besides the case is built and checked
     (:func:`pem.model.check_inputs`): a failure shows before an output folder is created."""
-    case = _load(source, overrides)
     _lazy_module("pem.model").check_inputs(case)
     return case
 
@@ -179,7 +178,7 @@ def _case_runner(name: str, function: str, help: str) -> None:
     """Register ``pemvbi <name> --case CASE [--set ...] --out DIR`` -> pem.commands.<function>."""
 
     def run(args: argparse.Namespace) -> int:
-        case = _load_buildable(args.case, args.set)
+        case = _checked(_load(args.case, args.set))
         commands = _lazy_module("pem.commands")
         out_dir = _ensure_out(args.out)
         getattr(commands, function)(case, out_dir)
@@ -244,7 +243,7 @@ def _irregularity_options(p: argparse.ArgumentParser) -> None:
 @command("irregularity", help="one harmonic-superposition irregularity sample (profile, alignment, cross-level)",
          parents=(CASE_OPTIONS, OUT_OPTIONS), configure=_irregularity_options)
 def _irregularity(args: argparse.Namespace) -> int:
-    case = _load_buildable(args.case, args.set)
+    case = _checked(_load(args.case, args.set))
     commands = _lazy_module("pem.commands")
     out_dir = _ensure_out(args.out)
     commands.run_irregularity(case, out_dir, length=args.length, seed=args.seed,
@@ -257,7 +256,7 @@ def _prepare_run(args: argparse.Namespace):
     sets = list(args.set or [])
     if getattr(args, "speed", None) is not None:
         sets.append(f"analysis.speed_kmh={args.speed!r}")
-    case = _load_buildable(args.case, sets)
+    case = _checked(_load(args.case, sets))
     return case, _lazy_module("pem.commands"), _ensure_out(args.out)
 
 
@@ -319,12 +318,13 @@ def _case_name(source: str) -> str:
 @command("report", help="PEM and Monte Carlo at several speeds: safety factors, Table 6, envelopes, HTML report",
          parents=(CASE_OPTIONS,), configure=_report_options)
 def _report(args: argparse.Namespace) -> int:
-    case = _load_buildable(args.case, args.set)
+    case = _load(args.case, args.set)
+    sweep = _speed_list(args.sweep) if args.sweep else None
+    _checked(case)
     name = _case_name(args.case)
     out_dir = _ensure_out(args.out if args.out is not None else Path("reports") / name)
     report = _lazy_module("reliability.report")
     speeds = args.speeds or [case["analysis"]["speed_kmh"]]
-    sweep = _speed_list(args.sweep) if args.sweep else None
     kw = dict(n_samples=args.samples, seed=args.seed, n_jobs=args.jobs, resume=args.resume, case_name=name,
               sweep_speeds=sweep)
     if args.backend == "dask":
@@ -367,8 +367,9 @@ def _speed_list(items):
 @command("sweep", help="PEM at many speeds: exceedance, first-passage probability and extreme values against speed",
          parents=(CASE_OPTIONS, OUT_OPTIONS), configure=_sweep_options)
 def _sweep(args: argparse.Namespace) -> int:
-    case = _load_buildable(args.case, args.set)
+    case = _load(args.case, args.set)
     speeds = _speed_list(args.speeds)
+    _checked(case)
     sweep = _lazy_module("reliability.sweep")
     out_dir = _ensure_out(args.out)
     if args.backend == "dask":
