@@ -145,11 +145,13 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     n_t = model.n_steps + 1
     n_out = len(outs.names)
     block_n = np.array([min(BLOCK, count - b * BLOCK) for b in range(n_blocks)])
-    block_mean = np.zeros((n_blocks, n_out, n_t))
-    block_m2 = np.zeros((n_blocks, n_out, n_t))
+    # filled a step at a time: np.full touches the pages now, in order (cheaper than page faults
+    # spread over the steps)
+    block_mean = np.full((n_blocks, n_out, n_t), 0.0)
+    block_m2 = np.full((n_blocks, n_out, n_t), 0.0)
     hi = np.full((count, n_out), -np.inf)
     lo = np.full((count, n_out), np.inf)
-    hist = np.zeros((count, len(hist_idx), n_t), dtype=np.float32)
+    hist = np.full((count, len(hist_idx), n_t), 0.0, dtype=np.float32)
     Y = np.empty((n_blocks, n_out, BLOCK))
     mean, m2 = np.empty((n_blocks, n_out)), np.empty((n_blocks, n_out))
     t0 = time.perf_counter()

@@ -156,7 +156,8 @@ class BinnedSum:
     @classmethod
     def zeros(cls, shape) -> "BinnedSum":
         """Empty sums (zero) of the given shape."""
-        return cls(np.full(shape, _I_LO, np.int8), np.zeros(shape, np.int64), np.zeros(shape, np.int64))
+        # np.full touches the pages now, in order: far cheaper than page faults one step at a time
+        return cls(np.full(shape, _I_LO, np.int8), np.full(shape, 0, np.int64), np.full(shape, 0, np.int64))
 
     def deposit(self, row: int, values: np.ndarray) -> None:
         """Set the sums of row ``row`` of 2-D sums (n_rows, n) to the sums over the first axis of
@@ -166,12 +167,11 @@ class BinnedSum:
         _deposit(values, self.idx[row], self.hi[row], self.lo[row])
 
     def merge(self, other: "BinnedSum") -> "BinnedSum":
-        """The sums of the unions of the sets (exact; commutative and associative)."""
-        out = BinnedSum(*(np.empty(self.idx.shape, a.dtype) for a in (self.idx, self.hi, self.lo)))
-        _merge(*(np.ascontiguousarray(a).reshape(-1) for a in (self.idx, self.hi, self.lo, other.idx, other.hi,
-                                                                other.lo)),
-               out.idx.reshape(-1), out.hi.reshape(-1), out.lo.reshape(-1))
-        return out
+        """The sums of the unions of the sets (exact; commutative and associative), in place:
+        ``self`` becomes the merged sums and is returned."""
+        flat = [np.ascontiguousarray(a).reshape(-1) for a in (self.idx, self.hi, self.lo)]
+        _merge(*flat, *(np.ascontiguousarray(a).reshape(-1) for a in (other.idx, other.hi, other.lo)), *flat)
+        return self
 
     def value(self) -> np.ndarray:
         """The sums, each rounded once to double precision."""

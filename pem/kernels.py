@@ -73,79 +73,62 @@ LANES = 8
 
 
 @njit(cache=True, nogil=True)
-def outputs_by_column(Y, dest, T, Tw):  # pragma: no cover (compiled)
-    """Each slab's outputs by column, for :func:`pem_step_sums`.
-
-    Y : (n_slabs, n_out, W); dest : (n_out, 3) int, [array, row, second row]: output o goes to
-    T[:, :, row] (array 0) or to Tw[:, :, row] (array 1), and to Tw[:, :, second row] too where
-    that is >= 0; T : (n_slabs, W, n_rows), Tw : (n_slabs, W, n_rows_w)."""
-    S, n_out, W = Y.shape
-    for q in range(S):
-        for o in range(n_out):
-            r, r2 = dest[o, 1], dest[o, 2]
-            if dest[o, 0] == 0:
-                for k in range(W):
-                    T[q, k, r] = Y[q, o, k]
-            else:
-                for k in range(W):
-                    Tw[q, k, r] = Y[q, o, k]
-            if r2 >= 0:
-                for k in range(W):
-                    Tw[q, k, r2] = Y[q, o, k]
-
-
-@njit(cache=True, nogil=True)
 def _column_sums(X0, X1, X2, n, s, n_types, w, A):  # pragma: no cover (compiled)
-    """The per-output sums of slab s over its columns (see pem_step_sums) for the first n rows
-    of X0, X1, X2 (n_slabs, W, rows), added to A (n_types + 4, >= n)."""
-    W = X0.shape[1]
+    """The per-output sums of slab s over its columns (see pem_step_sums) for rows j < n of
+    each block b of X0, X1, X2 (n_slabs, W, n_blocks, rows), added to A (n_types + 4, n_blocks,
+    >= n)."""
+    W, nb = X0.shape[1], X0.shape[2]
     per = W // n_types
-    for t in range(n_types):
-        hi = (t + 1) * per
-        k = t * per
-        while k < hi:
-            if k + 4 <= hi:
-                w0, w1, w2, w3 = w[s, k], w[s, k + 1], w[s, k + 2], w[s, k + 3]
-                for o in range(n):
-                    e0, e1 = np.float64(X0[s, k, o]), np.float64(X0[s, k + 1, o])
-                    e2, e3 = np.float64(X0[s, k + 2, o]), np.float64(X0[s, k + 3, o])
-                    p0, p1, p2, p3 = e0 * e0, e1 * e1, e2 * e2, e3 * e3
-                    d0, d1 = e0 - np.float64(X2[s, k, o]), e1 - np.float64(X2[s, k + 1, o])
-                    d2, d3 = e2 - np.float64(X2[s, k + 2, o]), e3 - np.float64(X2[s, k + 3, o])
-                    A[t, o] += (p0 + p1) + (p2 + p3)
-                    A[n_types, o] += (w0 * p0 + w1 * p1) + (w2 * p2 + w3 * p3)
-                    A[n_types + 1, o] += (w0 * (w0 * p0) + w1 * (w1 * p1)) + (w2 * (w2 * p2) + w3 * (w3 * p3))
-                    A[n_types + 2, o] += (d0 * d0 + d1 * d1) + (d2 * d2 + d3 * d3)
-                    A[n_types + 3, o] += ((np.float64(X1[s, k, o]) * d0 + np.float64(X1[s, k + 1, o]) * d1)
-                                               + (np.float64(X1[s, k + 2, o]) * d2 + np.float64(X1[s, k + 3, o]) * d3))
-                k += 4
-            else:  # the columns after the last group of four, one at a time
-                wk = w[s, k]
-                for o in range(n):
-                    e = np.float64(X0[s, k, o])
-                    p = e * e
-                    d = e - np.float64(X2[s, k, o])
-                    A[t, o] += p
-                    A[n_types, o] += wk * p
-                    A[n_types + 1, o] += wk * (wk * p)
-                    A[n_types + 2, o] += d * d
-                    A[n_types + 3, o] += np.float64(X1[s, k, o]) * d
-                k += 1
+    for b in range(nb):
+        for t in range(n_types):
+            hi = (t + 1) * per
+            k = t * per
+            while k < hi:
+                if k + 4 <= hi:
+                    w0, w1, w2, w3 = w[s, k], w[s, k + 1], w[s, k + 2], w[s, k + 3]
+                    for o in range(n):
+                        e0, e1 = np.float64(X0[s, k, b, o]), np.float64(X0[s, k + 1, b, o])
+                        e2, e3 = np.float64(X0[s, k + 2, b, o]), np.float64(X0[s, k + 3, b, o])
+                        p0, p1, p2, p3 = e0 * e0, e1 * e1, e2 * e2, e3 * e3
+                        d0, d1 = e0 - np.float64(X2[s, k, b, o]), e1 - np.float64(X2[s, k + 1, b, o])
+                        d2, d3 = e2 - np.float64(X2[s, k + 2, b, o]), e3 - np.float64(X2[s, k + 3, b, o])
+                        A[t, b, o] += (p0 + p1) + (p2 + p3)
+                        A[n_types, b, o] += (w0 * p0 + w1 * p1) + (w2 * p2 + w3 * p3)
+                        A[n_types + 1, b, o] += ((w0 * (w0 * p0) + w1 * (w1 * p1))
+                                                 + (w2 * (w2 * p2) + w3 * (w3 * p3)))
+                        A[n_types + 2, b, o] += (d0 * d0 + d1 * d1) + (d2 * d2 + d3 * d3)
+                        A[n_types + 3, b, o] += ((np.float64(X1[s, k, b, o]) * d0 + np.float64(X1[s, k + 1, b, o]) * d1)
+                                                 + (np.float64(X1[s, k + 2, b, o]) * d2
+                                                    + np.float64(X1[s, k + 3, b, o]) * d3))
+                    k += 4
+                else:  # the columns after the last group of four, one at a time
+                    wk = w[s, k]
+                    for o in range(n):
+                        e = np.float64(X0[s, k, b, o])
+                        p = e * e
+                        d = e - np.float64(X2[s, k, b, o])
+                        A[t, b, o] += p
+                        A[n_types, b, o] += wk * p
+                        A[n_types + 1, b, o] += wk * (wk * p)
+                        A[n_types + 2, b, o] += d * d
+                        A[n_types + 3, b, o] += np.float64(X1[s, k, b, o]) * d
+                    k += 1
 
 
 @njit(cache=True, nogil=True)
-def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, pos, part_o, part_w):  # pragma: no cover (compiled)
+def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, n_rows, n_wheels, part_o, part_w):  # pragma: no cover (compiled)
     """One step's sums over the columns of each slab, written to ``part_o`` and ``part_w``.
 
     (T0, Tw0), (T1, Tw1), (T2, Tw2) : the outputs at t_i, t_i-1, t_i-2 by column
-        (:func:`outputs_by_column`; float32 or float64): T (n_slabs, W, n_rows) the outputs
-        other than the wheel forces, Tw (n_slabs, W, 4 n_ax) the wheel forces, [P_L of every
-        wheelset, P_R of every wheelset, Q, Q again] (so that both wheels of every wheelset run
-        as one pass); a slab's columns are type-major, W // n_types per type.
+        (:meth:`pem.outputs.OutputSet.evaluate_by_column`; float32 or float64): T (n_slabs, W,
+        n_other) the outputs before the wheel forces, Tw (n_slabs, W, 3, n_ax) the wheel forces,
+        [P_L, P_R, Q] of every wheelset; a slab's columns are type-major, W // n_types per type.
     w : (n_slabs, W) circular frequency omega_k of each column (rad/s).
-    pos : (n_out,) int, output o's row in [T rows, then Tw rows].
+    n_rows, n_wheels : the sums are formed for the first n_rows outputs of T and the first
+        n_wheels wheelsets of Tw (the others' are left as they are: the mirrored units').
     part_o : (n_slabs, n_out, n_types + 4) out: [sum_k y0^2 per type, sum_k w y0^2,
-        sum_k w^2 y0^2, sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)].
+        sum_k w^2 y0^2, sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)], outputs in the order of the
+        output set (T's, then [P_L, P_R, Q] per wheelset).
     part_w : (n_slabs, n_ax, 2, 4) out: sum_k [P0 Q0, P1 (Q0 - Q2), (P0 - P2) Q1,
         (P0 - P2)(Q0 - Q2)] per wheel (P of the left and right wheel, Q of the wheelset).
 
@@ -155,47 +138,51 @@ def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, pos, part_o, part_w):  
     vectorises without reordering a sum.
     """
     S, W, n_o = T0.shape
-    nw = Tw0.shape[2] // 2  # wheels: both sides of every wheelset
-    n_ax = nw // 2
-    A = np.empty((n_types + 4, n_o))
-    Aw = np.empty((n_types + 4, 3 * n_ax))  # the wheel forces' rows
-    B = np.empty((4, nw))
+    n_ax = Tw0.shape[3]
+    T0b, T1b, T2b = T0.reshape(S, W, 1, n_o), T1.reshape(S, W, 1, n_o), T2.reshape(S, W, 1, n_o)
+    A = np.empty((n_types + 4, 1, n_o))
+    Aw = np.empty((n_types + 4, 3, n_ax))
+    B = np.empty((2, 4, n_ax))
     for s in range(S):
         A[:] = 0.0
         Aw[:] = 0.0
         B[:] = 0.0
-        _column_sums(T0, T1, T2, n_o, s, n_types, w, A)
-        _column_sums(Tw0, Tw1, Tw2, 3 * n_ax, s, n_types, w, Aw)  # P_L, P_R, Q
-        k = 0
-        while k < W:
-            if k + 2 <= W:  # P of a wheel in rows j, Q of its wheelset in rows nw + j: two columns
-                for j in range(nw):
-                    P0, P1 = np.float64(Tw0[s, k, j]), np.float64(Tw0[s, k + 1, j])
-                    Q0, Q1 = np.float64(Tw0[s, k, nw + j]), np.float64(Tw0[s, k + 1, nw + j])
-                    dp0, dp1 = P0 - np.float64(Tw2[s, k, j]), P1 - np.float64(Tw2[s, k + 1, j])
-                    dq0, dq1 = Q0 - np.float64(Tw2[s, k, nw + j]), Q1 - np.float64(Tw2[s, k + 1, nw + j])
-                    B[0, j] += P0 * Q0 + P1 * Q1
-                    B[1, j] += np.float64(Tw1[s, k, j]) * dq0 + np.float64(Tw1[s, k + 1, j]) * dq1
-                    B[2, j] += dp0 * np.float64(Tw1[s, k, nw + j]) + dp1 * np.float64(Tw1[s, k + 1, nw + j])
-                    B[3, j] += dp0 * dq0 + dp1 * dq1
-                k += 2
-            else:  # an odd last column
-                for j in range(nw):
-                    P, Q = np.float64(Tw0[s, k, j]), np.float64(Tw0[s, k, nw + j])
-                    dp, dq = P - np.float64(Tw2[s, k, j]), Q - np.float64(Tw2[s, k, nw + j])
-                    B[0, j] += P * Q
-                    B[1, j] += np.float64(Tw1[s, k, j]) * dq
-                    B[2, j] += dp * np.float64(Tw1[s, k, nw + j])
-                    B[3, j] += dp * dq
-                k += 1
-        for o in range(pos.shape[0]):
-            r = pos[o]
+        _column_sums(T0b, T1b, T2b, n_rows, s, n_types, w, A)
+        _column_sums(Tw0, Tw1, Tw2, n_wheels, s, n_types, w, Aw)
+        for side in range(2):
+            b0, b1, b2, b3 = B[side, 0], B[side, 1], B[side, 2], B[side, 3]
+            k = 0
+            while k < W:
+                if k + 2 <= W:  # two columns: P of the wheel, Q of its wheelset
+                    for j in range(n_wheels):
+                        P0, P1 = np.float64(Tw0[s, k, side, j]), np.float64(Tw0[s, k + 1, side, j])
+                        Q0, Q1 = np.float64(Tw0[s, k, 2, j]), np.float64(Tw0[s, k + 1, 2, j])
+                        dp0, dp1 = P0 - np.float64(Tw2[s, k, side, j]), P1 - np.float64(Tw2[s, k + 1, side, j])
+                        dq0, dq1 = Q0 - np.float64(Tw2[s, k, 2, j]), Q1 - np.float64(Tw2[s, k + 1, 2, j])
+                        b0[j] += P0 * Q0 + P1 * Q1
+                        b1[j] += np.float64(Tw1[s, k, side, j]) * dq0 + np.float64(Tw1[s, k + 1, side, j]) * dq1
+                        b2[j] += dp0 * np.float64(Tw1[s, k, 2, j]) + dp1 * np.float64(Tw1[s, k + 1, 2, j])
+                        b3[j] += dp0 * dq0 + dp1 * dq1
+                    k += 2
+                else:  # an odd last column
+                    for j in range(n_wheels):
+                        P, Q = np.float64(Tw0[s, k, side, j]), np.float64(Tw0[s, k, 2, j])
+                        dp, dq = P - np.float64(Tw2[s, k, side, j]), Q - np.float64(Tw2[s, k, 2, j])
+                        b0[j] += P * Q
+                        b1[j] += np.float64(Tw1[s, k, side, j]) * dq
+                        b2[j] += dp * np.float64(Tw1[s, k, 2, j])
+                        b3[j] += dp * dq
+                    k += 1
+        for o in range(n_rows):
             for m in range(n_types + 4):
-                part_o[s, o, m] = A[m, r] if r < n_o else Aw[m, r - n_o]
-        for j in range(n_ax):
+                part_o[s, o, m] = A[m, 0, o]
+        for j in range(n_wheels):
+            for c in range(3):
+                for m in range(n_types + 4):
+                    part_o[s, n_o + 3 * j + c, m] = Aw[m, c, j]
             for side in range(2):
                 for m in range(4):
-                    part_w[s, j, side, m] = B[m, side * n_ax + j]
+                    part_w[s, j, side, m] = B[side, m, j]
 
 
 @njit(cache=True, nogil=True)
@@ -226,23 +213,23 @@ def wheel_forces(lam, n_units, half, inv_g0, out):  # pragma: no cover (compiled
     """[P_L, P_R, Q] per wheelset from lam = [P_L + P_R, (g0/2)(P_L - P_R), 2 Q] (Eqs. (19)-(21)).
 
     lam : (n_slabs, 3 n_axles_unit, U, W), prescribed coordinate 3 a + component of axle a of
-    unit u (the integrator's layout); out : (n_slabs, 3 n_ax, W), rows 3 j + [0, 1, 2] of
-    wheelset j = u n_axles_unit + a, for the units u < n_units; half = 0.5 and inv_g0 = 1 / g0
-    (1/m, g0 the contact spacing) as scalars of lam's dtype, so that the arithmetic runs in the
-    columns' precision.
+    unit u (the integrator's layout); out : (n_slabs, n_ax, 3, W) (any strides), wheelset
+    j = u n_axles_unit + a, for the units u < n_units; half = 0.5 and inv_g0 = 1 / g0 (1/m, g0
+    the contact spacing) as scalars of lam's dtype, so that the arithmetic runs in the columns'
+    precision.
     """
     S, npu, _, C = lam.shape
     nau = npu // 3
     for q in range(S):
         for u in range(n_units):
             for a in range(nau):
-                j = 3 * (u * nau + a)
+                j = u * nau + a
                 for k in range(C):
                     s = lam[q, 3 * a, u, k]
                     d = lam[q, 3 * a + 1, u, k]
-                    out[q, j, k] = half * s + inv_g0 * d
-                    out[q, j + 1, k] = half * s - inv_g0 * d
-                    out[q, j + 2, k] = half * lam[q, 3 * a + 2, u, k]
+                    out[q, j, 0, k] = half * s + inv_g0 * d
+                    out[q, j, 1, k] = half * s - inv_g0 * d
+                    out[q, j, 2, k] = half * lam[q, 3 * a + 2, u, k]
 
 
 @njit(cache=True, nogil=True)

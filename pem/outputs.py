@@ -54,9 +54,15 @@ class OutputSet:
     car_dofs: np.ndarray  # indices of body.z, body.y, body.rx in a unit's free coordinates
     contact_spacing: float
     midspan_x: float | None
+    n_wheelsets: int
 
     def index(self, name: str) -> int:
         return self.names.index(name)
+
+    @property
+    def n_other(self) -> int:
+        """Outputs before the wheel forces (the bridge's and the cars')."""
+        return len(self.names) - 3 * self.n_wheelsets
 
     def unit_blocks(self, Y: np.ndarray, n_units: int, axis: int = 0) -> list[np.ndarray]:
         """Views of the per-unit rows of outputs Y (rows along ``axis``): the cars' rows and the
@@ -80,35 +86,50 @@ class OutputSet:
         ``out`` if given, else a new float64 array). ``n_units``: only the rows of cars and
         wheelsets of units 0 .. n_units - 1 are written (with ``st.mirrored_from``: the advanced
         units)."""
-        if n_units is not None:
-            return self._evaluate(st, out, n_units, *st.advanced())
-        return self._evaluate(st, out, None, st.af_slabs(self.car_dofs), st.lam_slabs())
-
-    def _evaluate(self, st, out, n_units, af, lam) -> np.ndarray:
-        S, W = lam.shape[0], lam.shape[3]
+        S, W = st.aq_slabs.shape[0], st.aq_slabs.shape[-1]
         shape = (S, len(self.names), W)
         if out is None:
             out = np.empty(shape)
         elif out.shape != shape:
             raise ValueError(f"out has shape {out.shape}: must be {shape}")
+        i = self.n_other
+        self._evaluate(st, out[:, :i], out[:, i:].reshape(S, -1, 3, W), n_units)
+        return out
+
+    def by_column_shapes(self, n_slabs: int, slab_width: int) -> tuple[tuple, tuple]:
+        """Shapes of the outputs by column (:meth:`evaluate_by_column`): T (n_slabs, W,
+        n_other) and Tw (n_slabs, W, 3, n_wheelsets)."""
+        return (n_slabs, slab_width, self.n_other), (n_slabs, slab_width, 3, self.n_wheelsets)
+
+    def evaluate_by_column(self, st: StepState, T: np.ndarray, Tw: np.ndarray,
+                           n_units: int | None = None) -> None:
+        """The outputs by column, for the PEM's sums over columns (:func:`pem.kernels.pem_step_sums`):
+        into T (n_slabs, W, n_other) the bridge's and the cars' outputs, row per output; into
+        Tw (n_slabs, W, 3, n_wheelsets) the wheel forces [P_L, P_R, Q]. ``n_units`` as for
+        :meth:`evaluate_slabs`."""
+        self._evaluate(st, T.transpose(0, 2, 1), Tw.transpose(0, 3, 2, 1), n_units)
+
+    def _evaluate(self, st, other, wheels, n_units) -> None:
+        """The outputs of ``st`` into views of the slab layout: ``other`` (n_slabs, n_other, W),
+        ``wheels`` (n_slabs, n_wheelsets, 3, W); ``n_units`` as for :meth:`evaluate_slabs`."""
+        af, lam = st.advanced() if n_units is not None else (st.af_slabs(self.car_dofs), st.lam_slabs())
+        S, W = lam.shape[0], lam.shape[3]
         i = 0
-        if self.bridge_shapes is not None:
-            shapes = self.bridge_shapes.astype(st.aq_slabs.dtype, copy=False)
-            out[:, 0:3] = st.project_xq(shapes)
-            out[:, 3:6] = shapes @ st.aq_slabs
+        if self.bridge_shapes is not None:  # displacements and accelerations from one product
+            nm = self.bridge_shapes.shape[1]
+            pair = np.zeros((6, 2 * nm), st.aq_slabs.dtype)
+            pair[:3, :nm] = pair[3:, nm:] = self.bridge_shapes
+            other[:, 0:3], other[:, 3:6] = st.project_q(pair)
             i = 6
         n_u = af.shape[2]
         n = n_u if n_units is None else n_units
         if self.car_dofs.size:
-            cars = out[:, i:i + 3 * n_u].reshape(S, n_u, 3, W)
+            cars = other[:, i:i + 3 * n_u].reshape(S, n_u, 3, W)
             for d, dof in enumerate(self.car_dofs):
                 cars[:, :n, d] = af[:, dof, :n]
-            i += 3 * n_u
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
-        n_ax = lam.shape[1] // 3 * n
         scalar = lam.dtype.type
-        wheel_forces(lam, n, scalar(0.5), scalar(1.0 / self.contact_spacing), out[:, i:i + 3 * n_ax])
-        return out
+        wheel_forces(lam, n, scalar(0.5), scalar(1.0 / self.contact_spacing), wheels)
 
 
 def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:
@@ -141,7 +162,7 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:
             units.append(u)
             long_names.append(f"{ln}, wheelset {j + 1}")
     return OutputSet(tuple(names), tuple(units), tuple(long_names), shapes, car_dofs,
-                     unit.contact_spacing, midspan_x)
+                     unit.contact_spacing, midspan_x, system.n_axles)
 
 
 def stats_dataframe(time, names, mean, std):

@@ -80,7 +80,7 @@ from . import case as case_mod
 from . import runfolder
 from .exactsum import BinnedSum
 from .io import ensure_dir, write_csv
-from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, outputs_by_column, pem_step_sums, psd_step
+from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
@@ -351,17 +351,13 @@ class _Block:
         self.dw = np.where(real, 2 * np.pi * V * grid.dn[at], 1.0).reshape(self.S, SLAB_POINTS)
         w = (2 * np.pi * V * n).reshape(self.S, SLAB_POINTS)
         self.w_col = np.ascontiguousarray(np.tile(np.repeat(w, 2, axis=1), (1, 3)))  # (S, W), type-major
-        n_out = len(outs.names)
-        # the last three outputs, in the columns' precision (zeros before the first step: the
-        # central sums of the first two steps, which the rates do not use, stay finite), and
-        # the same by column for pem.kernels.pem_step_sums
-        self.ring = [np.zeros((self.S, n_out, self.W), dtype) for _ in range(3)]
+        # the outputs of the last three steps by column (OutputSet.evaluate_by_column), in the
+        # columns' precision (zeros before the first step: the central sums of the first two
+        # steps, which the rates do not use, stay finite)
+        self.ring = [tuple(np.zeros(shape, dtype) for shape in outs.by_column_shapes(self.S, self.W))
+                     for _ in range(3)]
         self.n_ax = sys_.n_axles
-        self.dest, self.pos = _rows_by_column(outs, self.n_ax)
-        n_o = n_out - 3 * self.n_ax
-        self.ring_by_column = [(np.zeros((self.S, self.W, n_o), dtype), np.zeros((self.S, self.W, 4 * self.n_ax), dtype))
-                               for _ in range(3)]
-        self.psd_buf = np.empty((len(psd_idx), self.S, SLAB_POINTS))
+        self._psd_plan = {}  # mirrored_from -> the PSD rows in T and Tw (_psd_rows)
         self.U = sys_.n_units
         self.unit_phase = sys_.unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
         self.pairs = np.ascontiguousarray(np.stack(np.divmod(self.exc.columns.ravel(), self.W), axis=1))
@@ -380,14 +376,28 @@ class _Block:
         return self.row_map
 
     def _sums(self, k: int, T0, T1, T2, m) -> None:
-        """Per-slab sums (pem.kernels.pem_step_sums) into part k; the mirrored units' from the
-        unit they mirror."""
+        """Per-slab sums (pem.kernels.pem_step_sums) into part k: of the advanced units' rows,
+        the mirrored units' copied from the unit they mirror."""
         po, pw = self.part_o[k], self.part_w[k]
-        pem_step_sums(*T0, *T1, *T2, 3, self.w_col, self.pos, po, pw)
+        n_rows, n_wheels = self.outs.n_other, self.n_ax
+        if m is not None:
+            n_rows -= 3 * (self.U - m) * bool(self.outs.car_dofs.size)
+            n_wheels = m * self.n_ax // self.U
+        pem_step_sums(*T0, *T1, *T2, 3, self.w_col, n_rows, n_wheels, po, pw)
         if m is not None:
             po[...] = po[:, self._mirror_map(m)]
             ws = pw.reshape(self.S, self.U, -1, *pw.shape[2:])
             ws[:, m:] = ws[:, m - 1:m]
+
+    def _unit_views(self, T, Tw) -> list:
+        """The outputs by column of each unit as (n_slabs, rows per unit, U, W) views (for
+        pem.kernels.mirror_units): the cars' rows in T, and each of the three rows of Tw."""
+        S, W, U, n_ax = self.S, self.W, self.U, self.n_ax
+        nc = 3 * U * bool(self.outs.car_dofs.size)
+        i = self.outs.n_other - nc
+        views = [T.transpose(0, 2, 1)[:, i:i + nc].reshape(S, U, 3, W).swapaxes(1, 2)] if nc else []
+        views += [Tw[:, :, c].transpose(0, 2, 1).reshape(S, U, n_ax // U, W).swapaxes(1, 2) for c in range(3)]
+        return views
 
     def step(self, st) -> None:
         """This block's sums of step i (see _chunk_stats), its PSD at the step.
@@ -399,17 +409,13 @@ class _Block:
         then, so that its difference sums are exact."""
         i = st.step
         m = st.mirrored_from
-        Y = self.outs.evaluate_slabs(st, out=self.ring[i % 3], n_units=m)
-        T0, T1, T2 = (self.ring_by_column[(i - lag) % 3] for lag in range(3))
-        outputs_by_column(Y, self.dest, *T0)
-        for lag, (Yl, Tl, ml) in enumerate(zip((self.ring[(i - 1) % 3], self.ring[(i - 2) % 3]), (T1, T2),
-                                               self.mirrored), start=1):
+        T0, T1, T2 = (self.ring[(i - lag) % 3] for lag in range(3))
+        self.outs.evaluate_by_column(st, *T0, n_units=m)
+        for Tl, ml, lag in zip((T1, T2), self.mirrored, (1, 2)):
             if ml is not None and i - lag >= 0 and (m is None or m > ml):
                 stop = self.U if m is None else m  # units advanced now that were mirrored then
-                for blk in self.outs.unit_blocks(Yl, self.U, axis=1):
-                    mirror_units(blk, np.arange(blk.shape[1]), ml - 1, ml, stop, self.unit_phase, self.pairs,
-                                 self.other)
-                outputs_by_column(Yl, self.dest, *Tl)
+                for v in self._unit_views(*Tl):
+                    mirror_units(v, np.arange(v.shape[1]), ml - 1, ml, stop, self.unit_phase, self.pairs, self.other)
         self.mirrored = [m, self.mirrored[0]]
         self._sums(0, T0, T1, T2, m)
         if i == 1:  # forward differences at t = 0: (y_1 - y_0)
@@ -417,28 +423,28 @@ class _Block:
         if i == self.n_steps and i >= 1:  # backward differences at the end: (y_n - y_n-1)
             self._sums(2, T0, T0, T1, m)
         if i % self.psd_every == 0 and self.psd_idx.size:
+            views = (T0[0].transpose(0, 2, 1), T0[1].reshape(self.S, self.W, -1).transpose(0, 2, 1))
+            for X, (rows, places, buf) in zip(views, self._psd_rows(m)):
+                if rows.size:
+                    psd_step(X, 3, rows, self.dw, buf)
+                    self.psd[places, self.psd_slots, i // self.psd_every] = \
+                        buf.reshape(rows.size, -1)[:, :self.n_real]
+
+    def _psd_rows(self, m) -> list:
+        """For T and Tw: the places of the PSD outputs there (those they mirror at this step) as
+        (n_slabs, n_out, W)-shaped rows, their places in ``psd_idx`` and a buffer for
+        pem.kernels.psd_step; kept per ``m``."""
+        if m not in self._psd_plan:
             rows = self.psd_idx if m is None else self._mirror_map(m)[self.psd_idx]
-            psd_step(Y, 3, rows, self.dw, self.psd_buf)
-            self.psd[:, self.psd_slots, i // self.psd_every] = \
-                self.psd_buf.reshape(len(self.psd_idx), -1)[:, :self.n_real]
-
-
-def _rows_by_column(outs, n_ax: int) -> tuple[np.ndarray, np.ndarray]:
-    """Where the outputs go by column (pem.kernels.outputs_by_column, pem_step_sums): the
-    outputs other than the wheel forces to T, in their order; the wheel forces to Tw, all P_L,
-    all P_R, all Q, and all Q again. Returns dest (n_out, 3) [array, row, second row or -1] and
-    pos (n_out,), the row in [T rows, Tw rows]."""
-    wheel = {outs.index(f"ws{j + 1}_{c}"): q * n_ax + j
-             for j in range(n_ax) for q, c in enumerate(("force_z_left", "force_z_right", "force_y"))}
-    others = [o for o in range(len(outs.names)) if o not in wheel]
-    dest = np.full((len(outs.names), 3), -1, dtype=np.int64)
-    dest[others, 0], dest[others, 1] = 0, np.arange(len(others))
-    for o, r in wheel.items():
-        dest[o, :2] = 1, r
-        if r >= 2 * n_ax:  # Q, once more after the three blocks
-            dest[o, 2] = n_ax + r
-    pos = np.where(dest[:, 0] == 0, dest[:, 1], len(others) + dest[:, 1])
-    return dest, np.ascontiguousarray(pos)
+            n_o = self.outs.n_other
+            j, c = np.divmod(rows - n_o, 3)
+            wheel_row = c * self.n_ax + j  # in Tw viewed as (n_slabs, 3 n_ax, W)
+            plan = []
+            for sel, r in ((rows < n_o, rows), (rows >= n_o, wheel_row)):
+                r = np.ascontiguousarray(r[sel])
+                plan.append((r, np.flatnonzero(sel), np.empty((r.size, self.S, SLAB_POINTS))))
+            self._psd_plan[m] = plan
+        return self._psd_plan[m]
 
 
 def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
@@ -451,7 +457,8 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     difference sums that give the rates (:func:`_statistics`); the chunk adds them over its
     slabs exactly (:class:`pem.exactsum.BinnedSum`), in rows 0 .. n of its sums, and the
     one-sided difference sums of the first and last steps in rows n + 1 and n + 2.
-    ``deterministic``: also integrate the mean (double precision). ``model``: the case's built
+    ``deterministic``: also integrate the mean (double precision; the plan gives it to its last
+    chunk, the smallest of a default split). ``model``: the case's built
     model (the parent's, so that workers do not rebuild the bridge's modes).
 
     Returns a dict: ``sums_idx``, ``sums_hi``, ``sums_lo`` (a BinnedSum of shape
@@ -470,7 +477,9 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     slabs = np.asarray(slabs, dtype=int)
     psd_idx = np.array([outs.index(p) for p in psd_outputs], dtype=int)
     n_real = int(np.count_nonzero(_slab_points(slabs) < len(grid)))
-    psd = np.zeros((len(psd_idx), n_real, (n_t - 1) // psd_every + 1), dtype=np.float32)
+    # results filled a step at a time are allocated with np.full, which touches their pages in
+    # order now (cheaper than page faults spread over the steps)
+    psd = np.full((len(psd_idx), n_real, (n_t - 1) // psd_every + 1), 0.0, dtype=np.float32)
     n_sums = n_out * _N_O + n_ax * _N_W
     part = np.zeros((3, len(slabs), n_sums))  # per slab: a step's sums, the one-sided ones
     parts = (part[:, :, :n_out * _N_O].reshape(3, len(slabs), n_out, _N_O),
@@ -485,7 +494,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
                            dtype=dtype) for k, b in enumerate(blocks)]
     mean = None
     if deterministic:
-        mean = np.zeros((n_out, n_t))
+        mean = np.full((n_out, n_t), 0.0)
         runs.append(sys_.integrate(n, n_columns=1, dtype=np.float64))
     for states in zip(*runs):  # one step of every block in turn
         for b, st in zip(blocks, states):
@@ -595,22 +604,23 @@ class PEMPlan:
         given); ``progress``: a step bar in the first of them (serial runs)."""
         todo = self.todo
         return [(runfolder.run_stored, (i, self.chunk_path(i), self.keys[i], _chunk_stats, self.case,
-                                        self.chunks[i], i == 0, self.psd_outputs, self.psd_every,
+                                        self.chunks[i], i == len(self.chunks) - 1, self.psd_outputs, self.psd_every,
                                         progress and i == todo[0], self.block_columns, self.model))
                 for i in todo]
 
     def combine(self, results) -> PEMResult:
         """The PEM result: the one read back, or the chunks' exact partial sums added
-        (``results``: the (chunk, partial sums) pairs of the tasks)."""
+        (``results``: the (chunk, partial sums) pairs of the tasks). The first chunk's sums are
+        added to in place (they are not needed after)."""
         if self.result is not None:
             return self.result
         parts = runfolder.in_order(self.loaded, results, len(self.chunks), "PEM chunks")
         total = _binned(parts[0])
         for p in parts[1:]:
-            total = total.merge(_binned(p))
+            total.merge(_binned(p))
         outs, times = self.model.outputs, self.model.times
         sys_ = self.model.system
-        mean = parts[0]["mean"]
+        mean = parts[-1]["mean"]
         st = _statistics(total.value(), mean, len(outs.names), sys_.n_axles, sys_.dt)
         return PEMResult(
             time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
@@ -718,7 +728,8 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     chunks = (((np.arange(first),) if first else ())
               + tuple(np.arange(a, min(a + per, NS)) for a in range(first, NS, per)))
     settings = [case_mod.case_hash(case), list(psd_outputs), int(psd_every), __version__]
-    keys = tuple(runfolder.key_of("pem chunk", settings, slabs.tolist(), i == 0) for i, slabs in enumerate(chunks))
+    keys = tuple(runfolder.key_of("pem chunk", settings, slabs.tolist(), i == len(chunks) - 1)
+                 for i, slabs in enumerate(chunks))
     plan = PEMPlan(case, model, grid, chunks, tuple(psd_outputs), int(psd_every), int(block_columns), t0,
                    keys=keys, key=runfolder.key_of("pem.nc", settings))
     if out_dir is None:

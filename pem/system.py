@@ -234,7 +234,7 @@ class StepState:
     xq, vq, aq: (n_modes, n_columns) bridge modal coordinates; lam: (n_axles, 3, n_columns)
     generalized contact forces [P_L + P_R (N), (g0/2)(P_L - P_R) (N m), 2 Q (N)] of Eq. (V.3).
     They are views for one slab (lam: a copy) and copies for several; :meth:`af_slabs`,
-    :meth:`lam_slabs`, :attr:`aq_slabs` and :meth:`project_xq` give the slab layout itself
+    :meth:`lam_slabs`, :attr:`aq_slabs` and :meth:`project_q` give the slab layout itself
     (lam's component-major: (n_slabs, n_prescribed, n_units, slab_width), prescribed
     coordinate 3 a + component of axle a of each unit).
 
@@ -244,9 +244,12 @@ class StepState:
     The arrays are reused by the next step: copy what you keep.
     """
 
-    def __init__(self, step, t, af, aq, lam, pred_f, pred_q, beta_dt2, gamma_dt, mirror=None):
+    def __init__(self, step, t, af, Q, lam, pred_f, beta_dt2, gamma_dt, mirror=None):
         self.step, self.t = step, t
-        self._af, self.aq_slabs, self._lam = af, aq, lam
+        self._af, self._lam = af, lam
+        self._Q = Q  # (n_slabs, 3, n_modes, W): [a_q; x~_q; v~_q]
+        self.aq_slabs = Q[:, 0]
+        pred_q = (Q[:, 1], Q[:, 2])
         self._pred = {"f": pred_f, "q": pred_q}  # (x~, v~) per part
         self._coef = (beta_dt2, gamma_dt)
         self._cache = {}
@@ -306,12 +309,14 @@ class StepState:
             self._cache[key] = base + self._coef[which] * acc
         return self._cache[key]
 
-    def project_xq(self, matrix: np.ndarray) -> np.ndarray:
-        """matrix @ xq in the slab layout (n_slabs, rows of matrix, slab_width), without forming
-        xq: matrix @ x~_q + dt^2/4 (matrix @ a_q)."""
-        if ("q", 0) in self._cache:
-            return matrix @ self._cache[("q", 0)]
-        return matrix @ self._pred["q"][0] + self._coef[0] * (matrix @ self.aq_slabs)
+    def project_q(self, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(matrix @ xq, matrix @ aq) in the slab layout (n_slabs, rows of matrix, slab_width),
+        from one product per slab with ``pair`` = [[matrix, 0], [0, matrix]] (2 m x 2 n_modes)
+        on [a_q; x~_q], without forming xq = x~_q + dt^2/4 a_q."""
+        S, _, nm, W = self._Q.shape
+        P = pair @ self._Q[:, :2].reshape(S, 2 * nm, W)
+        m = P.shape[1] // 2
+        return P[:, m:] + self._coef[0] * P[:, :m], P[:, :m]
 
     @property
     def xf(self) -> np.ndarray:
@@ -778,7 +783,7 @@ class TrainBridgeSystem:
         lam = np.empty((S, npu, U, W), dtype)  # contact forces of the yielded states
         lam[...] = lam_start
         rows_f = (lay.zx, lay.zv)
-        yield StepState(0, 0.0, Z[:, :nf], Qz[:, 0], lam, (Z, rows_f), (Qz[:, 1], Qz[:, 2]), bdt2, gdt)
+        yield StepState(0, 0.0, Z[:, :nf], Qz, lam, (Z, rows_f), bdt2, gdt)
 
         steps = range(1, n_steps + 1)
         if progress:
@@ -899,8 +904,7 @@ class TrainBridgeSystem:
                                    sdt, sdt2, nW)
             kernels.bridge_finish(Qflat[n % 2], Qflat[(n + 1) % 2], cb, w2, inv_db, RQflat, tqflat, a_mode, sdt, sdt2)
             fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam, U, unit_phase, pairs, other)
-            yield StepState(n, t, cur[:, :nf], qcur[:, 0], lam, (cur, rows_f), (qcur[:, 1], qcur[:, 2]),
-                            bdt2, gdt, fill)
+            yield StepState(n, t, cur[:, :nf], qcur, lam, (cur, rows_f), bdt2, gdt, fill)
 
     def _step_operators(self, n: int, dtype) -> "_StepOps":
         """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).

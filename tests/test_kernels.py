@@ -8,9 +8,8 @@ sums are the same bits whatever the other slabs hold and whatever the arrays' st
 import numpy as np
 import pytest
 
-from pem.pseudo_excitation import _rows_by_column
-from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, mirror_units, outputs_by_column, pem_step_sums, psd_step,
-                         rail_interp, slab_moments, wheel_forces)
+from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step, rail_interp,
+                         slab_moments, wheel_forces)
 
 RTOL = 1e-12
 
@@ -19,31 +18,26 @@ def _close(got, ref, scale):
     np.testing.assert_array_less(np.abs(got - ref), RTOL * scale + 1e-300)
 
 
-class _Outputs:
-    """Named outputs as pem.outputs has them: others, then [P_L, P_R, Q] per wheelset."""
+def _by_column(Y, n_ax):
+    """Outputs Y (n_slabs, n_out, W), the wheel forces last ([P_L, P_R, Q] per wheelset), by
+    column as OutputSet.evaluate_by_column writes them: T (n_slabs, W, n_other) and Tw
+    (n_slabs, W, 3, n_ax)."""
+    S, n_out, W = Y.shape
+    n_o = n_out - 3 * n_ax
+    T = np.ascontiguousarray(Y[:, :n_o].transpose(0, 2, 1))
+    Tw = np.ascontiguousarray(Y[:, n_o:].reshape(S, n_ax, 3, W).transpose(0, 3, 2, 1))
+    return T, Tw
 
-    def __init__(self, n_out, f0, n_ax):
-        self.names = [f"y{i}" for i in range(f0)] + [f"ws{j + 1}_{c}" for j in range(n_ax)
-                                                      for c in ("force_z_left", "force_z_right", "force_y")]
-        self.names += [f"z{i}" for i in range(n_out - len(self.names))]
 
-    def index(self, name):
-        return self.names.index(name)
-
-
-def _step_sums(Y, w, f0, n_ax, n_types=3):
-    """pem_step_sums on outputs Y (n_slabs, n_out, W) whose wheel forces start at row f0."""
+def _step_sums(Y, w, f0, n_ax, n_types=3, n_rows=None, n_wheels=None):
+    """pem_step_sums on outputs Y (n_slabs, n_out, W) whose wheel forces are rows f0.. (last)."""
     S, n_out, W = Y[0].shape
-    dest, pos = _rows_by_column(_Outputs(n_out, f0, n_ax), n_ax)
-    T = [(np.empty((S, W, n_out - 3 * n_ax), y.dtype), np.empty((S, W, 4 * n_ax), y.dtype)) for y in Y]
-    for y, (t, tw) in zip(Y, T):
-        outputs_by_column(y, dest, t, tw)
-        both = np.concatenate([t, tw[:, :, :3 * n_ax]], axis=2)
-        np.testing.assert_array_equal(both[:, :, pos], y.transpose(0, 2, 1))
-        np.testing.assert_array_equal(tw[:, :, 3 * n_ax:], tw[:, :, 2 * n_ax:3 * n_ax])
+    assert f0 + 3 * n_ax == n_out
+    T = [_by_column(y, n_ax) for y in Y]
     po = np.full((S, n_out, n_types + len(OUTPUT_SUMS)), np.nan)  # overwritten
     pw = np.full((S, n_ax, 2, len(WHEEL_SUMS)), np.nan)
-    pem_step_sums(*T[0], *T[1], *T[2], n_types, w, pos, po, pw)
+    pem_step_sums(*T[0], *T[1], *T[2], n_types, w, f0 if n_rows is None else n_rows,
+                  n_ax if n_wheels is None else n_wheels, po, pw)
     return po, pw
 
 
@@ -54,7 +48,7 @@ def test_pem_step_sums_match_numpy(dtype, n_ax, per):
     n_types, S = 3, 3
     W = n_types * per
     f0 = 5
-    n_out = f0 + 3 * n_ax + 2
+    n_out = f0 + 3 * n_ax
     Y = [rng.normal(size=(S, n_out, W)).astype(dtype) for _ in range(3)]
     w = rng.uniform(1, 600, (S, W))
     po, pw = _step_sums(Y, w, f0, n_ax)
@@ -81,12 +75,28 @@ def test_pem_step_sums_match_numpy(dtype, n_ax, per):
     _close(pw, ref_w, scale_w)
 
 
+def test_pem_step_sums_of_the_leading_rows_only():
+    """n_rows, n_wheels: the sums of the first outputs and wheelsets (the advanced units') are
+    those of the full call, the others' are not written."""
+    rng = np.random.default_rng(12)
+    n_ax, f0, W = 4, 7, 48
+    Y = [rng.normal(size=(2, f0 + 3 * n_ax, W)).astype(np.float32) for _ in range(3)]
+    w = rng.uniform(1, 600, (2, W))
+    po, pw = _step_sums(Y, w, f0, n_ax)
+    qo, qw = _step_sums(Y, w, f0, n_ax, n_rows=4, n_wheels=2)
+    wheel_rows = f0 + np.arange(3 * 2)
+    kept = np.concatenate([np.arange(4), wheel_rows])
+    assert np.array_equal(qo[:, kept], po[:, kept]) and np.array_equal(qw[:, :2], pw[:, :2])
+    assert np.isnan(np.delete(qo, kept, axis=1)).all() and np.isnan(qw[:, 2:]).all()
+
+
 def test_pem_step_sums_of_a_slab_depend_on_its_columns_only():
     """The same slab, alone or among other slabs: the same bits (the order of the additions is
     the kernel's own); a different order of the same terms (numpy's pairwise sum) does not give
     those bits everywhere, so the check has power."""
     rng = np.random.default_rng(11)
-    n_out, W, n_ax, f0 = 20, 48, 4, 6
+    n_ax, f0, W = 4, 8, 48
+    n_out = f0 + 3 * n_ax
     Y = [rng.normal(size=(5, n_out, W)).astype(np.float32) for _ in range(3)]
     w = rng.uniform(1, 600, (5, W))
     po, pw = _step_sums(Y, w, f0, n_ax)
@@ -121,12 +131,13 @@ def test_wheel_forces_invert_the_generalized_forces(dtype):
     lam_ws = np.stack([P[:, :, 0] + P[:, :, 1], g0 / 2 * (P[:, :, 0] - P[:, :, 1]), 2 * Q], axis=2)
     lam = np.ascontiguousarray(lam_ws.reshape(S, U, nau, 3, W).transpose(0, 2, 3, 1, 4)
                                .reshape(S, 3 * nau, U, W)).astype(dtype)  # the integrator's layout
-    out = np.full((S, 3 * U * nau, W), np.nan, dtype)
+    store = np.full((S, W, 3, U * nau), np.nan, dtype)
+    out = store.transpose(0, 3, 2, 1)  # (S, n_ax, 3, W), strided, as the PEM writes by column
     scalar = lam.dtype.type
     wheel_forces(lam, U - 1, scalar(0.5), scalar(1 / g0), out)  # the last unit not written
-    ref = np.stack([P[:, :, 0], P[:, :, 1], Q], axis=2).reshape(S, -1, W)
+    ref = np.stack([P[:, :, 0], P[:, :, 1], Q], axis=2)
     eps = np.finfo(dtype).eps
-    n = 3 * (U - 1) * nau
+    n = (U - 1) * nau
     np.testing.assert_allclose(out[:, :n], ref[:, :n], rtol=0, atol=8 * eps * 8e4)
     assert np.isnan(out[:, n:]).all() and out.dtype == dtype
 

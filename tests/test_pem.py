@@ -172,9 +172,9 @@ def test_chunked_and_parallel_runs_equal_one_pass_bit_for_bit():
             "chunks of 16 points, 2 jobs": run_pem(case, chunk_size=16, n_jobs=2),
             "blocks of 1 slab in lockstep": run_pem(case, block_columns=48),
             "default split on 2 jobs": run_pem(case, n_jobs=2)}
-    assert runs["chunks of 5 points (1 slab)"].timings["columns"] == [1 + 48, 48, 48, 48]
-    # the first, larger chunk here (ceil(4 (1/2 + 0.04)) = 3 slabs and the mean), the other on a worker
-    assert runs["default split on 2 jobs"].timings["columns"] == [1 + 3 * 48, 48]
+    assert runs["chunks of 5 points (1 slab)"].timings["columns"] == [48, 48, 48, 48 + 1]
+    # the first, larger chunk here (ceil(4 (1/2 + 0.04)) = 3 slabs), the other and the mean on a worker
+    assert runs["default split on 2 jobs"].timings["columns"] == [3 * 48, 48 + 1]
     for name, other in runs.items():
         for a in ("mean", "std", "std_by_type", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov",
                   "spectral_moments", "psd"):
