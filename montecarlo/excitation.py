@@ -84,7 +84,7 @@ class SampleColumns:
                 B.append(np.ascontiguousarray(slabs, dtype=self.dtype))
             self.B = B
         self.dt, self.block = dt, int(block)
-        self._cached = None  # (block index, [(block, 3, n_ax, C) per type])
+        self._cached = None  # (block index, [(n_slabs, block, 3, n_ax, W) per type])
         self._buf = None
 
     def _values(self, t):
@@ -118,11 +118,10 @@ class SampleColumns:
                 if self._cached is None or self._cached[0] != b:
                     self._cached = (b, self._values((b * self.block + np.arange(self.block)) * self.dt))
                 vals = self._cached[1]
-            S = self.C // self.W
             for r in range(3):
                 k = self.comp[r]
                 for d in range(3):  # (n_slabs, n_ax, W) -> (n_ax, C)
-                    out[d][:, k, :].reshape(n_ax, S, self.W, copy=False)[...] = vals[r][:, i, d].transpose(1, 0, 2)
+                    out[d][:, k, :] = vals[r][:, i, d].transpose(1, 0, 2).reshape(n_ax, self.C)
             return out
         for c, smp in enumerate(self.samples):  # per-sample frequencies (random offsets)
             for d in range(3):

@@ -127,6 +127,7 @@ from typing import Any, Mapping
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
 from . import beam
 
@@ -1051,7 +1052,14 @@ def bridge_modes(p: BridgeParameters, calibration: str = "assembled") -> BridgeM
     eigenproblem of the assembled model, keep the modes below ``p.mode_cutoff`` (mass-normalised),
     classify them and add Rayleigh modal damping.
 
-    Pure function of its arguments (cached); the returned arrays are read-only."""
+    Pure function of its arguments (cached); the returned arrays are read-only. It runs on one
+    BLAS thread, so that the modes are the same bits in every process (a worker of any pool
+    or this one): a threaded product or eigensolver rounds by how its threads split the work."""
+    with threadpool_limits(1, "blas"):
+        return _bridge_modes(p, calibration)
+
+
+def _bridge_modes(p: BridgeParameters, calibration: str) -> BridgeModes:
     section, info = _calibrated(p, 1e-8, 30, calibration)
     fe = build_fe(p, section)
     f, phi = _eig_partitioned(fe, fe.K, p.mode_cutoff)

@@ -199,14 +199,23 @@ _case_runner("deterministic", "run_deterministic",
              "compute and write the deterministic (mean) response of the train crossing the bridge")
 
 
-def _positive_int(text: str) -> int:
+def _whole_number(text: str, least: int) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number >= 1")
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number >= {least}") from None
+    if value < least:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number >= {least}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _whole_number(text, 1)
+
+
+def _nonnegative_int(text: str) -> int:
+    """A seed or a sample index (numpy's SeedSequence takes whole numbers >= 0)."""
+    return _whole_number(text, 0)
 
 
 def _pem_options(p: argparse.ArgumentParser) -> None:
@@ -237,8 +246,8 @@ def _positive_float(text: str) -> float:
 def _irregularity_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--length", type=_positive_float, required=True, metavar="M",
                    help="track length of the sample, m")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
-    p.add_argument("--sample", type=int, default=0, metavar="K", help="sample index (default 0)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--sample", type=_nonnegative_int, default=0, metavar="K", help="sample index (default 0)")
     p.add_argument("--dx", type=_positive_float, default=None, metavar="DX",
                    help="spacing of the points, m (default: track.wavelength_min / 20)")
 
@@ -267,7 +276,7 @@ def _mc_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, metavar="KMH",
                    help="train speed in km/h (same as --set analysis.speed_kmh=KMH)")
     p.add_argument("--samples", type=_positive_int, required=True, metavar="N", help="number of samples")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel workers (default 1)")
     p.add_argument("--batch", type=_positive_int, default=None, metavar="B",
                    help="samples per integration (rounded up to a multiple of 16)")
@@ -303,7 +312,7 @@ def _report_options(p: argparse.ArgumentParser) -> None:
                    help="train speeds in km/h (default: the case's analysis.speed_kmh)")
     p.add_argument("--samples", type=_positive_int, default=100, metavar="N",
                    help="Monte Carlo samples per speed (default 100)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel workers (default 1)")
     p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend")
     p.add_argument("--resume", action="store_true",

@@ -108,50 +108,70 @@ def _deposit(part, idx, hi, lo):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True)
+def _merge_one(i1, h1, l1, i2, h2, l2):  # pragma: no cover (compiled)
+    """The merge of two binned sums (see the module docstring): (idx, hi, lo)."""
+    i1, i2 = np.int64(i1), np.int64(i2)
+    if i1 == _NAN or i2 == _NAN:
+        return _NAN, np.int64(0), np.int64(0)
+    if i1 < i2:  # the larger bin first
+        i1, h1, l1, i2, h2, l2 = i2, h2, l2, i1, h1, l1
+    if i1 == i2:
+        return i1, h1 + h2, l1 + l2
+    if i1 == i2 + 1:
+        return i1, h1, l1 + h2
+    return i1, h1, l1
+
+
+@njit(cache=True, nogil=True)
+def _value_one(i, h, l, scale):  # pragma: no cover (compiled)
+    """hi 2^(b i) + lo 2^(b (i - 1)) (NaN for the NaN bin); scale[i - (_I_LO - 1)] = 2^(b i)."""
+    if i == _NAN:
+        return np.nan
+    k = i - (_I_LO - 1)
+    return np.float64(h) * scale[k] + np.float64(l) * scale[k - 1]
+
+
+@njit(cache=True, nogil=True)
 def _merge(ia, ha, la, ib, hb, lb, idx, hi, lo):  # pragma: no cover (compiled)
     """Elementwise merge of two binned sums (flat arrays) into idx, hi, lo."""
     for j in range(ia.shape[0]):
-        i1, i2 = np.int64(ia[j]), np.int64(ib[j])
-        if i1 == _NAN or i2 == _NAN:
-            idx[j], hi[j], lo[j] = _NAN, 0, 0
-            continue
-        if i1 < i2:  # the larger bin first
-            i1, i2 = i2, i1
-            h1, l1, h2, l2 = hb[j], lb[j], ha[j], la[j]
-        else:
-            h1, l1, h2, l2 = ha[j], la[j], hb[j], lb[j]
-        idx[j] = i1
-        if i1 == i2:
-            hi[j], lo[j] = h1 + h2, l1 + l2
-        elif i1 == i2 + 1:
-            hi[j], lo[j] = h1, l1 + h2
-        else:
-            hi[j], lo[j] = h1, l1
+        idx[j], hi[j], lo[j] = _merge_one(ia[j], ha[j], la[j], ib[j], hb[j], lb[j])
+
+
+@njit(cache=True, nogil=True)
+def _merged_value(ia, ha, la, ib, hb, lb, scale, out):  # pragma: no cover (compiled)
+    """The values of the elementwise merge of two binned sums (flat arrays), into out."""
+    for j in range(ia.shape[0]):
+        i, h, l = _merge_one(ia[j], ha[j], la[j], ib[j], hb[j], lb[j])
+        out[j] = _value_one(i, h, l, scale)
 
 
 @njit(cache=True, nogil=True)
 def _value(idx, hi, lo, scale, out):  # pragma: no cover (compiled)
-    """out = hi 2^(b i) + lo 2^(b (i - 1)) (NaN for the NaN bin); scale[i - (_I_LO - 1)] = 2^(b i)."""
+    """The values of a binned sum (flat arrays), into out."""
     for j in range(idx.shape[0]):
-        i = np.int64(idx[j])
-        if i == _NAN:
-            out[j] = np.nan
-        else:
-            k = i - (_I_LO - 1)
-            out[j] = np.float64(hi[j]) * scale[k] + np.float64(lo[j]) * scale[k - 1]
+        out[j] = _value_one(np.int64(idx[j]), hi[j], lo[j], scale)
 
 
 @dataclass
 class BinnedSum:
     """Exact sums of sets of double-precision values, elementwise over an array shape.
 
-    ``idx`` (int8), ``hi`` and ``lo`` (int64) have the shape of the sums: the bin of each set's
-    largest value and the set's digits in that bin and the one below (see the module docstring).
+    ``idx`` (int8), ``hi`` and ``lo`` (int64), C-contiguous, have the shape of the sums: the bin
+    of each set's largest value and the set's digits in that bin and the one below (see the
+    module docstring). The sets of all the sums merged into one hold at most
+    :data:`MAX_TERMS` values each.
     """
 
     idx: np.ndarray
     hi: np.ndarray
     lo: np.ndarray
+
+    def __post_init__(self):
+        for name in ("idx", "hi", "lo"):
+            a = getattr(self, name)
+            if not a.flags.c_contiguous or a.shape != self.idx.shape:
+                raise ValueError(f"BinnedSum.{name}: must be C-contiguous, of shape {self.idx.shape}")
 
     @classmethod
     def zeros(cls, shape) -> "BinnedSum":
@@ -166,18 +186,35 @@ class BinnedSum:
             raise ValueError(f"{values.shape[0]} values in one binned sum: at most {MAX_TERMS}")
         _deposit(values, self.idx[row], self.hi[row], self.lo[row])
 
+    def _flat(self) -> tuple:
+        return tuple(a.reshape(-1) for a in (self.idx, self.hi, self.lo))
+
     def merge(self, other: "BinnedSum") -> "BinnedSum":
-        """The sums of the unions of the sets (exact; commutative and associative), in place:
-        ``self`` becomes the merged sums and is returned."""
-        flat = [np.ascontiguousarray(a).reshape(-1) for a in (self.idx, self.hi, self.lo)]
-        _merge(*flat, *(np.ascontiguousarray(a).reshape(-1) for a in (other.idx, other.hi, other.lo)), *flat)
-        return self
+        """The sums of the unions of the sets (exact; commutative and associative)."""
+        out = BinnedSum(*(np.empty_like(a) for a in (self.idx, self.hi, self.lo)))
+        _merge(*self._flat(), *other._flat(), *out._flat())
+        return out
 
     def value(self) -> np.ndarray:
-        """The sums, each rounded once to double precision."""
+        """The sums in double precision: hi 2^(46 i) + lo 2^(46 (i - 1)), each term and the sum
+        rounded (exact digits, so the same number for any grouping of the sets; within one unit
+        in the last place of the exact sum of the digits kept while |hi| < 2^53)."""
         out = np.empty(self.idx.shape)
-        _value(*(np.ascontiguousarray(a).reshape(-1) for a in (self.idx, self.hi, self.lo)), _SCALE,
-               out.reshape(-1))
+        _value(*self._flat(), _SCALE, out.reshape(-1))
+        return out
+
+    @staticmethod
+    def union_value(sums) -> np.ndarray:
+        """The value of the union of several sums' sets (:meth:`merge` then :meth:`value`),
+        without an array of merged sums for the last two."""
+        sums = list(sums)
+        acc = sums[0]
+        for other in sums[1:-1]:
+            acc = acc.merge(other)
+        if len(sums) == 1:
+            return acc.value()
+        out = np.empty(acc.idx.shape)
+        _merged_value(*acc._flat(), *sums[-1]._flat(), _SCALE, out.reshape(-1))
         return out
 
     def arrays(self) -> dict:

@@ -7,21 +7,24 @@ arrays of (rows x columns) that numpy can only do one pass at a time. On this cl
 passes. Each has a plain numpy reference in ``tests/test_kernels.py`` that it must match.
 
 Layout: every array with a column axis carries the columns as slabs, ``(n_slabs, ...,
-slab_width)`` (see :mod:`pem.system`), and the kernels loop over the slabs outermost.
+slab_width)`` (see :mod:`pem.system`; the PEM's outputs also by column, (n_slabs, slab_width,
+rows), for its sums).
 
 Reproducibility: no kernel reassociates or contracts floating-point operations (no
 ``fastmath``), so each column's arithmetic is fixed by the source alone: the same whatever the
 slab's neighbours, the array's strides or the SIMD width the compiler picks. The only sums over
-columns, those of :func:`pem_step_sums` and :func:`slab_moments`, run within one slab in a fixed
-order (``LANES`` interleaved partial sums, added in lane order), so that a slab's sum depends on
-its own columns only.
+columns, those of :func:`pem_step_sums` (in groups of four columns, (c0 + c1) + (c2 + c3), added
+group after group, vectorised across the outputs) and :func:`slab_moments` (``LANES``
+interleaved partial sums, added in lane order), run within one slab in a fixed order, so that a
+slab's sum depends on its own columns only.
 
 * :func:`pem_step_sums`: the PEM's per-slab sums over the pseudo columns k
   (:mod:`pem.pseudo_excitation`): sum_k y_k^2 per irregularity type, the spectral moments
   sum_k omega_k^m y_k^2 (m = 1, 2), the central-difference sums sum_k (y_k(t_i) - y_k(t_i-2))^2
   and sum_k y_k(t_i-1) (y_k(t_i) - y_k(t_i-2)) from which the rates follow, and the same sums
-  for each wheel's P and Q, in one pass. Products are formed and accumulated in double
-  precision (a product or a difference of two float32 numbers is exact in float64), so
+  for each wheel's P and Q, in one pass. Products and differences are formed and accumulated
+  in double precision (a product of two float32 numbers is exact in float64, and so is their
+  difference unless their exponents differ by more than 29, when it is rounded once), so
   single-precision columns lose nothing in the sums.
 * :func:`psd_step`: the evolutionary PSD of the named outputs at one time,
   S(omega_k, t) = sum_r |y~_r,k(t)|^2 / d omega_k (Zhang et al. (2021), Eq. (1)).
@@ -76,43 +79,27 @@ LANES = 8
 def _column_sums(X0, X1, X2, n, s, n_types, w, A):  # pragma: no cover (compiled)
     """The per-output sums of slab s over its columns (see pem_step_sums) for rows j < n of
     each block b of X0, X1, X2 (n_slabs, W, n_blocks, rows), added to A (n_types + 4, n_blocks,
-    >= n)."""
+    >= n); W // n_types a multiple of 4."""
     W, nb = X0.shape[1], X0.shape[2]
     per = W // n_types
     for b in range(nb):
         for t in range(n_types):
-            hi = (t + 1) * per
-            k = t * per
-            while k < hi:
-                if k + 4 <= hi:
-                    w0, w1, w2, w3 = w[s, k], w[s, k + 1], w[s, k + 2], w[s, k + 3]
-                    for o in range(n):
-                        e0, e1 = np.float64(X0[s, k, b, o]), np.float64(X0[s, k + 1, b, o])
-                        e2, e3 = np.float64(X0[s, k + 2, b, o]), np.float64(X0[s, k + 3, b, o])
-                        p0, p1, p2, p3 = e0 * e0, e1 * e1, e2 * e2, e3 * e3
-                        d0, d1 = e0 - np.float64(X2[s, k, b, o]), e1 - np.float64(X2[s, k + 1, b, o])
-                        d2, d3 = e2 - np.float64(X2[s, k + 2, b, o]), e3 - np.float64(X2[s, k + 3, b, o])
-                        A[t, b, o] += (p0 + p1) + (p2 + p3)
-                        A[n_types, b, o] += (w0 * p0 + w1 * p1) + (w2 * p2 + w3 * p3)
-                        A[n_types + 1, b, o] += ((w0 * (w0 * p0) + w1 * (w1 * p1))
-                                                 + (w2 * (w2 * p2) + w3 * (w3 * p3)))
-                        A[n_types + 2, b, o] += (d0 * d0 + d1 * d1) + (d2 * d2 + d3 * d3)
-                        A[n_types + 3, b, o] += ((np.float64(X1[s, k, b, o]) * d0 + np.float64(X1[s, k + 1, b, o]) * d1)
-                                                 + (np.float64(X1[s, k + 2, b, o]) * d2
-                                                    + np.float64(X1[s, k + 3, b, o]) * d3))
-                    k += 4
-                else:  # the columns after the last group of four, one at a time
-                    wk = w[s, k]
-                    for o in range(n):
-                        e = np.float64(X0[s, k, b, o])
-                        p = e * e
-                        d = e - np.float64(X2[s, k, b, o])
-                        A[t, b, o] += p
-                        A[n_types, b, o] += wk * p
-                        A[n_types + 1, b, o] += wk * (wk * p)
-                        A[n_types + 2, b, o] += d * d
-                        A[n_types + 3, b, o] += np.float64(X1[s, k, b, o]) * d
-                    k += 1
+            for k in range(t * per, (t + 1) * per, 4):
+                w0, w1, w2, w3 = w[s, k], w[s, k + 1], w[s, k + 2], w[s, k + 3]
+                for o in range(n):
+                    e0, e1 = np.float64(X0[s, k, b, o]), np.float64(X0[s, k + 1, b, o])
+                    e2, e3 = np.float64(X0[s, k + 2, b, o]), np.float64(X0[s, k + 3, b, o])
+                    p0, p1, p2, p3 = e0 * e0, e1 * e1, e2 * e2, e3 * e3
+                    d0, d1 = e0 - np.float64(X2[s, k, b, o]), e1 - np.float64(X2[s, k + 1, b, o])
+                    d2, d3 = e2 - np.float64(X2[s, k + 2, b, o]), e3 - np.float64(X2[s, k + 3, b, o])
+                    A[t, b, o] += (p0 + p1) + (p2 + p3)
+                    A[n_types, b, o] += (w0 * p0 + w1 * p1) + (w2 * p2 + w3 * p3)
+                    A[n_types + 1, b, o] += ((w0 * (w0 * p0) + w1 * (w1 * p1))
+                                             + (w2 * (w2 * p2) + w3 * (w3 * p3)))
+                    A[n_types + 2, b, o] += (d0 * d0 + d1 * d1) + (d2 * d2 + d3 * d3)
+                    A[n_types + 3, b, o] += ((np.float64(X1[s, k, b, o]) * d0 + np.float64(X1[s, k + 1, b, o]) * d1)
+                                             + (np.float64(X1[s, k + 2, b, o]) * d2
+                                                + np.float64(X1[s, k + 3, b, o]) * d3))
 
 
 @njit(cache=True, nogil=True)
@@ -125,7 +112,8 @@ def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, n_rows, n_wheels, part_
         [P_L, P_R, Q] of every wheelset; a slab's columns are type-major, W // n_types per type.
     w : (n_slabs, W) circular frequency omega_k of each column (rad/s).
     n_rows, n_wheels : the sums are formed for the first n_rows outputs of T and the first
-        n_wheels wheelsets of Tw (the others' are left as they are: the mirrored units').
+        n_wheels wheelsets of Tw (the others' are left as they are: the mirrored units'); a
+        slab's columns per type a multiple of 4.
     part_o : (n_slabs, n_out, n_types + 4) out: [sum_k y0^2 per type, sum_k w y0^2,
         sum_k w^2 y0^2, sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)], outputs in the order of the
         output set (T's, then [P_L, P_R, Q] per wheelset).
@@ -138,6 +126,8 @@ def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, n_rows, n_wheels, part_
     vectorises without reordering a sum.
     """
     S, W, n_o = T0.shape
+    if W % n_types or (W // n_types) % 4:
+        raise ValueError("pem_step_sums: a slab's columns per type must be a multiple of 4")
     n_ax = Tw0.shape[3]
     T0b, T1b, T2b = T0.reshape(S, W, 1, n_o), T1.reshape(S, W, 1, n_o), T2.reshape(S, W, 1, n_o)
     A = np.empty((n_types + 4, 1, n_o))
@@ -151,28 +141,16 @@ def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, n_rows, n_wheels, part_
         _column_sums(Tw0, Tw1, Tw2, n_wheels, s, n_types, w, Aw)
         for side in range(2):
             b0, b1, b2, b3 = B[side, 0], B[side, 1], B[side, 2], B[side, 3]
-            k = 0
-            while k < W:
-                if k + 2 <= W:  # two columns: P of the wheel, Q of its wheelset
-                    for j in range(n_wheels):
-                        P0, P1 = np.float64(Tw0[s, k, side, j]), np.float64(Tw0[s, k + 1, side, j])
-                        Q0, Q1 = np.float64(Tw0[s, k, 2, j]), np.float64(Tw0[s, k + 1, 2, j])
-                        dp0, dp1 = P0 - np.float64(Tw2[s, k, side, j]), P1 - np.float64(Tw2[s, k + 1, side, j])
-                        dq0, dq1 = Q0 - np.float64(Tw2[s, k, 2, j]), Q1 - np.float64(Tw2[s, k + 1, 2, j])
-                        b0[j] += P0 * Q0 + P1 * Q1
-                        b1[j] += np.float64(Tw1[s, k, side, j]) * dq0 + np.float64(Tw1[s, k + 1, side, j]) * dq1
-                        b2[j] += dp0 * np.float64(Tw1[s, k, 2, j]) + dp1 * np.float64(Tw1[s, k + 1, 2, j])
-                        b3[j] += dp0 * dq0 + dp1 * dq1
-                    k += 2
-                else:  # an odd last column
-                    for j in range(n_wheels):
-                        P, Q = np.float64(Tw0[s, k, side, j]), np.float64(Tw0[s, k, 2, j])
-                        dp, dq = P - np.float64(Tw2[s, k, side, j]), Q - np.float64(Tw2[s, k, 2, j])
-                        b0[j] += P * Q
-                        b1[j] += np.float64(Tw1[s, k, side, j]) * dq
-                        b2[j] += dp * np.float64(Tw1[s, k, 2, j])
-                        b3[j] += dp * dq
-                    k += 1
+            for k in range(0, W, 2):  # two columns: P of the wheel, Q of its wheelset
+                for j in range(n_wheels):
+                    P0, P1 = np.float64(Tw0[s, k, side, j]), np.float64(Tw0[s, k + 1, side, j])
+                    Q0, Q1 = np.float64(Tw0[s, k, 2, j]), np.float64(Tw0[s, k + 1, 2, j])
+                    dp0, dp1 = P0 - np.float64(Tw2[s, k, side, j]), P1 - np.float64(Tw2[s, k + 1, side, j])
+                    dq0, dq1 = Q0 - np.float64(Tw2[s, k, 2, j]), Q1 - np.float64(Tw2[s, k + 1, 2, j])
+                    b0[j] += P0 * Q0 + P1 * Q1
+                    b1[j] += np.float64(Tw1[s, k, side, j]) * dq0 + np.float64(Tw1[s, k + 1, side, j]) * dq1
+                    b2[j] += dp0 * np.float64(Tw1[s, k, 2, j]) + dp1 * np.float64(Tw1[s, k + 1, 2, j])
+                    b3[j] += dp0 * dq0 + dp1 * dq1
         for o in range(n_rows):
             for m in range(n_types + 4):
                 part_o[s, o, m] = A[m, 0, o]
@@ -352,6 +330,11 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, RQ, tq, mode, dt, dt2):  # pragma: no c
             r[k] = -(cb[k] * nv[k] + w2[k] * nx[k]) * inv_db[k]
 
 
+@njit(inline="always")
+def _phase(omega, t, phase, k):  # pragma: no cover (compiled)
+    phase[k] = complex(np.cos(omega[k] * t), np.sin(omega[k] * t))
+
+
 @njit(cache=True, nogil=True)
 def harmonic_rows(Z, zX, zV, zS, mask, runs, offset, omega, base, t, phase, n_units):  # pragma: no cover (compiled)
     """Write the pseudo-excitations of step time t into the excited work rows.
@@ -370,8 +353,15 @@ def harmonic_rows(Z, zX, zV, zS, mask, runs, offset, omega, base, t, phase, n_un
     n_a = mask.shape[0]
     _, R, U, W = Z.shape
     Zf = Z.reshape(-1)
-    for k in range(K):
-        phase[k] = complex(np.cos(omega[k] * t), np.sin(omega[k] * t))
+    # the phases in groups of 8 pairs (a PEM slab's pairs of one type), so that each is computed
+    # by the same code whatever the number of pairs (a vectorised cos/sin could differ between
+    # a loop's body and its tail)
+    full = K - K % 8
+    for k0 in range(0, full, 8):
+        for i in range(8):
+            _phase(omega, t, phase, k0 + i)
+    for k in range(full, K):
+        _phase(omega, t, phase, k)
     for j in range(n_a):
         for u in range(n_units):
             m = mask[j, u]

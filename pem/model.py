@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import case as case_mod
 from .bridge import BridgeModelError, BridgeModes, BridgeParameters, bridge_modes
@@ -95,14 +96,18 @@ def axle_positions0(case: dict) -> np.ndarray:
 
 
 def build_model(case: dict) -> Model:
-    """Assemble the model of a validated case (see :func:`pem.case.load_case`)."""
+    """Assemble the model of a validated case (see :func:`pem.case.load_case`).
+
+    On one BLAS thread, like the integration (:mod:`pem.system`), so that the model is the
+    same bits in whatever process builds it."""
     a = case["analysis"]
     speed = case_mod.speed_ms(case)
-    unit, unit_positions = _train(case)
-    bridge = case_bridge(case)
-    system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
-                               load_spread=float(case["track"]["load_spread"]))
-    outputs = build_outputs(system, int(case["outputs"]["span"]))
+    with threadpool_limits(1, "blas"):
+        unit, unit_positions = _train(case)
+        bridge = case_bridge(case)
+        system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
+                                   load_spread=float(case["track"]["load_spread"]))
+        outputs = build_outputs(system, int(case["outputs"]["span"]))
     return Model(case, system, outputs, case_mod.n_steps(case))
 
 

@@ -74,11 +74,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import __version__
 from . import case as case_mod
 from . import runfolder
-from .exactsum import BinnedSum
+from .exactsum import MAX_TERMS, BinnedSum
 from .io import ensure_dir, write_csv
 from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
 from .system import HarmonicColumns
@@ -305,13 +306,19 @@ class PEMResult:
 
 
 # --------------------------------------------------------------------------- chunk work
-#: Columns per block of a chunk: the blocks advance in lockstep, one step each in turn, so that a
-#: block's working set stays in the core's cache; the step's rail map and Schur inverse are
-#: shared (pem.system). Blocks only reorder the work: the result is the same to the bit.
+#: Columns per block of a chunk (rounded down to whole slabs, at least one): the blocks advance
+#: in lockstep, one step each in turn, which bounds the working set a step streams through; the
+#: step's rail map and Schur inverse are shared (pem.system). Blocks only reorder the work: the
+#: result is the same to the bit.
 BLOCK_COLUMNS = 1200
 
-_N_O = 3 + len(OUTPUT_SUMS)  # sums per output and step: the types' variances, then OUTPUT_SUMS
+_N_T = len(IRREGULARITY_TYPES)
+_N_O = _N_T + len(OUTPUT_SUMS)  # sums per output and step: the types' variances, then OUTPUT_SUMS
 _N_W = 2 * len(WHEEL_SUMS)  # sums per wheelset and step: WHEEL_SUMS of the left and right wheel
+#: The per-slab sums a step forms: the central ones, and the one-sided ones of the first and
+#: last steps (forward and backward differences).
+_PARTS = ("central", "first", "last")
+CENTRAL, FIRST, LAST = range(len(_PARTS))
 
 
 def _slab_points(slabs: np.ndarray) -> np.ndarray:
@@ -335,7 +342,7 @@ class _Block:
         at = np.minimum(pts, N - 1)  # padding points: the last point's frequency, zero amplitude
         n = grid.n[at]
         amp = np.array([np.sqrt(spectra[r](n) * grid.dn[at]) * real for r in IRREGULARITY_TYPES])
-        self.exc = PseudoExcitation(np.tile(n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
+        self.exc = PseudoExcitation(np.tile(n, (_N_T, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
                                     x_ref=sys_.axle_positions0[0], speed=sys_.speed, deterministic=False,
                                     slab_points=SLAB_POINTS)
         self.C, self.W, self.S = self.exc.n_columns, self.exc.slab_width, len(slabs)
@@ -350,7 +357,7 @@ class _Block:
         V = sys_.speed
         self.dw = np.where(real, 2 * np.pi * V * grid.dn[at], 1.0).reshape(self.S, SLAB_POINTS)
         w = (2 * np.pi * V * n).reshape(self.S, SLAB_POINTS)
-        self.w_col = np.ascontiguousarray(np.tile(np.repeat(w, 2, axis=1), (1, 3)))  # (S, W), type-major
+        self.w_col = np.ascontiguousarray(np.tile(np.repeat(w, 2, axis=1), (1, _N_T)))  # (S, W), type-major
         # the outputs of the last three steps by column (OutputSet.evaluate_by_column), in the
         # columns' precision (zeros before the first step: the central sums of the first two
         # steps, which the rates do not use, stay finite)
@@ -383,7 +390,7 @@ class _Block:
         if m is not None:
             n_rows -= 3 * (self.U - m) * bool(self.outs.car_dofs.size)
             n_wheels = m * self.n_ax // self.U
-        pem_step_sums(*T0, *T1, *T2, 3, self.w_col, n_rows, n_wheels, po, pw)
+        pem_step_sums(*T0, *T1, *T2, _N_T, self.w_col, n_rows, n_wheels, po, pw)
         if m is not None:
             po[...] = po[:, self._mirror_map(m)]
             ws = pw.reshape(self.S, self.U, -1, *pw.shape[2:])
@@ -417,16 +424,16 @@ class _Block:
                 for v in self._unit_views(*Tl):
                     mirror_units(v, np.arange(v.shape[1]), ml - 1, ml, stop, self.unit_phase, self.pairs, self.other)
         self.mirrored = [m, self.mirrored[0]]
-        self._sums(0, T0, T1, T2, m)
+        self._sums(CENTRAL, T0, T1, T2, m)
         if i == 1:  # forward differences at t = 0: (y_1 - y_0)
-            self._sums(1, T0, T1, T1, m)
+            self._sums(FIRST, T0, T1, T1, m)
         if i == self.n_steps and i >= 1:  # backward differences at the end: (y_n - y_n-1)
-            self._sums(2, T0, T0, T1, m)
+            self._sums(LAST, T0, T0, T1, m)
         if i % self.psd_every == 0 and self.psd_idx.size:
             views = (T0[0].transpose(0, 2, 1), T0[1].reshape(self.S, self.W, -1).transpose(0, 2, 1))
             for X, (rows, places, buf) in zip(views, self._psd_rows(m)):
                 if rows.size:
-                    psd_step(X, 3, rows, self.dw, buf)
+                    psd_step(X, _N_T, rows, self.dw, buf)
                     self.psd[places, self.psd_slots, i // self.psd_every] = \
                         buf.reshape(rows.size, -1)[:, :self.n_real]
 
@@ -481,32 +488,35 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     # order now (cheaper than page faults spread over the steps)
     psd = np.full((len(psd_idx), n_real, (n_t - 1) // psd_every + 1), 0.0, dtype=np.float32)
     n_sums = n_out * _N_O + n_ax * _N_W
-    part = np.zeros((3, len(slabs), n_sums))  # per slab: a step's sums, the one-sided ones
-    parts = (part[:, :, :n_out * _N_O].reshape(3, len(slabs), n_out, _N_O),
-             part[:, :, n_out * _N_O:].reshape(3, len(slabs), n_ax, 2, len(WHEEL_SUMS)))
-    sums = BinnedSum.zeros((n_t + 2, n_sums))
+    part = np.zeros((len(_PARTS), len(slabs), n_sums))  # per slab: a step's sums (_PARTS)
+    parts = (part[:, :, :n_out * _N_O].reshape(len(_PARTS), len(slabs), n_out, _N_O),
+             part[:, :, n_out * _N_O:].reshape(len(_PARTS), len(slabs), n_ax, 2, len(WHEEL_SUMS)))
+    sums = BinnedSum.zeros((n_t + 2, n_sums))  # rows: the steps, then FIRST's and LAST's
     dtype = np.dtype(case["analysis"]["precision"])
     per_block = max(1, int(block_columns) // (6 * SLAB_POINTS))
     blocks = [_Block(model, grid, spectra, slabs[a:a + per_block], slabs[0], parts, psd, psd_idx, psd_every,
                      dtype) for a in range(0, len(slabs), per_block)]
     t0 = time.perf_counter()
+    # one BLAS thread for the whole lockstep (pem.system.integrate): the generators are left
+    # unfinished when the first one ends, so none of them holds the setting itself
     runs = [sys_.integrate(n, n_columns=b.C, slab_width=b.W, excitation=b.exc, progress=progress and k == 0,
-                           dtype=dtype) for k, b in enumerate(blocks)]
+                           dtype=dtype, blas_threads=None) for k, b in enumerate(blocks)]
     mean = None
     if deterministic:
         mean = np.full((n_out, n_t), 0.0)
-        runs.append(sys_.integrate(n, n_columns=1, dtype=np.float64))
-    for states in zip(*runs):  # one step of every block in turn
-        for b, st in zip(blocks, states):
-            b.step(st)
-        i = states[0].step
-        sums.deposit(i, part[0])
-        if i == 1:
-            sums.deposit(n_t, part[1])
-        if i == n and i >= 1:
-            sums.deposit(n_t + 1, part[2])
-        if deterministic:
-            mean[:, i] = outs.evaluate(states[-1])[:, 0]
+        runs.append(sys_.integrate(n, n_columns=1, dtype=np.float64, blas_threads=None))
+    with threadpool_limits(1, "blas"):
+        for states in zip(*runs):  # one step of every block in turn
+            for b, st in zip(blocks, states):
+                b.step(st)
+            i = states[0].step
+            sums.deposit(i, part[CENTRAL])
+            if i == 1:
+                sums.deposit(n_t, part[FIRST])
+            if i == n and i >= 1:
+                sums.deposit(n_t + 1, part[LAST])
+            if deterministic:
+                mean[:, i] = outs.evaluate(states[-1])[:, 0]
     res = {**{f"sums_{k}": v for k, v in sums.arrays().items()}, "psd": psd, "wall_s": time.perf_counter() - t0,
            "n_columns": sum(b.C for b in blocks) + int(deterministic)}
     if deterministic:
@@ -524,9 +534,11 @@ def _statistics(values: np.ndarray, mean: np.ndarray, n_out: int, n_ax: int, dt:
     n = n_t - 1
     o = values[:, :n_out * _N_O].reshape(-1, n_out, _N_O)
     w = values[:, n_out * _N_O:].reshape(-1, n_ax, 2, len(WHEEL_SUMS))
-    D, X = o[:, :, 5].T, o[:, :, 6].T  # (n_out, n_t + 2)
-    wr = w[..., 1:].transpose(1, 2, 3, 0)  # (n_ax, 2, 3, n_t + 2): P dQ, dP Q, dP dQ
-    power = np.array([1, 1, 2])[None, None, :, None]  # dt powers of the three wheel rate sums
+    col = {name: _N_T + k for k, name in enumerate(OUTPUT_SUMS)}
+    D, X = o[:, :, col["D"]].T, o[:, :, col["X"]].T  # (n_out, n_t + 2)
+    rate_sums = [WHEEL_SUMS.index(k) for k in ("PdQ", "dPQ", "dPdQ")]
+    wr = w[..., rate_sums].transpose(1, 2, 3, 0)  # (n_ax, 2, 3, n_t + 2): P dQ, dP Q, dP dQ
+    power = np.array([1, 1, 2])[None, None, :, None]  # each one's number of differences (powers of dt)
     var_rate, cov_rate = np.zeros((n_out, n_t)), np.zeros((n_out, n_t))
     pq_rate = np.zeros((n_ax, 2, 3, n_t))
     if n >= 1:
@@ -544,9 +556,11 @@ def _statistics(values: np.ndarray, mean: np.ndarray, n_out: int, n_ax: int, dt:
     if n >= 1:
         mean_rate[:, 0] = (mean[:, 1] - mean[:, 0]) / dt
         mean_rate[:, n] = (mean[:, n] - mean[:, n - 1]) / dt
-    var_type = o[:n_t, :, :3].transpose(1, 2, 0)
-    return {"var_type": var_type, "spectral_moments": o[:n_t, :, 3:5].transpose(1, 2, 0),
-            "var_rate": var_rate, "cov_rate": cov_rate, "pq_cov": w[:n_t, ..., 0].transpose(1, 2, 0),
+    var_type = o[:n_t, :, :_N_T].transpose(1, 2, 0)
+    moments = [col["lambda1"], col["lambda2"]]
+    return {"var_type": var_type, "spectral_moments": o[:n_t, :, moments].transpose(1, 2, 0),
+            "var_rate": var_rate, "cov_rate": cov_rate,
+            "pq_cov": w[:n_t, ..., WHEEL_SUMS.index("PQ")].transpose(1, 2, 0),
             "pq_rate_cov": pq_rate, "mean_rate": mean_rate}
 
 
@@ -610,18 +624,15 @@ class PEMPlan:
 
     def combine(self, results) -> PEMResult:
         """The PEM result: the one read back, or the chunks' exact partial sums added
-        (``results``: the (chunk, partial sums) pairs of the tasks). The first chunk's sums are
-        added to in place (they are not needed after)."""
+        (``results``: the (chunk, partial sums) pairs of the tasks)."""
         if self.result is not None:
             return self.result
         parts = runfolder.in_order(self.loaded, results, len(self.chunks), "PEM chunks")
-        total = _binned(parts[0])
-        for p in parts[1:]:
-            total.merge(_binned(p))
         outs, times = self.model.outputs, self.model.times
         sys_ = self.model.system
         mean = parts[-1]["mean"]
-        st = _statistics(total.value(), mean, len(outs.names), sys_.n_axles, sys_.dt)
+        values = BinnedSum.union_value(_binned(p) for p in parts)
+        st = _statistics(values, mean, len(outs.names), sys_.n_axles, sys_.dt)
         return PEMResult(
             time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
             mean=mean, std=np.sqrt(st["var_type"].sum(axis=1)), std_by_type=np.sqrt(st["var_type"]),
@@ -707,6 +718,8 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     outs = model.outputs
     grid = frequency_grid(case)
     NS = -(-len(grid) // SLAB_POINTS)
+    if NS > MAX_TERMS:  # the exact sums' capacity (track.n_frequencies is bounded far below)
+        raise ValueError(f"{NS} slabs: at most {MAX_TERMS}")
     first = 0
     if first_share is not None:
         if not 0 < first_share <= 1:
@@ -773,7 +786,8 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
     psd_every : int
         Keep the PSD every ``psd_every`` steps (memory).
     block_columns : int
-        Columns per block within a chunk (:data:`BLOCK_COLUMNS`; cache use only).
+        Columns per block within a chunk, rounded down to whole slabs of 6 :data:`SLAB_POINTS`
+        columns, at least one (:data:`BLOCK_COLUMNS`; the working set only).
     out_dir : path, optional
         Run folder: the finished chunks are saved there, then ``pem.nc`` and ``pem_stats.csv``
         (:meth:`PEMPlan.save`); required for ``resume``.

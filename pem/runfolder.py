@@ -60,7 +60,11 @@ import zipfile
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
+import numba
 import numpy as np
+import scipy
+import scipy.linalg  # noqa: F401 (loads scipy's BLAS, for code_fingerprint)
+from threadpoolctl import threadpool_info
 from tqdm.auto import tqdm
 
 from .case import CaseError
@@ -180,34 +184,44 @@ def locked(folder, command: str) -> Iterator[Path]:
     empties the lock file and releases it. Yields the folder as a Path.
     """
     path = ensure_dir(folder)
-    nested = _nested_run(path)
-    if nested is not None:
-        raise _in_use(path, nested[1], nested[0])
+    created = not (path / LOCK_FILE).exists()
     fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder, waited = _holder_line(fd), 0.0
-            while holder is None and waited < HOLDER_WAIT:
+        waited = 0.0
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                # held: by a run (its holder line says so), or for a moment by another run's probe
+                # (_other_holder) or by a run that has not written its line yet
+                holder = _holder_line(fd)
+                if holder is not None or waited >= HOLDER_WAIT:
+                    raise _in_use(path, _describe(holder)) from None
                 time.sleep(0.05)
                 waited += 0.05
-                holder = _holder_line(fd)
-            raise _in_use(path, _describe(holder)) from None
-        left = _holder_line(fd)
-        if left is not None:
-            notice(f"{path}: taking over the lock of {_describe(left)}, which ended without releasing it")
-        line = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": command,
-                           "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds")})
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, (line + "\n").encode(), 0)
         _HELD.add(path.resolve())
         try:
-            remove_stale_temporaries(path)
-            yield path
+            nested = _nested_run(path)  # with this folder held, so that two nested runs cannot both pass
+            if nested is not None:
+                if created:  # refused: nothing of this run stays behind
+                    with contextlib.suppress(FileNotFoundError):
+                        (path / LOCK_FILE).unlink()
+                raise _in_use(path, nested[1], nested[0])
+            left = _holder_line(fd)
+            if left is not None:
+                notice(f"{path}: taking over the lock of {_describe(left)}, which ended without releasing it")
+            line = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": command,
+                               "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds")})
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (line + "\n").encode(), 0)
+            try:
+                remove_stale_temporaries(path)
+                yield path
+            finally:
+                os.ftruncate(fd, 0)
         finally:
             _HELD.discard(path.resolve())
-            os.ftruncate(fd, 0)
     finally:
         os.close(fd)  # releases the lock
 
@@ -221,8 +235,10 @@ CODE_PACKAGES = ("pem", "montecarlo")
 
 @functools.cache
 def code_fingerprint() -> str:
-    """sha256 of the Python sources of :data:`CODE_PACKAGES` (names and contents, sorted): part of
-    every key, so that a piece written by other code is not reused."""
+    """sha256 of the Python sources of :data:`CODE_PACKAGES` (names and contents, sorted) and of
+    the numerical environment (numpy, scipy and numba versions; the BLAS library, its version and
+    the kernel it runs on this CPU): part of every key, so that a piece written by other code,
+    or rounded by other libraries or another CPU's kernels, is not reused."""
     h = hashlib.sha256()
     for package in CODE_PACKAGES:
         spec = importlib.util.find_spec(package)
@@ -231,6 +247,10 @@ def code_fingerprint() -> str:
                 h.update(f"{package}/{path.relative_to(root).as_posix()}\0".encode())
                 h.update(path.read_bytes())
                 h.update(b"\0")
+    # numpy's and scipy's (scipy.linalg, imported above, has loaded its own)
+    blas = sorted({(i.get("internal_api"), i.get("version"), i.get("architecture"))
+                   for i in threadpool_info() if i.get("user_api") == "blas"}, key=str)
+    h.update(json.dumps([np.__version__, scipy.__version__, numba.__version__, blas]).encode())
     return h.hexdigest()
 
 

@@ -124,11 +124,13 @@ from __future__ import annotations
 import functools
 import threading
 from collections import OrderedDict
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Iterator, Protocol
 
 import numpy as np
 import scipy.linalg as sla
+from threadpoolctl import threadpool_limits
 
 from . import kernels
 from .coupling import RailShapes
@@ -736,10 +738,6 @@ class TrainBridgeSystem:
 
         The yielded :class:`StepState` arrays are reused by the next step: copy what you keep.
         """
-        from contextlib import nullcontext
-
-        from threadpoolctl import threadpool_limits
-
         C = int(n_columns)
         W = C if slab_width is None else int(slab_width)
         if W < 1 or C % W:

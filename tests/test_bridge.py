@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 import tomllib
 import warnings
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 import pytest
 
 from pem import beam
+from pem import bridge as bridge_module
 from pem.bridge import (
     CLASSES,
     BridgeModelError,
@@ -394,15 +394,18 @@ def test_no_mode_below_the_cutoff_is_a_bridge_model_error():
     assert isinstance(info.value, RuntimeError)
 
 
-def test_target_out_of_reach_names_the_target_first_and_is_cached():
+def test_target_out_of_reach_names_the_target_first_and_is_cached(monkeypatch):
     """A 0.1 m overhang and a 0.3 Hz torsion target: the class frequency of the lowest torsion mode
     jumps past the target on the assembled model and on the single span."""
     p = BridgeParameters(overhang=0.1, torsional_frequency=0.3)
-    for _ in range(2):
-        t = time.perf_counter()
-        with pytest.raises(BridgeModelError) as info:
-            bridge_modes(p)
-    assert time.perf_counter() - t < 0.5  # the failure, too, is remembered
+    with pytest.raises(BridgeModelError):
+        bridge_modes(p)
+    builds = []
+    real = bridge_module.build_fe
+    monkeypatch.setattr(bridge_module, "build_fe", lambda *a, **k: builds.append(1) or real(*a, **k))
+    with pytest.raises(BridgeModelError) as info:
+        bridge_modes(p)
+    assert builds == []  # the failure, too, is remembered: no model is built again
     keys = info.value.keys
     assert keys[0] == "torsional_frequency"
     assert {"span_length", "torsional_inertia_per_length", "pier_height", "pier_diameter"} <= set(keys)

@@ -8,6 +8,7 @@ import tomllib
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from pem import case as pc
 from pem import io as pio
@@ -591,8 +592,6 @@ def test_ensure_dir(tmp_path):
 
 
 def test_read_netcdf_round_trip_and_damaged_files(tmp_path):
-    import xarray as xr
-
     path = tmp_path / "r.nc"
     pio.atomic_save_netcdf(path, xr.Dataset({"x": ("t", np.arange(500.0))}, attrs={"kind": "test"}))
     total = lambda ds: (float(ds["x"].sum()), ds.attrs["kind"])

@@ -150,7 +150,9 @@ def test_build_failure_is_one_line_exit_2_nothing_written(argv, parts, tmp_path,
 
 
 @pytest.mark.parametrize("argv", [["case"], ["case", "check"], ["nosuchcommand"],
-                                  ["modes", "--case", "paper"], ["case", "show", "--nope"]])
+                                  ["modes", "--case", "paper"], ["case", "show", "--nope"],
+                                  ["mc", "--samples", "2", "--seed", "-1", "--out", "o"],
+                                  ["irregularity", "--length", "10", "--sample", "-3", "--out", "o"]])
 def test_usage_errors_exit_2(argv, tmp_path):
     r = run_cli(argv, tmp_path)
     assert r.returncode == 2

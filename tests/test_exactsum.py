@@ -54,6 +54,19 @@ def test_sum_is_accurate_to_the_digits_kept(values):
     assert got[3] == 0.0 and abs(got[4] + 2.5e-300) < FLOOR
 
 
+def test_more_values_than_one_group_of_digits():
+    """Over 128 values the digits go to the integers a group at a time: still exact, and the
+    same for any grouping."""
+    rng = np.random.default_rng(5)
+    v = rng.standard_normal((300, 50)) * 10.0 ** rng.uniform(-3, 3, size=(300, 1))
+    one = _binned(v).value()[0]
+    exact = np.array([math.fsum(v[:, j]) for j in range(v.shape[1])])
+    assert np.all(np.abs(one - exact) <= len(v) * 2.0**-BIN_BITS * np.abs(v).max(axis=0) + np.abs(exact) * 2.0**-51)
+    parts = [_binned(v[a:a + 70]) for a in range(0, 300, 70)]
+    assert np.array_equal(BinnedSum.union_value(parts)[0], one)
+    assert np.array_equal(BinnedSum.union_value(parts[::-1])[0], one)
+
+
 def test_non_finite_values_give_nan_and_stay_nan_through_merges(values):
     v = values.copy()
     v[3, 10] = np.nan

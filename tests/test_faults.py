@@ -152,25 +152,16 @@ PEM_FIELDS = ("mean", "std", "std_by_type", "std_rate", "cov_rate", "mean_rate",
               "spectral_moments")
 
 
-def test_pem_resume_reuses_only_this_plans_chunks(tmp_path, monkeypatch):
-    """A PEM run stopped in its second chunk keeps the first; --resume computes the others and
+def test_pem_resume_reuses_only_this_plans_chunks(tmp_path):
+    """A PEM run stopped after its first chunk keeps it; --resume computes the others and
     gives the uninterrupted result to the bit, then reads pem.nc back; a plan with another
     chunking reads none of the chunk files it does not share and removes them."""
     case = load_case("paper", SMALL)
     full = pseudo_excitation.run_pem(case, chunk_size=8)
-    real, calls = pseudo_excitation._chunk_stats, []
-
-    def stopped_in_second_chunk(*args):
-        calls.append(args)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(*args)
-
     out = tmp_path / "pem"
-    monkeypatch.setattr(pseudo_excitation, "_chunk_stats", stopped_in_second_chunk)
-    with pytest.raises(KeyboardInterrupt):
-        pseudo_excitation.run_pem(case, chunk_size=8, out_dir=out)
-    monkeypatch.undo()
+    plan = pseudo_excitation.plan_pem(case, chunk_size=8, out_dir=out)
+    fn, args = plan.tasks()[0]
+    fn(*args)  # the first chunk finishes and is saved; the run stops there
     chunk_dir = out / pseudo_excitation.CHUNK_FOLDER
     assert [p.name[:17] for p in sorted(chunk_dir.glob("*.npz"))] == ["chunk_00000-00000"]  # slab 0
     # another chunking (in a copy of the folder): the one-slab chunk is not read, and is removed

@@ -42,7 +42,7 @@ def _step_sums(Y, w, f0, n_ax, n_types=3, n_rows=None, n_wheels=None):
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("n_ax,per", [(4, 16), (3, 10), (0, 16)])
+@pytest.mark.parametrize("n_ax,per", [(4, 16), (3, 12), (0, 8)])
 def test_pem_step_sums_match_numpy(dtype, n_ax, per):
     rng = np.random.default_rng(7)
     n_types, S = 3, 3
@@ -73,6 +73,12 @@ def test_pem_step_sums_match_numpy(dtype, n_ax, per):
             ref_w[:, j, side] = np.stack([x.sum(-1) for x in t], axis=-1)
             scale_w[:, j, side] = np.stack([np.abs(x).sum(-1) for x in t], axis=-1)
     _close(pw, ref_w, scale_w)
+
+
+def test_pem_step_sums_need_groups_of_four_columns():
+    Y = [np.zeros((1, 5, 30), np.float32)] * 3  # 10 columns per type
+    with pytest.raises(ValueError, match="multiple of 4"):
+        _step_sums(Y, np.ones((1, 30)), 5, 0)
 
 
 def test_pem_step_sums_of_the_leading_rows_only():

@@ -8,7 +8,7 @@ import pytest
 
 from pem.case import CaseError, load_case
 from pem.io import read_netcdf
-from pem.model import build_model
+from pem.model import build_model, run_deterministic
 from pem.pseudo_excitation import PEMResult, PseudoExcitation, plan_pem, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
@@ -187,8 +187,6 @@ def test_chunked_and_parallel_runs_equal_one_pass_bit_for_bit():
 def test_mean_is_the_deterministic_run():
     """The PEM's mean is the smooth-track run in double precision, integrated beside the
     single-precision pseudo columns: the same bits as run_deterministic."""
-    from pem.model import run_deterministic
-
     case = load_case("paper", SMALL)
     res = run_pem(case, n_jobs=2)
     det = run_deterministic(build_model(case))
@@ -304,7 +302,8 @@ def test_dask_backend_equals_loky():
     loky = run_pem(case, chunk_size=5, n_jobs=2)
     with dask_client(n_workers=2):
         dask = run_pem(case, chunk_size=5, n_jobs=2, backend="dask")
-    for a in ("mean", "std", "std_rate", "cov_rate", "pq_cov", "psd"):
+    for a in ("mean", "std", "std_by_type", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov",
+              "spectral_moments", "psd"):
         assert np.array_equal(getattr(dask, a), getattr(loky, a)), a
 
 
@@ -345,20 +344,21 @@ def test_units_before_the_bridge_are_integrated_as_one(rigid):
         assert mirrored[1] and not mirrored[-1]
 
 
-@pytest.mark.parametrize("rigid", [False, True])
-def test_pem_statistics_with_mirrored_units_equal_the_full_integration(rigid):
+@pytest.mark.parametrize("rigid,chunk_size", [(False, 8), (True, 8), (False, None)],
+                         ids=["bridge-2-chunks", "rigid-2-chunks", "bridge-1-chunk-2-blocks"])
+def test_pem_statistics_with_mirrored_units_equal_the_full_integration(rigid, chunk_size):
     """The PEM sums of the mirrored units are copied from the unit they mirror (|y~|^2 and the
     products of its differences are invariant under the phase), their outputs not evaluated,
     and a unit that starts to be advanced gets its two earlier outputs as mirror images: every
     statistic, the PSD of outputs of mirrored units included, equals the full integration's to
-    round-off, with two chunks."""
+    round-off, with two chunks and with two blocks in lockstep in one chunk."""
     case = load_case("paper", ["train.n_cars=3", "bridge.n_spans=2", "analysis.approach_length=30",
                                "analysis.duration=1.2", "track.n_frequencies=16", "analysis.precision=float64",
                                f"bridge.rigid={str(rigid).lower()}"])
     psd = ["car3_acc_y", "car2_acc_z", "ws12_force_y", "ws5_force_z_left", "car1_acc_z"]
     res = {}
     for mirror in (True, False):
-        plan = plan_pem(case, psd_outputs=psd, block_columns=48, chunk_size=8)  # 2 chunks of 1 slab
+        plan = plan_pem(case, psd_outputs=psd, block_columns=48, chunk_size=chunk_size)  # blocks of 1 slab
         plan.model.system.mirror_units = mirror  # this plan's own model
         res[mirror] = plan.combine(fn(*args) for fn, args in plan.tasks())
     for a in ("mean", "std", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov", "spectral_moments",

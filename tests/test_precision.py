@@ -17,10 +17,13 @@ integrator in float32 would miss it by orders of magnitude (accelerations recove
 import numpy as np
 import pytest
 
-from montecarlo.runner import run_mc
+from montecarlo.excitation import SampleColumns
+from montecarlo.hsm import HarmonicSuperposition
+from montecarlo.runner import BLOCK, run_mc
 from pem.case import load_case
 from pem.model import build_model
 from pem.pseudo_excitation import PseudoExcitation, run_pem
+from pem.spectra import frequency_grid, track_spectra
 
 CASE = ["train.n_cars=2", "bridge.n_spans=2", "analysis.approach_length=20", "track.n_frequencies=24"]
 BOUND = 1e-4
@@ -61,26 +64,45 @@ def test_single_precision_really_is_single(pem_pair):
     assert _rel(a.std, b.std) > 1e-9
 
 
+def _outputs(sys_, outs, n_steps, exc, n_columns, slab_width, gravity_weights=None):
+    """Every step's outputs (n_steps + 1, n_outputs, n_columns) of a float32 integration."""
+    return np.array([outs.evaluate(st).copy() for st in sys_.integrate(
+        n_steps, n_columns=n_columns, slab_width=slab_width, excitation=exc, gravity_weights=gravity_weights,
+        dtype=np.float32)])
+
+
 def test_other_product_rounding_agrees_within_twice_the_bound():
     """Another CPU's BLAS kernels round the float32 products otherwise. Every float32 result lies
     within BOUND of the float64 one, so two float32 results of different roundings agree within
-    2 BOUND. Stand-in for another CPU: the same columns integrated as one slab of 72 instead of
-    three slabs of 24 columns (other product shapes, so other kernels and blockings in BLAS)."""
-    model = build_model(load_case("paper", CASE))
-    sys_, outs = model.system, model.outputs
+    2 BOUND (rates 2 BOUND_RATE). Stand-in for another CPU: the same columns integrated in other
+    slabs (other product shapes, so other kernels and blockings in BLAS; on some kernels the
+    same bits), for the PEM's sigma and sigma of the rate and for Monte Carlo statistics."""
+    case = load_case("paper", CASE)
+    model = build_model(case)
+    sys_, outs, dt = model.system, model.outputs, model.system.dt
     P = 4
     n = np.geomspace(0.02, 2.0, 3 * P)
     amp = np.sqrt(1e-7 * n**-2 * (n[1] / n[0] - 1) * n)  # sqrt(S dn) of a smooth spectrum
     exc = PseudoExcitation(np.tile(n, (3, 1)), np.tile(amp, (3, 1)), [0, 1, 2], sys_.axle_positions0[0], sys_.speed,
                            deterministic=False, slab_points=P)
-    var = {}
+    sig, rate = [], []
     for W in (exc.slab_width, exc.n_columns):
-        var[W] = np.array([(outs.evaluate(st) ** 2).sum(axis=1)
-                           for st in sys_.integrate(model.n_steps, n_columns=exc.n_columns, slab_width=W,
-                                                    excitation=exc, dtype=np.float32)]).T
-    a, b = (np.sqrt(v) for v in var.values())
-    assert _rel(a, b) < 2 * BOUND
-    assert _rel(a, b) > 1e-9  # power: the roundings really differ
+        y = _outputs(sys_, outs, model.n_steps, exc, exc.n_columns, W).astype(float)
+        sig.append(np.sqrt((y**2).sum(axis=2)).T)
+        rate.append(np.sqrt((((y[2:] - y[:-2]) / (2 * dt)) ** 2).sum(axis=2)).T)
+    assert _rel(*sig) < 2 * BOUND and _rel(*rate) < 2 * BOUND_RATE
+    assert _rel(1.1 * sig[0], sig[1]) > 2 * BOUND  # power: a 10 % error in sigma is seen
+    # Monte Carlo: 32 samples in two slabs of 16 and in one slab of 32
+    gen = HarmonicSuperposition(frequency_grid(case), track_spectra(case))
+    samples = [gen.sample(3, k) for k in range(32)]
+    stats = []
+    for W in (BLOCK, 32):
+        cols = SampleColumns(samples, sys_.axle_positions0, sys_.speed, n_columns=32, dt=dt, dtype=np.float32,
+                             slab_width=W)
+        y = _outputs(sys_, outs, model.n_steps, cols, 32, W, gravity_weights=np.ones(32)).astype(float)
+        stats.append((y.mean(axis=2).T, y.std(axis=2, ddof=1).T))
+    for a, b in zip(*stats):
+        assert _rel(a, b) < 2 * BOUND
 
 
 def test_integrator_state_dtype_follows_request():
