@@ -107,7 +107,7 @@ def _deposit(part, idx, hi, lo):  # pragma: no cover (compiled)
             lo[j] = 0
 
 
-@njit(cache=True, nogil=True)
+@njit(inline="always")
 def _merge_one(i1, h1, l1, i2, h2, l2):  # pragma: no cover (compiled)
     """The merge of two binned sums (see the module docstring): (idx, hi, lo)."""
     i1, i2 = np.int64(i1), np.int64(i2)
@@ -122,7 +122,7 @@ def _merge_one(i1, h1, l1, i2, h2, l2):  # pragma: no cover (compiled)
     return i1, h1, l1
 
 
-@njit(cache=True, nogil=True)
+@njit(inline="always")
 def _value_one(i, h, l, scale):  # pragma: no cover (compiled)
     """hi 2^(b i) + lo 2^(b (i - 1)) (NaN for the NaN bin); scale[i - (_I_LO - 1)] = 2^(b i)."""
     if i == _NAN:
