@@ -57,7 +57,14 @@ class GateResult:
                 and abs(self.history_d_z) <= self.history_z_limit)
 
     def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        """The fields as one flat row of plain numbers (each (low, high) pair as ``_lo``, ``_hi``)."""
+        d = {}
+        for k in self.__dataclass_fields__:
+            v = getattr(self, k)
+            if isinstance(v, tuple):
+                d[f"{k}_lo"], d[f"{k}_hi"] = float(v[0]), float(v[1])
+            else:
+                d[k] = v
         d["passed"] = self.passed
         return d
 

@@ -79,6 +79,9 @@ def test_accuracy_gates_pass_and_have_power(extra):
     mc = run_mc(case, 100, seed=11, n_jobs=2)
     gates = accuracy_gates(pem, mc)
     assert all(g.passed for g in gates), [g.as_dict() for g in gates if not g.passed]
+    row = gates[0].as_dict()  # one flat row of plain numbers, as gates.csv holds it
+    assert all(isinstance(v, (bool, int, float, str)) for v in row.values()), row
+    assert row["var_chi2_band_lo"] < row["var_chi2_range_lo"] <= row["var_chi2_range_hi"] < row["var_chi2_band_hi"]
     for scale in (1.1, 0.9):
         failed = [g.output for g in accuracy_gates(pem, mc, sigma_scale=scale) if not g.passed]
         assert len(failed) >= len(gates) // 2, (scale, failed)
