@@ -271,7 +271,7 @@ def test_frequency_grid_convergence():
     a three-fold drop per doubling (measured: ten-fold). The lightly damped bridge resonances (zeta = 1 %) are
     resolved only once the log-grid spacing is below their half-power width 2 zeta, so on these
     coarse grids the bridge outputs' error only decreases (the paper-case numbers are in
-    benchmarks/study_pem_convergence.py).
+    benchmarks/study_convergence.py).
     """
     base = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5"]
     runs = {N: run_pem(load_case("paper", base + [f"track.n_frequencies={N}"])) for N in (20, 40, 80, 160)}
