@@ -304,7 +304,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         # wheel-rail speeds up to the 575 km/h record; gravity on the Earth's surface
         # (9.78 at the equator to 9.83 m/s^2 at the poles)
         "speed_kmh": _between("km/h", "constant train speed", 1.0, 600.0),
-        "dt": _between("s", "time step (Newmark, average acceleration)", 1e-5, 0.1),
+        "dt": _between("s", "time step", 1e-5, 0.1),
+        "integrator": Field("str", "-", "time-integration scheme: Newmark with beta = 1/12 and the bridge modes "
+                            "pre-warped (fourth-order period error), or the trapezoidal rule (README: Theory, Integrator)",
+                            choices=("fox-goodwin", "average-acceleration")),
         "precision": Field("str", "-", "floating-point precision of the PEM and Monte Carlo columns "
                            "(the deterministic command runs in float64)", choices=("float32", "float64")),
         "duration": Field("duration", "s", 'analysis duration, or "auto": until the last wheelset has left the bridge',

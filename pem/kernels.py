@@ -301,7 +301,7 @@ def bridge_finish(Q, Qn, cb, w2, inv_db, RQ, tq, mode, dt, dt2):  # pragma: no c
 
     Q, Qn : (n_slabs, 3, n_modes W) [a_q; x~_q; v~_q] of this step and (out, rows 1-2) of the
     next; cb, w2, inv_db : (n_modes W,) modal damping c_i, omega_i^2 and 1 / (1 + dt/2 c_i +
-    dt^2/4 omega_i^2), each repeated over the slab's W columns (the arrays' dtype); RQ :
+    beta dt^2 omega_i^2), each repeated over the slab's W columns (the arrays' dtype); RQ :
     (n_slabs, (n_modes + n_rail) W), whose first n_modes W entries are d0, in: this step's
     -(c v~ + omega^2 x~) / D_i, out: the next step's, -(c v~' + omega^2 x~') / D_i (the modal
     accelerations with no wheel on the bridge, Eq. (S.3)); mode: a_q = Q[:, 0] as given (0),

@@ -19,7 +19,7 @@ from . import case as case_mod
 from .bridge import BridgeModelError, BridgeModes, BridgeParameters, bridge_modes
 from .outputs import OutputSet, build_outputs
 from .spectra import track_spectra
-from .system import TrainBridgeSystem
+from .system import TimeStepError, TrainBridgeSystem, check_time_step
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
 __all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "axle_positions0",
@@ -75,8 +75,23 @@ def check_inputs(case: dict) -> None:
     failure shows before anything is computed or written: the bridge modes (:func:`case_bridge`)
     and the track spectra (the user's PSD tables read and checked against the case's band,
     :func:`pem.spectra.track_spectra`).  Raises :class:`pem.case.CaseError`."""
-    case_bridge(case)
+    bridge = case_bridge(case)
     track_spectra(case)
+    try:
+        check_time_step(case_car(case), bridge, len(axle_positions0(case)), float(case["analysis"]["dt"]),
+                        case["analysis"]["integrator"])
+    except TimeStepError as exc:
+        raise _time_step_error(case, exc) from None
+
+
+def _time_step_error(case: dict, exc: TimeStepError) -> "case_mod.CaseError":
+    """The one-line error of a time step beyond the scheme's stability limit, naming the keys."""
+    a, fmt = case["analysis"], case_mod.format_value
+    return case_mod.CaseError(
+        f"analysis.dt = {fmt(a['dt'])}: beyond the stability limit of analysis.integrator = "
+        f"{fmt(a['integrator'])} for the coupled system's highest frequency ({exc.f_max:.6g} Hz, "
+        f"from bridge.mode_cutoff = {fmt(case['bridge']['mode_cutoff'])}): dt must be <= "
+        f"{exc.dt_max:.6g} s, or a lower bridge.mode_cutoff, or analysis.integrator = \"average-acceleration\"")
 
 
 def _train(case: dict):
@@ -105,8 +120,12 @@ def build_model(case: dict) -> Model:
     with threadpool_limits(1, "blas"):
         unit, unit_positions = _train(case)
         bridge = case_bridge(case)
-        system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
-                                   load_spread=float(case["track"]["load_spread"]))
+        try:
+            system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
+                                       load_spread=float(case["track"]["load_spread"]),
+                                       scheme=a["integrator"])
+        except TimeStepError as exc:
+            raise _time_step_error(case, exc) from None
         outputs = build_outputs(system, int(case["outputs"]["span"]))
     return Model(case, system, outputs, case_mod.n_steps(case))
 

@@ -6,7 +6,7 @@ modes, the user's PSD tables), so that ``case check`` reports such a failure as 
 
 from __future__ import annotations
 
-from .model import case_bridge, case_car
+from .model import case_bridge, case_car, check_inputs
 from .spectra import TabulatedSpectrum, track_spectra
 from .vehicle import vehicle_modes
 
@@ -17,8 +17,10 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
     """Label/value lines: the track spectra, vehicle and bridge DOFs, modes kept, calibrated span
     frequencies, lowest bridge mode, car-body bounce and pitch frequencies.
 
-    Raises :class:`pem.case.CaseError` for a bridge that cannot be calibrated or a PSD table that
-    cannot be used."""
+    Raises :class:`pem.case.CaseError` for a bridge that cannot be calibrated, a PSD table that
+    cannot be used or a time step beyond the scheme's stability limit
+    (:func:`pem.model.check_inputs`)."""
+    check_inputs(case)  # the bridge, the PSD tables and the time step's stability
     lines = []
     for name, spectrum in track_spectra(case, roll=False).items():
         if isinstance(spectrum, TabulatedSpectrum):

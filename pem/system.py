@@ -32,27 +32,49 @@ every wheelset through its own coupling (Eqs. (5)-(8)).
 
 Time integration
 ----------------
-Newmark's average-acceleration rule (gamma = 1/2, beta = 1/4) in its acceleration form, with
-the matrices evaluated at t_{n+1}: with the predictors
+Newmark's rule with gamma = 1/2 in its acceleration form, with the matrices evaluated at
+t_{n+1}: with the predictors
 
-    x~ = x_n + dt v_n + dt^2/4 a_n,    v~ = v_n + dt/2 a_n,
-    (M + dt/2 C + dt^2/4 K) a_{n+1} = F_{n+1} - C v~ - K x~,                                 (S.3)
-    x_{n+1} = x~ + dt^2/4 a_{n+1},     v_{n+1} = v~ + dt/2 a_{n+1}.
+    x~ = x_n + dt v_n + (1/2 - beta) dt^2 a_n,    v~ = v_n + dt/2 a_n,
+    (M + dt/2 C + beta dt^2 K) a_{n+1} = F_{n+1} - C v~ - K x~,                              (S.3)
+    x_{n+1} = x~ + beta dt^2 a_{n+1},     v_{n+1} = v~ + dt/2 a_{n+1}.
 
-It is algebraically the displacement form K^ x_{n+1} = F + M u + C w (K^ = 4/dt^2 M^) but
+The scheme (``scheme``, the case key ``analysis.integrator``) sets beta:
+
+* ``"fox-goodwin"`` (the default), beta = 1/12. For gamma = 1/2 Newmark's rule is the
+  three-term recurrence x_{n+1} - 2 x_n + x_{n-1} = dt^2 (beta a_{n+1} + (1 - 2 beta) a_n +
+  beta a_{n-1}). So a harmonic of circular frequency W has, in its discrete steady state,
+  a = -W_e^2 x and v = i W_v x, with
+
+      W_e^2 = (4/dt^2) sin^2(W dt/2) / (1 - 4 beta sin^2(W dt/2)),
+      W_v = W_e^2 / ((2/dt) tan(W dt/2)).                                                  (S.5)
+
+  With beta = 1/12, W_e = W (1 + O((W dt)^4)): the period error is fourth order, against
+  (W dt)^2/12 for beta = 1/4. The velocity relation stays second order, W_v = W (1 - (W dt)^2/12
+  + ...). Each bridge mode is therefore given the modal stiffness and damping of the scheme,
+  w'^2 = W_e^2(w) and c' = c w / W_v(w) (:func:`prewarped_modes`). Its discrete response
+  1/(w'^2 - W_e^2 + i c' W_v) then equals the continuous one, 1/(w^2 - W^2 + i c W), at W = w:
+  the resonance lies where it should, with its peak and half-power width, and near it the
+  error is of fourth order. The scheme is conditionally stable, for w_max dt < sqrt(6); the
+  system checks a bound on the coupled system's highest frequency (:func:`check_time_step`).
+* ``"average-acceleration"``, beta = 1/4: the trapezoidal rule, unconditionally stable and of
+  second order. It has no modal pre-warping: it is the textbook scheme, kept as a reference.
+
+It is algebraically the displacement form K^ x_{n+1} = F + M u + C w (K^ = M^ / (beta dt^2)) but
 solves for the acceleration directly, so no acceleration is recovered as the small difference
 a0 x_{n+1} - u_n of two large numbers: the state keeps its relative precision, which makes
 single precision (``dtype=np.float32``) usable (see :meth:`TrainBridgeSystem.integrate`).
 The state is carried as (x~, v~, a) of the last step; x and v are formed when asked for, and
-the next predictors follow from it in one product: x~' = x~ + dt v~ + dt^2 a, v~' = v~ + dt a.
+the next predictors follow from it in one product, for any beta: x~' = x~ + dt v~ + dt^2 a,
+v~' = v~ + dt a.
 
 The system is linear, so every right-hand side shares one factorisation per step: the
 deterministic run, every pseudo-excitation (real and imaginary parts), every Monte Carlo
 sample are *columns* of one array advanced together. The factorisation exploits the structure:
-with M^ = M + dt/2 C + dt^2/4 K, the vehicle block M^_ff is constant and block-diagonal, so
+with M^ = M + dt/2 C + beta dt^2 K, the vehicle block M^_ff is constant and block-diagonal, so
 eliminating the vehicle's accelerations leaves the bridge Schur complement
 
-    S(t) = diag(1 + dt/2 c + dt^2/4 w^2) + Gamma^T (M^_pp - M^_pf M^_ff^-1 M^_fp) Gamma,     (S.4)
+    S(t) = diag(1 + dt/2 c' + beta dt^2 w'^2) + Gamma^T (M^_pp - M^_pf M^_ff^-1 M^_fp) Gamma,     (S.4)
 
 whose inner matrix is constant per unit. Per step either S (n_modes square) is inverted
 (Cholesky, in double precision), or, when few wheels are on the bridge (r prescribed rows,
@@ -137,7 +159,8 @@ from .coupling import RailShapes
 from .vehicle import VehicleUnit
 
 __all__ = ["TrainBridgeSystem", "Excitation", "HarmonicColumns", "StepState", "to_columns", "to_slabs",
-           "LOW_RANK_LIMIT"]
+           "LOW_RANK_LIMIT", "SCHEMES", "DEFAULT_SCHEME", "TimeStepError", "newmark_harmonic",
+           "prewarped_modes", "frequency_bound", "check_time_step"]
 
 
 def _spd_inverse(S: np.ndarray) -> np.ndarray:
@@ -160,6 +183,83 @@ def _spd_inverse(S: np.ndarray) -> np.ndarray:
 
 #: Default of ``TrainBridgeSystem.low_rank_limit`` (see there).
 LOW_RANK_LIMIT = 0.6
+
+#: Newmark's beta of each time-integration scheme (gamma = 1/2 in both; module docstring).
+SCHEMES = {"fox-goodwin": 1.0 / 12.0, "average-acceleration": 0.25}
+DEFAULT_SCHEME = "fox-goodwin"
+#: Share of Newmark's stability limit w_max dt < 1 / sqrt(gamma/2 - beta) that the time step may
+#: use: the bound of :func:`frequency_bound` holds for the system frozen at each time, and the
+#: margin covers its variation in time.
+STABILITY_SHARE = 0.9
+
+
+class TimeStepError(ValueError):
+    """The time step exceeds the stability limit of a conditionally stable scheme."""
+
+    def __init__(self, dt: float, dt_max: float, f_max: float, scheme: str):
+        self.dt, self.dt_max, self.f_max, self.scheme = dt, dt_max, f_max, scheme
+        super().__init__(f"dt = {dt:g} s: the {scheme} scheme is stable only up to {dt_max:.6g} s "
+                         f"for the coupled system's highest frequency (at most {f_max:.6g} Hz)")
+
+
+def newmark_harmonic(omega, dt: float, beta: float):
+    """(W_e^2, W_v) of Newmark's rule (gamma = 1/2, ``beta``) for a harmonic of circular frequency
+    ``omega`` (rad/s) advanced at step ``dt``: in the discrete steady state a = -W_e^2 x and
+    v = i W_v x (module docstring, Eq. (S.5)). Requires 0 < omega dt < pi."""
+    w = np.asarray(omega, dtype=float)
+    s2 = np.sin(w * dt / 2) ** 2
+    we2 = (4.0 / dt**2) * s2 / (1.0 - 4.0 * beta * s2)
+    return we2, we2 / ((2.0 / dt) * np.tan(w * dt / 2))
+
+
+def prewarped_modes(omega, damping, dt: float, beta: float):
+    """Modal stiffness w'^2 (rad^2/s^2) and damping c' (1/s) that Newmark's rule (gamma = 1/2,
+    ``beta``) at step ``dt`` integrates so that each mode q'' + c q' + w^2 q = f responds at its
+    natural frequency w exactly as the continuous mode: w'^2 = W_e^2(w), c' = c w / W_v(w)
+    (Eq. (S.5)). ``omega`` (rad/s, > 0) and ``damping`` c = 2 zeta w (1/s) per mode."""
+    w = np.asarray(omega, dtype=float)
+    we2, wv = newmark_harmonic(w, dt, beta)
+    return we2, np.asarray(damping, dtype=float) * w / wv
+
+
+def frequency_bound(unit: VehicleUnit, omega2_max: float, shape_sq_max: float, n_axles: int) -> float:
+    """Upper bound of the highest natural frequency (rad/s) of the coupled undamped system frozen
+    at any time.
+
+    With lumped masses, M(t) >= M0 = diag(M_ff, I) (the wheelsets only add mass to the modes)
+    and K(t) = P^T K_u P + diag(0, w^2), P = diag(I, Gamma) (Eq. (S.2)). Rayleigh's quotient and
+    Weyl's inequality give w_max^2 <= max w_i^2 + lambda_max(K_u, diag(M_ff, I / g^2)), where
+    g^2 >= ||Gamma||^2 is bounded by n_axles * max_x sum over modes and contact components of
+    phi^2 (``shape_sq_max``; the Frobenius norm of Gamma with every axle at the worst point).
+    """
+    nf = unit.n_free
+    d = np.concatenate([1.0 / np.diag(unit.M)[:nf], np.full(unit.n_prescribed, n_axles * shape_sq_max)])
+    lam = np.abs(np.linalg.eigvals(d[:, None] * unit.K)).max(initial=0.0)
+    return float(np.sqrt(omega2_max + lam))
+
+
+def check_time_step(unit: VehicleUnit, bridge, n_axles: int, dt: float, scheme: str) -> None:
+    """Raise :class:`TimeStepError` if ``dt`` exceeds :data:`STABILITY_SHARE` of the stability
+    limit of ``scheme`` for a train of ``n_axles`` wheelsets of ``unit`` on ``bridge`` (modes
+    with ``omegas``, ``damping`` and ``track_shapes``, or None for rigid track), by the bound of
+    :func:`frequency_bound` on the modes as the scheme integrates them (:func:`prewarped_modes`).
+    The shapes are sampled every 5 cm along the deck. A mode above the step's Nyquist frequency
+    (w dt >= pi), which the pre-warping cannot represent, is refused too."""
+    beta = SCHEMES[scheme]
+    if beta >= 0.25:
+        return  # unconditionally stable
+    omega2_max = shape_sq_max = 0.0
+    if bridge is not None and len(bridge.frequencies_hz):
+        w = 2 * np.pi * np.asarray(bridge.frequencies_hz, dtype=float)
+        if w.max() * dt >= np.pi:  # beyond the step's Nyquist frequency the pre-warping aliases
+            raise TimeStepError(dt, STABILITY_SHARE * np.pi / w.max(), w.max() / (2 * np.pi), scheme)
+        omega2_max = float(prewarped_modes(w, bridge.damping, dt, beta)[0].max())
+        x = np.arange(bridge.deck_start, bridge.deck_end + 0.05, 0.05)
+        shape_sq_max = float((bridge.track_shapes(x) ** 2).sum(axis=(0, 2)).max())
+    w_max = frequency_bound(unit, omega2_max, shape_sq_max, n_axles)
+    dt_max = STABILITY_SHARE / (np.sqrt(0.25 - beta) * w_max) if w_max > 0 else np.inf
+    if dt > dt_max:
+        raise TimeStepError(dt, dt_max, w_max / (2 * np.pi), scheme)
 
 #: Steps whose operators a system keeps, and the lock that guards them: integrations of column
 #: chunks in threads share the system and reuse each other's operators while they stay within
@@ -241,7 +341,7 @@ class StepState:
     coordinate 3 a + component of axle a of each unit).
 
     The integrator keeps the Newmark predictors (x~, v~) and the accelerations; displacements
-    and velocities, x = x~ + dt^2/4 a and v = v~ + dt/2 a, are formed when first asked for
+    and velocities, x = x~ + beta dt^2 a and v = v~ + dt/2 a, are formed when first asked for
     (the vehicle's from its work rows, ``pred_f = (Z, (rows of x~, rows of v~))``).
     The arrays are reused by the next step: copy what you keep.
     """
@@ -314,7 +414,7 @@ class StepState:
     def project_q(self, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(matrix @ xq, matrix @ aq) in the slab layout (n_slabs, rows of matrix, slab_width),
         from one product per slab with ``pair`` = [[matrix, 0], [0, matrix]] (2 m x 2 n_modes)
-        on [a_q; x~_q], without forming xq = x~_q + dt^2/4 a_q."""
+        on [a_q; x~_q], without forming xq = x~_q + beta dt^2 a_q."""
         S, _, nm, W = self._Q.shape
         P = pair @ self._Q[:, :2].reshape(S, 2 * nm, W)
         m = P.shape[1] // 2
@@ -510,10 +610,18 @@ class TrainBridgeSystem:
         See above (attribute of the same name).
     low_rank_limit : float
         See above (attribute of the same name).
+    scheme : {"fox-goodwin", "average-acceleration"}
+        Time-integration scheme (module docstring): Newmark's beta = 1/12 with the bridge's
+        modes pre-warped (default), or the trapezoidal rule. Raises :class:`TimeStepError` if
+        ``dt`` is beyond the Fox-Goodwin scheme's stability limit (:func:`check_time_step`).
     """
 
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
-                 load_spread: float = 0.0, mirror_units: bool = True, low_rank_limit: float = LOW_RANK_LIMIT):
+                 load_spread: float = 0.0, mirror_units: bool = True, low_rank_limit: float = LOW_RANK_LIMIT,
+                 scheme: str = DEFAULT_SCHEME):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme = {scheme!r}: must be one of {', '.join(map(repr, SCHEMES))}")
+        self.scheme = scheme
         self.mirror_units = bool(mirror_units)
         self.low_rank_limit = float(low_rank_limit)
         if speed <= 0:
@@ -536,6 +644,9 @@ class TrainBridgeSystem:
             self.n_modes = len(bridge.frequencies_hz)
             self._omega2 = (2 * np.pi * np.asarray(bridge.frequencies_hz)) ** 2
             self._cb = np.asarray(bridge.damping, dtype=float)
+            if scheme == "fox-goodwin" and self.n_modes:
+                self._omega2, self._cb = prewarped_modes(np.sqrt(self._omega2), self._cb, self.dt, SCHEMES[scheme])
+        check_time_step(unit, bridge, len(self.axle_positions0), self.dt, scheme)
         self._prepare()
 
     # ------------------------------------------------------------------ geometry
@@ -584,7 +695,7 @@ class TrainBridgeSystem:
         u = self.unit
         nf, npu = u.n_free, u.n_prescribed
         dt = self.dt
-        beta, gamma = 0.25, 0.5
+        beta, gamma = SCHEMES[self.scheme], 0.5
         self._coef = (beta * dt**2, gamma * dt)
         Mh = u.M + gamma * dt * u.C + beta * dt**2 * u.K  # M^ of Eq. (S.3)
         Mhff, Mhfp, Mhpf, Mhpp = Mh[:nf, :nf], Mh[:nf, nf:], Mh[nf:, :nf], Mh[nf:, nf:]
@@ -907,7 +1018,7 @@ class TrainBridgeSystem:
     def _step_operators(self, n: int, dtype) -> "_StepOps":
         """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).
 
-        With D = diag(1 + dt/2 c + dt^2/4 omega^2), d0 = -D^-1 (c v~_q + omega^2 x~_q) and
+        With D = diag(1 + dt/2 c + beta dt^2 omega^2), d0 = -D^-1 (c v~_q + omega^2 x~_q) and
         S = D + Gamma^T Shat Gamma (Eq. (S.4)), the modal accelerations are
         a_q = S^-1 D d0 + S^-1 Gamma^T R_p. Two equivalent forms, whichever costs fewer
         operations per column:

@@ -38,9 +38,11 @@ def test_fe_single_span_moving_force_against_fryba(alpha):
 
 @pytest.fixture(scope="module")
 def slow_crossing():
-    """One car crossing the five-span paper bridge at 2 m/s (alpha = V/(2 f1 L) = 0.0045)."""
+    """One car crossing the five-span paper bridge at 2 m/s (alpha = V/(2 f1 L) = 0.0045), with a
+    10 ms step: beyond the Fox-Goodwin scheme's limit for the 150 Hz modes, so on the
+    unconditionally stable trapezoidal rule (the modes respond quasi-statically)."""
     case = load_case("paper", ["analysis.speed_kmh=7.2", "analysis.dt=0.01", "train.n_cars=1",
-                               "analysis.approach_length=2"])
+                               "analysis.approach_length=2", 'analysis.integrator="average-acceleration"'])
     model = build_model(case)
     return model, run_deterministic(model)
 
@@ -82,19 +84,29 @@ def test_slow_crossing_wheel_loads_sum_to_weight(slow_crossing):
 
 
 def test_paper_case_time_step_convergence():
-    """Deterministic paper model (2 cars): errors fall about 4x per halving of dt."""
+    """Deterministic paper model (2 cars): at the default step every output is within 1e-3 of
+    its maximum of the dt/4 run (the moving loads' response is smooth, so the Fox-Goodwin
+    scheme's fourth-order period error leaves little), and the error falls as dt halves; with the
+    trapezoidal rule the bridge acceleration's error at the default step is more than 10 times
+    larger (power check)."""
     outs = ("bridge_disp_z", "bridge_acc_z", "car1_acc_z", "ws1_force_z_left")
-    res = {}
-    for dt in (0.001, 0.0005, 0.00025):
-        case = load_case("paper", [f"analysis.dt={dt}", "train.n_cars=2", "analysis.approach_length=5",
-                                   "analysis.duration=1.2"])
-        r = run_deterministic(build_model(case))
-        res[dt] = np.array([r.column(n) for n in outs])[:, :: int(round(0.001 / dt))]
+    base = ["train.n_cars=2", "analysis.approach_length=5", "analysis.duration=1.2"]
+
+    def histories(dt, extra=()):
+        r = run_deterministic(build_model(load_case("paper", base + [f"analysis.dt={dt}", *extra])))
+        return np.array([r.column(n) for n in outs])[:, :: int(round(0.001 / dt))]
+
+    res = {dt: histories(dt) for dt in (0.001, 0.0005, 0.00025)}
+    trap = histories(0.001, ['analysis.integrator="average-acceleration"'])
     n = min(a.shape[1] for a in res.values())
-    e1 = np.abs(res[0.001][:, :n] - res[0.00025][:, :n]).max(axis=1)
-    e2 = np.abs(res[0.0005][:, :n] - res[0.00025][:, :n]).max(axis=1)
-    # against the dt/4 reference, a second-order error ratio is (1 - 1/16)/(1/4 - 1/16) = 5
-    assert np.all(e1 / e2 > 3.5), e1 / e2
+    ref = res[0.00025][:, :n]
+    scale = np.abs(ref).max(axis=1)
+    e1 = np.abs(res[0.001][:, :n] - ref).max(axis=1) / scale
+    e2 = np.abs(res[0.0005][:, :n] - ref).max(axis=1) / scale
+    et = np.abs(trap[:, :n] - ref).max(axis=1) / scale
+    assert np.all(e1 < 1e-3), e1
+    assert np.all(e2 < e1), (e1, e2)
+    assert et[1] > 10 * e1[1], (et, e1)
 
 
 def test_mode_cutoff_convergence():

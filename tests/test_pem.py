@@ -284,14 +284,40 @@ def test_frequency_grid_convergence():
         assert e40 < factor * e20, (e20, e40)
 
 
-def test_time_step_convergence_of_sigma():
-    """sigma(t) against dt/2: errors fall about four-fold per halving (second order)."""
-    base = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=20"]
-    sig = {dt: run_pem(load_case("paper", base + [f"analysis.dt={dt}"])).std
-           for dt in (0.001, 0.0005, 0.00025)}
-    e1 = _max_rel(sig[0.001], sig[0.00025][:, ::4])
-    e2 = _max_rel(sig[0.0005], sig[0.00025][:, ::2])
-    assert e1 / e2 > 3.0, (e1, e2)
+def _worst_errors(res, ref, stride):
+    """max over outputs and significant steps of |sigma/sigma_ref - 1| (sigma_ref above 5 % of its
+    maximum) and of |mu - mu_ref| / max(|mu_ref|, 0.1 max sigma_ref) (1 % of the mean, or 1e-3 of
+    the sigma scale where the mean is near zero), the reference at every ``stride``-th step."""
+    rs, rm = ref.std[:, ::stride], ref.mean[:, ::stride]
+    n = min(rs.shape[1], res.std.shape[1])
+    s, m, rs, rm = res.std[:, :n], res.mean[:, :n], rs[:, :n], rm[:, :n]
+    es, em = {}, {}
+    for i, name in enumerate(res.names):
+        if rs[i].max() <= 0:
+            continue
+        mask = rs[i] > 0.05 * rs[i].max()
+        es[name] = float(np.max(np.abs(s[i][mask] / rs[i][mask] - 1)))
+        em[name] = float(np.max(np.abs(m[i] - rm[i]) / np.maximum(np.abs(rm[i]), 0.1 * rs[i].max())))
+    return es, em
+
+
+@pytest.mark.parametrize("speed", [250, 350])
+def test_default_time_step_is_converged(speed):
+    """At the default dt every sigma(t) is within 1 % of a run at dt/4, and every mean within 1 %
+    (or 1e-3 of its sigma scale near zero); with the trapezoidal rule (no pre-warping) at the
+    same dt the bridge accelerations are several per cent off (power check). Errors fall at least
+    four-fold from dt to dt/2 (second order)."""
+    base = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=40",
+            f"analysis.speed_kmh={speed}"]
+    run = {dt: run_pem(load_case("paper", base + [f"analysis.dt={dt}"])) for dt in (0.001, 0.0005, 0.00025)}
+    es, em = _worst_errors(run[0.001], run[0.00025], 4)
+    assert max(es.values()) < 0.01, sorted(es.items(), key=lambda kv: -kv[1])[:3]
+    assert max(em.values()) < 0.01, sorted(em.items(), key=lambda kv: -kv[1])[:3]
+    es2, _ = _worst_errors(run[0.0005], run[0.00025], 2)
+    assert max(es.values()) / max(es2.values()) > 3.0
+    trap = run_pem(load_case("paper", base + ['analysis.integrator="average-acceleration"']))
+    et, _ = _worst_errors(trap, run[0.00025], 4)
+    assert max(et[k] for k in ("bridge_acc_z", "bridge_acc_y", "bridge_acc_rx")) > 0.03, et
 
 
 def test_dask_backend_equals_loky():

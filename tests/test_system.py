@@ -11,7 +11,8 @@ import pytest
 
 from pem.closed_forms import SimplySupportedModes, fryba_midspan, ss_beam_frequency
 from pem.outputs import build_outputs
-from pem.system import LOW_RANK_LIMIT, TrainBridgeSystem
+from pem.system import (LOW_RANK_LIMIT, SCHEMES, TimeStepError, TrainBridgeSystem, check_time_step,
+                        newmark_harmonic, prewarped_modes)
 from pem.vehicle import VehicleParameters, car_unit, moving_load_unit
 
 L, EI, M_BAR = 31.5, 1.0e11, 42000.0
@@ -58,11 +59,13 @@ class MovingSine(SineExcitation):
 
 
 def _dense_newmark(system, n_steps, excitation, gw, C):
-    """Textbook Newmark (average acceleration) on the dense matrices of Eq. (S.2)."""
+    """Textbook Newmark (gamma = 1/2, the system's beta) in its displacement form, on the dense
+    matrices of Eq. (S.2) (the bridge's modes as the system's scheme integrates them)."""
     u = system.unit
     U, nf, npu, nm = system.n_units, u.n_free, u.n_prescribed, system.n_modes
     p = slice(nf, nf + npu)
     dt = system.dt
+    beta, gamma = SCHEMES[system.scheme], 0.5
 
     def force(t):
         s, sd, sdd = excitation(t, system.axle_positions(t))
@@ -81,14 +84,16 @@ def _dense_newmark(system, n_steps, excitation, gw, C):
     M, Cm, K = system.dense_matrices(0.0)
     a = np.linalg.solve(M, force(0.0))
     xs = [x.copy()]
+    a0, a1 = 1 / (beta * dt**2), gamma / (beta * dt)
     for k in range(1, n_steps + 1):
         t = k * dt
         M, Cm, K = system.dense_matrices(t)
-        Kh = K + 2 / dt * Cm + 4 / dt**2 * M
-        R = force(t) + M @ (4 / dt**2 * x + 4 / dt * v + a) + Cm @ (2 / dt * x + v)
+        Kh = K + a1 * Cm + a0 * M
+        R = (force(t) + M @ (a0 * x + v / (beta * dt) + (1 / (2 * beta) - 1) * a)
+             + Cm @ (a1 * x + (gamma / beta - 1) * v + dt * (gamma / (2 * beta) - 1) * a))
         x_new = np.linalg.solve(Kh, R)
-        a_new = 4 / dt**2 * (x_new - x) - 4 / dt * v - a
-        v = v + dt / 2 * (a + a_new)
+        a_new = a0 * (x_new - x) - v / (beta * dt) - (1 / (2 * beta) - 1) * a
+        v = v + dt * ((1 - gamma) * a + gamma * a_new)
         x, a = x_new, a_new
         xs.append(x.copy())
     return np.array(xs)
@@ -103,19 +108,20 @@ def _fe_bridge():
     return build_model(load_case("paper", ["train.n_cars=1", "bridge.n_spans=2"])).system.bridge
 
 
+@pytest.mark.parametrize("scheme", list(SCHEMES))
 @pytest.mark.parametrize("bridge", ["beam", "fe"])
 @pytest.mark.parametrize("low_rank_limit", [0.0, np.inf, LOW_RANK_LIMIT],
                          ids=["full-solve", "low-rank-solve", "default"])
-def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge):
+def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge, scheme):
     """Schur-complement solve (S.4) with many columns == dense Newmark, to round-off, with the
     bridge solve in its full form, in its low-rank (Woodbury) form at every step, and mixed;
     on a vertical beam and on the FE bridge (vertical and lateral-torsional modes, all three
-    contact components coupled)."""
+    contact components coupled); for both schemes."""
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
     b = _beam(8, 0.02) if bridge == "beam" else _fe_bridge()
-    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=2e-3, bridge=b,
-                             low_rank_limit=low_rank_limit)
+    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=1.5e-3, bridge=b,
+                             low_rank_limit=low_rank_limit, scheme=scheme)
     exc = MovingSine(V, [0.5, 1.3, 0.9, 2.0], [0, 1, 2, 0])
     C = 4
     gw = np.array([1.0, 0.0, 0.0, 0.5])
@@ -165,8 +171,12 @@ def test_moving_force_against_fryba(alpha):
     assert np.max(np.abs(w - ref)) < 1e-3 * np.max(np.abs(ref))
 
 
-def test_undamped_force_free_energy_is_conserved():
-    """Average-acceleration Newmark conserves E = v'Mv/2 + x'Kx/2 of an undamped LTI system.
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_undamped_force_free_energy_is_conserved(scheme):
+    """Newmark's rule with gamma = 1/2 conserves the discrete energy of an undamped LTI system,
+    E_n = [d'(M + beta dt^2 K) d / dt^2 + x_{n+1}' K x_n] / 2 with d = x_{n+1} - x_n (the
+    invariant of the recurrence x_{n+1} - 2 x_n + x_{n-1} = dt^2 (beta a_{n+1} + (1 - 2 beta) a_n
+    + beta a_{n-1})); for beta = 1/4 also v'Mv/2 + x'Kx/2.
 
     A car standing (V -> 0) on the bridge with all dampers and creep removed, started from a
     displaced state without gravity.
@@ -176,40 +186,142 @@ def test_undamped_force_free_energy_is_conserved():
                           lateral_creep_coefficient=0.0)
     V = 1e-9
     unit = car_unit(p, V)
-    sys_ = TrainBridgeSystem(unit, [L / 2 + 1.0], V, 5e-3, _beam(6, 0.0))
+    dt = 2e-3
+    sys_ = TrainBridgeSystem(unit, [L / 2 + 1.0], V, dt, _beam(6, 0.0), scheme=scheme)
+    beta = SCHEMES[scheme]
     rng = np.random.default_rng(3)
     n = sys_.n_dofs
     x0 = 1e-3 * rng.normal(size=(n, 1))
     v0 = 1e-3 * rng.normal(size=(n, 1))
     M, C, K = sys_.dense_matrices(0.0)
     assert np.abs(C).max() == 0.0
-    energies = []
+    xs, vs = [], []
     for st in sys_.integrate(2000, excitation=None, gravity_weights=[0.0], x0=x0, v0=v0):
-        x = np.concatenate([st.xf.transpose(1, 0, 2).ravel(), st.xq.ravel()])
-        v = np.concatenate([st.vf.transpose(1, 0, 2).ravel(), st.vq.ravel()])
-        energies.append(0.5 * v @ M @ v + 0.5 * x @ K @ x)
-    energies = np.array(energies)
-    assert np.ptp(energies) < 1e-9 * energies[0]
+        xs.append(np.concatenate([st.xf.transpose(1, 0, 2).ravel(), st.xq.ravel()]))
+        vs.append(np.concatenate([st.vf.transpose(1, 0, 2).ravel(), st.vq.ravel()]))
+    xs, vs = np.array(xs), np.array(vs)
+    d = np.diff(xs, axis=0)
+    e = 0.5 * (np.einsum("ni,ij,nj->n", d, M + beta * dt**2 * K, d) / dt**2
+               + np.einsum("ni,ij,nj->n", xs[1:], K, xs[:-1]))
+    assert np.ptp(e) < 1e-9 * e[0]
+    classic = 0.5 * np.einsum("ni,ij,nj->n", vs, M, vs) + 0.5 * np.einsum("ni,ij,nj->n", xs, K, xs)
+    if beta == 0.25:
+        assert np.ptp(classic) < 1e-9 * classic[0]
+    else:  # the classic energy is not the invariant of this scheme: it oscillates (a power check)
+        assert np.ptp(classic) > 1e-6 * classic[0]
 
 
-def test_time_step_convergence_second_order():
-    """Halving dt reduces the error about four-fold (Newmark is second-order accurate)."""
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_time_step_convergence(scheme):
+    """Halving dt reduces the error at least four-fold (both schemes are of second order; the
+    Fox-Goodwin scheme's period error is of fourth order, so it converges faster where the
+    response is lightly damped), and the Fox-Goodwin error is the smaller at every step size."""
     V = 80.0
     unit = car_unit(VehicleParameters(), V)
     T = 0.6
-    res = {}
-    for dt in (4e-3, 2e-3, 1e-3, 5e-4):
-        sys_ = TrainBridgeSystem(unit, [-2.0], V, dt, _beam(8, 0.01))
-        out = build_outputs(sys_)
-        n = int(round(T / dt))
-        ys = [out.evaluate(st)[[out.index("bridge_disp_z"), out.index("car1_acc_z")], 0]
-              for st in sys_.integrate(n)]
-        res[dt] = np.array(ys)[:: int(round(4e-3 / dt))]
-    ref = res[5e-4]
-    e = [np.max(np.abs(res[dt] - ref), axis=0) for dt in (4e-3, 2e-3, 1e-3)]
-    for k in range(2):  # both outputs
+    errors = {}
+    for sch in SCHEMES:
+        res = {}
+        for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4):
+            sys_ = TrainBridgeSystem(unit, [-2.0], V, dt, _beam(8, 0.01), scheme=sch)
+            out = build_outputs(sys_)
+            n = int(round(T / dt))
+            ys = [out.evaluate(st)[[out.index("bridge_disp_z"), out.index("bridge_acc_z"), out.index("car1_acc_z")], 0]
+                  for st in sys_.integrate(n)]
+            res[dt] = np.array(ys)[:: int(round(1e-3 / dt))]
+        ref = res[1.25e-4]
+        errors[sch] = np.array([np.max(np.abs(res[dt] - ref), axis=0) for dt in (1e-3, 5e-4, 2.5e-4)])
+    e = errors[scheme]
+    # the trapezoidal rule's bridge acceleration is not yet asymptotic at 1 ms (w dt ~ 1 for the
+    # top modes: a ratio of 2.9), which is why it is not the default
+    for k in (range(3) if scheme == "fox-goodwin" else (0, 2)):  # the outputs
         assert e[0][k] / e[1][k] > 3.0
-        assert e[1][k] / e[2][k] > 2.5  # (ratio vs the dt/2 reference: 4 -> 3 asymptotically)
+        assert e[1][k] / e[2][k] > 2.5  # (ratio vs the dt/4 reference: 4 -> 3 asymptotically)
+    if scheme == "fox-goodwin":
+        assert np.all(errors["fox-goodwin"][:, 1] < 0.5 * errors["average-acceleration"][:, 1])
+
+
+def test_prewarped_mode_responds_as_the_continuous_mode_at_resonance():
+    """One mode, q'' + c q' + w^2 q = cos(W t), advanced by a plain textbook Newmark recurrence
+    (gamma = 1/2, beta = 1/12) with the pre-warped stiffness and damping: the discrete steady-state
+    amplitude and phase (fitted exactly on the sampled sequence) equal the continuous
+    1/(w^2 - W^2 + i c W) at W = w to round-off, and near it within the fourth-order error; the
+    trapezoidal rule without pre-warping misses the resonance peak by more than 10 % (power)."""
+    dt, zeta = 1e-3, 0.01
+    w = 2 * np.pi * 97.0  # omega dt = 0.61, the top of the band at 350 km/h
+
+    def steady(W, w2, c, beta):
+        n = 6000  # about 50 decay times of the transient
+        t = np.arange(n + 1) * dt
+        f = np.cos(W * t)
+        x, v = 0.0, 0.0
+        a = f[0]
+        xs = np.empty(n + 1)
+        xs[0] = x
+        for k in range(1, n + 1):  # displacement form, as in a textbook
+            k_eff = w2 + 0.5 * c / (beta * dt) + 1 / (beta * dt**2)
+            r = (f[k] + (x / (beta * dt**2) + v / (beta * dt) + (1 / (2 * beta) - 1) * a)
+                 + c * (0.5 * x / (beta * dt) + (0.5 / beta - 1) * v + dt * (0.25 / beta - 1) * a))
+            xn = r / k_eff
+            an = (xn - x) / (beta * dt**2) - v / (beta * dt) - (1 / (2 * beta) - 1) * a
+            v += dt * 0.5 * (a + an)
+            x, a = xn, an
+            xs[k] = x
+        tail = slice(n - 2000, n + 1)
+        A = np.column_stack([np.cos(W * t[tail]), -np.sin(W * t[tail])])
+        (re, im), *_ = np.linalg.lstsq(A, xs[tail], rcond=None)
+        return re + 1j * im
+
+    c = 2 * zeta * w
+    w2p, cp = prewarped_modes(w, c, dt, 1 / 12)
+    exact = 1 / (w**2 - w**2 + 1j * c * w)
+    got = steady(w, w2p, cp, 1 / 12)
+    assert abs(got / exact - 1) < 1e-8
+    for r in (0.98, 0.99, 1.01, 1.02):  # within the half-power band
+        W = r * w
+        exact = 1 / (w**2 - W**2 + 1j * c * W)
+        assert abs(abs(steady(W, w2p, cp, 1 / 12)) / abs(exact) - 1) < 0.01
+    trap = steady(w, w**2, c, 0.25)
+    assert abs(abs(trap) / abs(1 / (1j * c * w)) - 1) > 0.10
+
+
+def test_newmark_harmonic_relations():
+    """(S.5) against its series: W_e = W (1 + O((W dt)^4)) for beta = 1/12 and the trapezoidal
+    rule's W_e = (2/dt) tan(W dt/2); W_v = W (1 - (W dt)^2/12 + O((W dt)^4)) for beta = 1/12."""
+    dt = 1e-3
+    W = 2 * np.pi * np.array([1.0, 10.0, 30.0])
+    we2, wv = newmark_harmonic(W, dt, 1 / 12)
+    h = W * dt
+    assert np.all(np.abs(np.sqrt(we2) / W - 1) <= 0.01 * h**4 + 1e-15)
+    assert np.all(np.abs(wv / W - 1 + h**2 / 12) <= h**4)
+    we2, wv = newmark_harmonic(W, dt, 0.25)
+    np.testing.assert_allclose(np.sqrt(we2), 2 / dt * np.tan(h / 2), rtol=1e-12)
+    np.testing.assert_allclose(wv, 2 / dt * np.tan(h / 2), rtol=1e-12)
+
+
+def test_time_step_beyond_fox_goodwin_stability_is_refused():
+    """The bound on the coupled system's highest frequency lies above the bridge's highest
+    mode, by the suspension's share only; a step beyond 90 % of the stability limit sqrt(6) /
+    w_max raises TimeStepError; the trapezoidal rule accepts it; a step at the limit given by
+    the error message runs without growth (undamped, force-free)."""
+    V = 60.0
+    unit = car_unit(VehicleParameters(), V)
+    beam = _beam(8, 0.0)
+    w_top = 2 * np.pi * beam.frequencies_hz[-1]
+    dt = 2.5 / w_top
+    with pytest.raises(TimeStepError) as err:
+        TrainBridgeSystem(unit, [L / 2], V, dt, beam)
+    w_int = np.sqrt(prewarped_modes(w_top, 0.0, dt, 1 / 12)[0])  # the top mode as integrated
+    assert w_int <= 2 * np.pi * err.value.f_max < 1.01 * w_int
+    assert err.value.dt_max < dt
+    TrainBridgeSystem(unit, [L / 2], V, dt, beam, scheme="average-acceleration")
+    dt = 0.95 * err.value.dt_max
+    check_time_step(unit, beam, 4, dt, "fox-goodwin")
+    sys_ = TrainBridgeSystem(unit, [L / 2], 1e-9, dt, beam)
+    x0 = np.zeros((sys_.n_dofs, 1))
+    x0[-1] = 1e-3  # the highest mode
+    amp = [np.abs(st.xq).max() for st in sys_.integrate(3000, excitation=None, gravity_weights=[0.0], x0=x0)]
+    assert max(amp) < 2 * amp[0]
 
 
 def test_wheel_loads_sum_to_train_weight_on_rigid_track():
