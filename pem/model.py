@@ -85,13 +85,17 @@ def check_inputs(case: dict) -> None:
 
 
 def _time_step_error(case: dict, exc: TimeStepError) -> "case_mod.CaseError":
-    """The one-line error of a time step beyond the scheme's stability limit, naming the keys."""
+    """The one-line error of a time step beyond the scheme's step limit, naming the keys."""
     a, fmt = case["analysis"], case_mod.format_value
+    if case["bridge"]["rigid"]:
+        source, remedy = "the vehicle's highest mode", ""
+    else:
+        source = f"the bridge's highest mode, from bridge.mode_cutoff = {fmt(case['bridge']['mode_cutoff'])}"
+        remedy = ", or a lower bridge.mode_cutoff"
     return case_mod.CaseError(
-        f"analysis.dt = {fmt(a['dt'])}: beyond the stability limit of analysis.integrator = "
-        f"{fmt(a['integrator'])} for the coupled system's highest frequency ({exc.f_max:.6g} Hz, "
-        f"from bridge.mode_cutoff = {fmt(case['bridge']['mode_cutoff'])}): dt must be <= "
-        f"{exc.dt_max:.6g} s, or a lower bridge.mode_cutoff, or analysis.integrator = \"average-acceleration\"")
+        f"analysis.dt = {fmt(a['dt'])}: beyond the step limit of analysis.integrator = "
+        f"{fmt(a['integrator'])} for {source} ({exc.f_top:.6g} Hz): dt must be <= "
+        f"{exc.dt_max:.6g} s{remedy}, or analysis.integrator = \"average-acceleration\"")
 
 
 def _train(case: dict):

@@ -55,8 +55,11 @@ The scheme (``scheme``, the case key ``analysis.integrator``) sets beta:
   w'^2 = W_e^2(w) and c' = c w / W_v(w) (:func:`prewarped_modes`). Its discrete response
   1/(w'^2 - W_e^2 + i c' W_v) then equals the continuous one, 1/(w^2 - W^2 + i c W), at W = w:
   the resonance lies where it should, with its peak and half-power width, and near it the
-  error is of fourth order. The scheme is conditionally stable, for w_max dt < sqrt(6); the
-  system checks a bound on the coupled system's highest frequency (:func:`check_time_step`).
+  error is of fourth order (the peak and width are exact only as w dt -> 0: at w dt = 2.3 the
+  width is 60 % too large, which is why the step is limited). Newmark's rule with beta = 1/12
+  is conditionally stable, for w_max dt < sqrt(6); a pre-warped mode stays within it for any
+  w dt < pi, and the system limits the step so that a bound on the coupled system's highest
+  frequency stays within 90 % of it (:func:`max_time_step`: about 2.5 ms for the paper bridge).
 * ``"average-acceleration"``, beta = 1/4: the trapezoidal rule, unconditionally stable and of
   second order. It has no modal pre-warping: it is the textbook scheme, kept as a reference.
 
@@ -160,14 +163,14 @@ from .vehicle import VehicleUnit
 
 __all__ = ["TrainBridgeSystem", "Excitation", "HarmonicColumns", "StepState", "to_columns", "to_slabs",
            "LOW_RANK_LIMIT", "SCHEMES", "DEFAULT_SCHEME", "TimeStepError", "newmark_harmonic",
-           "prewarped_modes", "frequency_bound", "check_time_step"]
+           "prewarped_modes", "frequency_bound", "max_time_step", "check_time_step"]
 
 
 def _spd_inverse(S: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive definite matrix by Cholesky (LAPACK potrf + potri).
 
     For many right-hand sides one explicit inverse and a matrix product is several times faster
-    than triangular solves; S here is well conditioned (its diagonal carries 4/dt^2).
+    than triangular solves; S here is well conditioned (its diagonal carries 1/(beta dt^2)).
     """
     # S is symmetric: its transpose is the Fortran-ordered array LAPACK works on in place
     c, info = sla.lapack.dpotrf(S.T, lower=False, overwrite_a=True)
@@ -188,18 +191,20 @@ LOW_RANK_LIMIT = 0.6
 SCHEMES = {"fox-goodwin": 1.0 / 12.0, "average-acceleration": 0.25}
 DEFAULT_SCHEME = "fox-goodwin"
 #: Share of Newmark's stability limit w_max dt < 1 / sqrt(gamma/2 - beta) that the time step may
-#: use: the bound of :func:`frequency_bound` holds for the system frozen at each time, and the
-#: margin covers its variation in time.
+#: use (:func:`max_time_step`): the bound of :func:`frequency_bound` holds for the system frozen
+#: at each time, and the margin covers its variation in time and the pre-warping's distortion of
+#: the highest modes.
 STABILITY_SHARE = 0.9
 
 
 class TimeStepError(ValueError):
-    """The time step exceeds the stability limit of a conditionally stable scheme."""
+    """The time step exceeds the step limit of a conditionally stable scheme
+    (:func:`max_time_step`); ``f_top``: the highest mode it is set by (Hz)."""
 
-    def __init__(self, dt: float, dt_max: float, f_max: float, scheme: str):
-        self.dt, self.dt_max, self.f_max, self.scheme = dt, dt_max, f_max, scheme
-        super().__init__(f"dt = {dt:g} s: the {scheme} scheme is stable only up to {dt_max:.6g} s "
-                         f"for the coupled system's highest frequency (at most {f_max:.6g} Hz)")
+    def __init__(self, dt: float, dt_max: float, f_top: float, scheme: str):
+        self.dt, self.dt_max, self.f_top, self.scheme = dt, dt_max, f_top, scheme
+        super().__init__(f"dt = {dt:g} s: beyond the {scheme} scheme's step limit {dt_max:.6g} s "
+                         f"for the highest mode ({f_top:.6g} Hz)")
 
 
 def newmark_harmonic(omega, dt: float, beta: float):
@@ -218,6 +223,8 @@ def prewarped_modes(omega, damping, dt: float, beta: float):
     natural frequency w exactly as the continuous mode: w'^2 = W_e^2(w), c' = c w / W_v(w)
     (Eq. (S.5)). ``omega`` (rad/s, > 0) and ``damping`` c = 2 zeta w (1/s) per mode."""
     w = np.asarray(omega, dtype=float)
+    if not np.all((w > 0) & (w * dt < np.pi)):
+        raise ValueError(f"prewarped_modes: every omega must be in (0, pi / dt) = (0, {np.pi / dt:.6g}) rad/s")
     we2, wv = newmark_harmonic(w, dt, beta)
     return we2, np.asarray(damping, dtype=float) * w / wv
 
@@ -238,28 +245,50 @@ def frequency_bound(unit: VehicleUnit, omega2_max: float, shape_sq_max: float, n
     return float(np.sqrt(omega2_max + lam))
 
 
-def check_time_step(unit: VehicleUnit, bridge, n_axles: int, dt: float, scheme: str) -> None:
-    """Raise :class:`TimeStepError` if ``dt`` exceeds :data:`STABILITY_SHARE` of the stability
-    limit of ``scheme`` for a train of ``n_axles`` wheelsets of ``unit`` on ``bridge`` (modes
-    with ``omegas``, ``damping`` and ``track_shapes``, or None for rigid track), by the bound of
-    :func:`frequency_bound` on the modes as the scheme integrates them (:func:`prewarped_modes`).
-    The shapes are sampled every 5 cm along the deck. A mode above the step's Nyquist frequency
-    (w dt >= pi), which the pre-warping cannot represent, is refused too."""
+def max_time_step(unit: VehicleUnit, bridge, n_axles: int, scheme: str) -> float:
+    """The largest step (s) that ``scheme`` accepts for a train of ``n_axles`` wheelsets of
+    ``unit`` on ``bridge`` (modes with ``frequencies_hz`` and ``track_shapes``, or None for
+    rigid track); inf for the trapezoidal rule.
+
+    For the Fox-Goodwin scheme the bound of :func:`frequency_bound` on the modes as the scheme
+    integrates them (:func:`prewarped_modes`) may reach :data:`STABILITY_SHARE` of the stability
+    limit 1 / sqrt(1/4 - beta) = sqrt(6). A pre-warped mode alone stays within sqrt(6) for any
+    w dt < pi, but as w dt grows towards pi its integrated stiffness W_e^2 departs from w^2 (its
+    static flexibility 2 % off at w dt = 1.5, 15 % at 2.3) and the suspension's share takes it
+    over the limit, so the rule limits how coarsely the bridge's highest mode may be stepped
+    (w dt <= 2.39 without the suspension's share). dt * bound grows with dt, so the limit is
+    found by bisection. The shapes are sampled every 5 cm along the deck."""
     beta = SCHEMES[scheme]
     if beta >= 0.25:
-        return  # unconditionally stable
-    omega2_max = shape_sq_max = 0.0
-    if bridge is not None and len(bridge.frequencies_hz):
-        w = 2 * np.pi * np.asarray(bridge.frequencies_hz, dtype=float)
-        if w.max() * dt >= np.pi:  # beyond the step's Nyquist frequency the pre-warping aliases
-            raise TimeStepError(dt, STABILITY_SHARE * np.pi / w.max(), w.max() / (2 * np.pi), scheme)
-        omega2_max = float(prewarped_modes(w, bridge.damping, dt, beta)[0].max())
-        x = np.arange(bridge.deck_start, bridge.deck_end + 0.05, 0.05)
-        shape_sq_max = float((bridge.track_shapes(x) ** 2).sum(axis=(0, 2)).max())
-    w_max = frequency_bound(unit, omega2_max, shape_sq_max, n_axles)
-    dt_max = STABILITY_SHARE / (np.sqrt(0.25 - beta) * w_max) if w_max > 0 else np.inf
+        return np.inf  # unconditionally stable
+    limit = STABILITY_SHARE / np.sqrt(0.25 - beta)  # the largest admissible w_bound dt
+    if bridge is None or not len(bridge.frequencies_hz):
+        w_veh = frequency_bound(unit, 0.0, 0.0, n_axles)
+        return limit / w_veh if w_veh > 0 else np.inf
+    w_top = 2 * np.pi * float(np.max(bridge.frequencies_hz))
+    x = np.arange(bridge.deck_start, bridge.deck_end + 0.05, 0.05)
+    share = frequency_bound(unit, 0.0, float((bridge.track_shapes(x) ** 2).sum(axis=(0, 2)).max()), n_axles) ** 2
+
+    def excess(dt):
+        return dt * np.sqrt(newmark_harmonic(w_top, dt, beta)[0] + share) - limit
+
+    lo, hi = 0.0, np.pi / w_top * (1 - 1e-12)  # beyond the Nyquist frequency the pre-warping aliases
+    if excess(hi) <= 0:  # pragma: no cover (W_e dt -> sqrt(6) as w dt -> pi)
+        return hi
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) <= 0 else (lo, mid)
+    return lo
+
+
+def check_time_step(unit: VehicleUnit, bridge, n_axles: int, dt: float, scheme: str) -> None:
+    """Raise :class:`TimeStepError` if ``dt`` exceeds :func:`max_time_step`."""
+    dt_max = max_time_step(unit, bridge, n_axles, scheme)
     if dt > dt_max:
-        raise TimeStepError(dt, dt_max, w_max / (2 * np.pi), scheme)
+        f_top = (float(np.max(bridge.frequencies_hz)) if bridge is not None and len(bridge.frequencies_hz)
+                 else frequency_bound(unit, 0.0, 0.0, n_axles) / (2 * np.pi))
+        raise TimeStepError(dt, dt_max, f_top, scheme)
+
 
 #: Steps whose operators a system keeps, and the lock that guards them: integrations of column
 #: chunks in threads share the system and reuse each other's operators while they stay within
@@ -613,7 +642,7 @@ class TrainBridgeSystem:
     scheme : {"fox-goodwin", "average-acceleration"}
         Time-integration scheme (module docstring): Newmark's beta = 1/12 with the bridge's
         modes pre-warped (default), or the trapezoidal rule. Raises :class:`TimeStepError` if
-        ``dt`` is beyond the Fox-Goodwin scheme's stability limit (:func:`check_time_step`).
+        ``dt`` is beyond the Fox-Goodwin scheme's step limit (:func:`max_time_step`).
     """
 
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
@@ -771,7 +800,9 @@ class TrainBridgeSystem:
         return np.ascontiguousarray(np.exp(1j * dx[:, None] * np.asarray(h.kappa, float)[None, :]))
 
     def dense_matrices(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Full M(t), C(t), K(t) of Eq. (S.2) over x = [x_f (unit-major); q] (for checks and start-up)."""
+        """Full M(t), C(t), K(t) of Eq. (S.2) over x = [x_f (unit-major); q] (for checks and start-up),
+        with the bridge's modal damping and stiffness as the scheme integrates them
+        (:func:`prewarped_modes` for the Fox-Goodwin scheme)."""
         u = self.unit
         nf, npu, U, nm = u.n_free, u.n_prescribed, self.n_units, self.n_modes
         G, rows = self.rail_map(t)

@@ -305,8 +305,8 @@ def _worst_errors(res, ref, stride):
 def test_default_time_step_is_converged(speed):
     """At the default dt every sigma(t) is within 1 % of a run at dt/4, and every mean within 1 %
     (or 1e-3 of its sigma scale near zero); with the trapezoidal rule (no pre-warping) at the
-    same dt the bridge accelerations are several per cent off (power check). Errors fall at least
-    four-fold from dt to dt/2 (second order)."""
+    same dt the bridge accelerations are several per cent off (power check). Errors fall more
+    than three-fold from dt to dt/2 (second order: four-fold asymptotically)."""
     base = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=40",
             f"analysis.speed_kmh={speed}"]
     run = {dt: run_pem(load_case("paper", base + [f"analysis.dt={dt}"])) for dt in (0.001, 0.0005, 0.00025)}

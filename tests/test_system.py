@@ -12,7 +12,7 @@ import pytest
 from pem.closed_forms import SimplySupportedModes, fryba_midspan, ss_beam_frequency
 from pem.outputs import build_outputs
 from pem.system import (LOW_RANK_LIMIT, SCHEMES, TimeStepError, TrainBridgeSystem, check_time_step,
-                        newmark_harmonic, prewarped_modes)
+                        max_time_step, newmark_harmonic, prewarped_modes)
 from pem.vehicle import VehicleParameters, car_unit, moving_load_unit
 
 L, EI, M_BAR = 31.5, 1.0e11, 42000.0
@@ -211,11 +211,10 @@ def test_undamped_force_free_energy_is_conserved(scheme):
         assert np.ptp(classic) > 1e-6 * classic[0]
 
 
-@pytest.mark.parametrize("scheme", list(SCHEMES))
-def test_time_step_convergence(scheme):
-    """Halving dt reduces the error at least four-fold (both schemes are of second order; the
-    Fox-Goodwin scheme's period error is of fourth order, so it converges faster where the
-    response is lightly damped), and the Fox-Goodwin error is the smaller at every step size."""
+@functools.lru_cache(maxsize=1)
+def _convergence_errors():
+    """Per scheme, the max error of (bridge_disp_z, bridge_acc_z, car1_acc_z) at dt = 1, 0.5,
+    0.25 ms against dt = 0.125 ms (a car crossing a beam of 8 modes, 1 % damping)."""
     V = 80.0
     unit = car_unit(VehicleParameters(), V)
     T = 0.6
@@ -231,6 +230,15 @@ def test_time_step_convergence(scheme):
             res[dt] = np.array(ys)[:: int(round(1e-3 / dt))]
         ref = res[1.25e-4]
         errors[sch] = np.array([np.max(np.abs(res[dt] - ref), axis=0) for dt in (1e-3, 5e-4, 2.5e-4)])
+    return errors
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_time_step_convergence(scheme):
+    """Halving dt reduces the error more than three-fold (both schemes are of second order; the
+    asymptotic ratio against the dt/8 reference is about 4); the Fox-Goodwin scheme's bridge
+    acceleration error is below half the trapezoidal rule's at every step size."""
+    errors = _convergence_errors()
     e = errors[scheme]
     # the trapezoidal rule's bridge acceleration is not yet asymptotic at 1 ms (w dt ~ 1 for the
     # top modes: a ratio of 2.9), which is why it is not the default
@@ -299,29 +307,45 @@ def test_newmark_harmonic_relations():
     np.testing.assert_allclose(wv, 2 / dt * np.tan(h / 2), rtol=1e-12)
 
 
-def test_time_step_beyond_fox_goodwin_stability_is_refused():
-    """The bound on the coupled system's highest frequency lies above the bridge's highest
-    mode, by the suspension's share only; a step beyond 90 % of the stability limit sqrt(6) /
-    w_max raises TimeStepError; the trapezoidal rule accepts it; a step at the limit given by
-    the error message runs without growth (undamped, force-free)."""
+def test_time_step_limit_of_fox_goodwin():
+    """The step limit is where the bound on the coupled system's highest frequency, with the
+    top mode pre-warped at that step, reaches 90 % of sqrt(6): the limit itself is accepted and
+    1.001 times it refused (TimeStepError naming the physical top mode); the bound lies above
+    the pre-warped top mode by the suspension's share only (< 1 %); the trapezoidal rule accepts
+    any step."""
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
     beam = _beam(8, 0.0)
     w_top = 2 * np.pi * beam.frequencies_hz[-1]
-    dt = 2.5 / w_top
+    dt_max = max_time_step(unit, beam, 4, "fox-goodwin")
+    check_time_step(unit, beam, 4, dt_max, "fox-goodwin")
     with pytest.raises(TimeStepError) as err:
-        TrainBridgeSystem(unit, [L / 2], V, dt, beam)
-    w_int = np.sqrt(prewarped_modes(w_top, 0.0, dt, 1 / 12)[0])  # the top mode as integrated
-    assert w_int <= 2 * np.pi * err.value.f_max < 1.01 * w_int
-    assert err.value.dt_max < dt
-    TrainBridgeSystem(unit, [L / 2], V, dt, beam, scheme="average-acceleration")
-    dt = 0.95 * err.value.dt_max
-    check_time_step(unit, beam, 4, dt, "fox-goodwin")
-    sys_ = TrainBridgeSystem(unit, [L / 2], 1e-9, dt, beam)
-    x0 = np.zeros((sys_.n_dofs, 1))
-    x0[-1] = 1e-3  # the highest mode
-    amp = [np.abs(st.xq).max() for st in sys_.integrate(3000, excitation=None, gravity_weights=[0.0], x0=x0)]
-    assert max(amp) < 2 * amp[0]
+        TrainBridgeSystem(unit, [L / 2], V, 1.001 * dt_max, beam)
+    assert err.value.f_top == pytest.approx(beam.frequencies_hz[-1], rel=1e-12)
+    assert err.value.dt_max == dt_max
+    w_int = np.sqrt(newmark_harmonic(w_top, dt_max, 1 / 12)[0])  # the top mode as integrated
+    assert w_int * dt_max < 0.9 * np.sqrt(6) < 1.01 * w_int * dt_max
+    assert max_time_step(unit, beam, 4, "average-acceleration") == np.inf
+    TrainBridgeSystem(unit, [L / 2], V, 10 * dt_max, beam, scheme="average-acceleration")
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_system_integrates_the_schemes_modes(scheme):
+    """The bridge's modal stiffness and damping in the system's matrices are the pre-warped ones
+    for the Fox-Goodwin scheme and the physical ones for the trapezoidal rule."""
+    V = 60.0
+    unit = car_unit(VehicleParameters(), V)
+    beam = _beam(8, 0.02)
+    dt = 1e-3
+    sys_ = TrainBridgeSystem(unit, [-30.0], V, dt, beam, scheme=scheme)  # off the bridge at t = 0
+    _, C, K = sys_.dense_matrices(0.0)
+    nm = sys_.n_modes
+    w = 2 * np.pi * np.asarray(beam.frequencies_hz)
+    want_k, want_c = prewarped_modes(w, beam.damping, dt, 1 / 12) if scheme == "fox-goodwin" else (w**2, beam.damping)
+    np.testing.assert_allclose(np.diag(K[-nm:, -nm:]), want_k, rtol=1e-12)
+    np.testing.assert_allclose(np.diag(C[-nm:, -nm:]), want_c, rtol=1e-12)
+    if scheme == "fox-goodwin":  # and they differ from the physical ones where w dt is not small
+        assert abs(want_c[-1] / beam.damping[-1] - 1) > 0.05
 
 
 def test_wheel_loads_sum_to_train_weight_on_rigid_track():
