@@ -286,14 +286,23 @@ def test_report_killed_then_resumed_equals_uninterrupted(tmp_path):
     not recorded and writes the uninterrupted report's tables and data. A second run into the
     folder of the uninterrupted one while it runs gets the one-line error naming its pid, exit
     status 2, and the first run ends with the same files as the resumed one."""
-    ref, out = tmp_path / "ref", tmp_path / "killed"
-    reference = _start(REPORT, ref)
+    out = tmp_path / "killed"
     proc = _start(REPORT, out)
-    lock, deadline = ref / runfolder.LOCK_FILE, time.monotonic() + TIMEOUT
-    while not (lock.exists() and lock.read_text()):
-        assert reference.poll() is None and time.monotonic() < deadline
-        time.sleep(0.02)
-    second = _run(REPORT, ref)
+    # a second run into the folder of a running one is refused; on a loaded host the reference
+    # may end before the second run reaches the lock, and then the check is made again with a
+    # new reference (a refusal must be seen)
+    for attempt in range(3):
+        ref = tmp_path / f"ref{attempt}"
+        reference = _start(REPORT, ref)
+        lock, deadline = ref / runfolder.LOCK_FILE, time.monotonic() + TIMEOUT
+        while not (lock.exists() and lock.read_text()):
+            assert reference.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        second = _run(REPORT, ref)
+        if second.returncode == 0 and reference.poll() is not None:
+            _finish(reference)  # it ended first: the race, not a missing lock
+            continue
+        break
     assert second.returncode == 2, second.stderr
     assert second.stderr.count("\n") == 1
     assert second.stderr.startswith(f"pemvbi: error: {ref} is in use by pid {reference.pid} "), second.stderr
