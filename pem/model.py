@@ -22,8 +22,8 @@ from .spectra import track_spectra
 from .system import TimeStepError, TrainBridgeSystem, check_time_step
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
-__all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "axle_positions0",
-           "run_deterministic", "DeterministicResult"]
+__all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "check_case_time_step",
+           "axle_positions0", "run_deterministic", "DeterministicResult"]
 
 
 @dataclass(frozen=True)
@@ -72,11 +72,19 @@ def case_bridge(case: dict) -> BridgeModes | None:
 
 def check_inputs(case: dict) -> None:
     """Build what the model of a validated case reads besides the case's own values, so that a
-    failure shows before anything is computed or written: the bridge modes (:func:`case_bridge`)
-    and the track spectra (the user's PSD tables read and checked against the case's band,
-    :func:`pem.spectra.track_spectra`).  Raises :class:`pem.case.CaseError`."""
+    failure shows before anything is computed or written: the bridge modes (:func:`case_bridge`),
+    the track spectra (the user's PSD tables read and checked against the case's band,
+    :func:`pem.spectra.track_spectra`) and the time step against the scheme's step limit
+    (:func:`check_case_time_step`).  Raises :class:`pem.case.CaseError`."""
     bridge = case_bridge(case)
     track_spectra(case)
+    check_case_time_step(case, bridge)
+
+
+def check_case_time_step(case: dict, bridge: BridgeModes | None) -> None:
+    """Raise :class:`pem.case.CaseError` if ``analysis.dt`` is beyond the step limit of
+    ``analysis.integrator`` for the case's train on ``bridge`` (:func:`case_bridge`;
+    :func:`pem.system.max_time_step`)."""
     try:
         check_time_step(case_car(case), bridge, len(axle_positions0(case)), float(case["analysis"]["dt"]),
                         case["analysis"]["integrator"])

@@ -6,7 +6,7 @@ modes, the user's PSD tables), so that ``case check`` reports such a failure as 
 
 from __future__ import annotations
 
-from .model import case_bridge, case_car, check_inputs
+from .model import case_bridge, case_car, check_case_time_step
 from .spectra import TabulatedSpectrum, track_spectra
 from .vehicle import vehicle_modes
 
@@ -18,9 +18,9 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
     frequencies, lowest bridge mode, car-body bounce and pitch frequencies.
 
     Raises :class:`pem.case.CaseError` for a bridge that cannot be calibrated, a PSD table that
-    cannot be used or a time step beyond the scheme's stability limit
-    (:func:`pem.model.check_inputs`)."""
-    check_inputs(case)  # the bridge, the PSD tables and the time step's stability
+    cannot be used or a time step beyond the scheme's step limit
+    (:func:`pem.model.check_case_time_step`)."""
+    check_case_time_step(case, case_bridge(case))
     lines = []
     for name, spectrum in track_spectra(case, roll=False).items():
         if isinstance(spectrum, TabulatedSpectrum):

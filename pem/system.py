@@ -262,10 +262,9 @@ def max_time_step(unit: VehicleUnit, bridge, n_axles: int, scheme: str) -> float
     if beta >= 0.25:
         return np.inf  # unconditionally stable
     limit = STABILITY_SHARE / np.sqrt(0.25 - beta)  # the largest admissible w_bound dt
+    w_top = _top_mode(unit, bridge, n_axles)
     if bridge is None or not len(bridge.frequencies_hz):
-        w_veh = frequency_bound(unit, 0.0, 0.0, n_axles)
-        return limit / w_veh if w_veh > 0 else np.inf
-    w_top = 2 * np.pi * float(np.max(bridge.frequencies_hz))
+        return limit / w_top if w_top > 0 else np.inf
     x = np.arange(bridge.deck_start, bridge.deck_end + 0.05, 0.05)
     share = frequency_bound(unit, 0.0, float((bridge.track_shapes(x) ** 2).sum(axis=(0, 2)).max()), n_axles) ** 2
 
@@ -281,13 +280,19 @@ def max_time_step(unit: VehicleUnit, bridge, n_axles: int, scheme: str) -> float
     return lo
 
 
+def _top_mode(unit: VehicleUnit, bridge, n_axles: int) -> float:
+    """The highest mode that sets the step limit (rad/s): the bridge's, or on rigid track the
+    bound of the vehicle's (:func:`frequency_bound`)."""
+    if bridge is not None and len(bridge.frequencies_hz):
+        return 2 * np.pi * float(np.max(bridge.frequencies_hz))
+    return frequency_bound(unit, 0.0, 0.0, n_axles)
+
+
 def check_time_step(unit: VehicleUnit, bridge, n_axles: int, dt: float, scheme: str) -> None:
     """Raise :class:`TimeStepError` if ``dt`` exceeds :func:`max_time_step`."""
     dt_max = max_time_step(unit, bridge, n_axles, scheme)
     if dt > dt_max:
-        f_top = (float(np.max(bridge.frequencies_hz)) if bridge is not None and len(bridge.frequencies_hz)
-                 else frequency_bound(unit, 0.0, 0.0, n_axles) / (2 * np.pi))
-        raise TimeStepError(dt, dt_max, f_top, scheme)
+        raise TimeStepError(dt, dt_max, _top_mode(unit, bridge, n_axles) / (2 * np.pi), scheme)
 
 
 #: Steps whose operators a system keeps, and the lock that guards them: integrations of column
@@ -671,10 +676,10 @@ class TrainBridgeSystem:
             self._cb = np.zeros(0)
         else:
             self.n_modes = len(bridge.frequencies_hz)
-            self._omega2 = (2 * np.pi * np.asarray(bridge.frequencies_hz)) ** 2
-            self._cb = np.asarray(bridge.damping, dtype=float)
+            w = 2 * np.pi * np.asarray(bridge.frequencies_hz, dtype=float)
+            self._omega2, self._cb = w**2, np.asarray(bridge.damping, dtype=float)
             if scheme == "fox-goodwin" and self.n_modes:
-                self._omega2, self._cb = prewarped_modes(np.sqrt(self._omega2), self._cb, self.dt, SCHEMES[scheme])
+                self._omega2, self._cb = prewarped_modes(w, self._cb, self.dt, SCHEMES[scheme])
         check_time_step(unit, bridge, len(self.axle_positions0), self.dt, scheme)
         self._prepare()
 

@@ -295,8 +295,7 @@ def _worst_errors(res, ref, stride):
     for i, name in enumerate(res.names):
         if rs[i].max() <= 0:
             continue
-        mask = rs[i] > 0.05 * rs[i].max()
-        es[name] = float(np.max(np.abs(s[i][mask] / rs[i][mask] - 1)))
+        es[name] = _max_rel(s[i:i + 1], rs[i:i + 1])
         em[name] = float(np.max(np.abs(m[i] - rm[i]) / np.maximum(np.abs(rm[i]), 0.1 * rs[i].max())))
     return es, em
 
