@@ -5,12 +5,12 @@ spans (31.5 m bearing to bearing, 0.55 m from beam end to bearing, 0.10 m gap) o
 piers (15 m high, 4 m diameter, E = 35.5 GPa), fixed at their bases, with rigid abutments.  The
 paper gives the span mass (42 t/m) and target frequencies (first vertical 7 Hz, first torsional
 15 Hz, first lateral 25 Hz) instead of a cross-section; the span stiffnesses are calibrated here so
-that the *assembled* model has these frequencies (NOTES.md §3).
+that the *assembled* model has these frequencies (docs/paper_corrections.md, section 3).
 
 Units are SI (m, kg, s, N, rad, Hz where named ``*_hz``/``*frequency``).
 
-Axes and signs (NOTES.md §3): x along the track in the direction of travel, y to the left (as seen
-in the direction of travel), z up; right-handed.  Rotations rx, ry, rz about x, y, z.
+Axes and signs (docs/paper_corrections.md, section 3): x along the track in the direction of
+travel, y to the left (as seen in the direction of travel), z up; right-handed.  Rotations rx, ry, rz about x, y, z.
 
 Geometry
 --------
@@ -58,7 +58,8 @@ Modelling assumptions (all stated here on purpose):
 
 Calibration of the span section
 -------------------------------
-Start (NOTES.md §7, simply supported closed forms, with L the bearing-to-bearing span):
+Start (simply supported closed forms, docs/paper_corrections.md, section 4; L the
+bearing-to-bearing span):
 
     f_n = (n²π / (2L²)) √(EI/m)   →   EI = m (2 L² f_1 / π)²
     f_n = (n / (2L)) √(GJ/I_m)    →   GJ = I_m (2 L f_1)²
@@ -279,7 +280,8 @@ class SpanSection:
 
 
 def span_closed_form_section(p: BridgeParameters) -> SpanSection:
-    """Closed-form starting values (NOTES.md §7) from the target frequencies, L bearing to bearing:
+    """Closed-form starting values from the target frequencies (docs/paper_corrections.md,
+    section 4), L bearing to bearing:
     EI = m (2L² f/π)², GJ = I_m (2L f)²."""
     L, m, Im = p.span_length, p.mass_per_length, p.torsional_inertia_per_length
     return SpanSection(

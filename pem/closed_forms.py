@@ -1,4 +1,4 @@
-"""Closed-form references for verification (NOTES.md section 7).
+"""Closed-form references for verification (docs/paper_corrections.md, section 4).
 
 * :func:`fryba_midspan` -- moving constant force on a simply supported beam (Frýba 1972):
 

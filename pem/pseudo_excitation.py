@@ -1,6 +1,7 @@
 """Nonstationary pseudo-excitation method (PEM) for the time-variant train–bridge system.
 
-Zhang et al. (2021), Eqs. (1), (9)-(14), with the corrections of NOTES.md sections 1-2.
+Zhang et al. (2021), Eqs. (1), (9)-(14), with the corrections of docs/paper_corrections.md,
+sections 1-2.
 
 Pseudo-excitation
 -----------------

@@ -6,8 +6,8 @@ Zhang et al. (2021), Eq. (28) and Tables 4-5: one-sided power-law segments
     S(n) = A / n^k,     n the spatial frequency (cycles/m),
 
 in mm^2/(1/m) in the standard; here in SI, m^2/(1/m) (A * 1e-6). Two values of the paper's
-Table 4 are transposed (NOTES.md section 1): profile segment 2 has k = 1.9271 and alignment
-segment 3 has A = 756.33e-6; with them every spectrum is continuous at its breakpoints (Table 5).
+Table 4 are transposed (docs/paper_corrections.md, section 1): profile segment 2 has
+k = 1.9271 and alignment segment 3 has A = 756.33e-6; with them every spectrum is continuous at its breakpoints (Table 5).
 The gauge spectrum of the same standard is included for completeness (the model does not use it).
 
 Directions and the model's irregularity types (:mod:`pem.system`, contact order [z, rx, y]):
@@ -17,8 +17,8 @@ Directions and the model's irregularity types (:mod:`pem.system`, contact order 
   beta = c / g0 with g0 the contact-point spacing, S_beta = S_c / g0^2 (rad^2/(1/m)); component 1;
 * ``alignment`` -- lateral irregularity eps (m), component 2.
 
-Conventions (NOTES.md section 2): sigma^2 = integral S(n) dn; temporal frequency f = V n (Hz),
-omega = 2 pi V n; a grid of points n_k with weights dn_k integrates sigma^2 = sum S(n_k) dn_k.
+Conventions (docs/paper_corrections.md, section 2): sigma^2 = integral S(n) dn; temporal
+frequency f = V n (Hz), omega = 2 pi V n; a grid of points n_k with weights dn_k integrates sigma^2 = sum S(n_k) dn_k.
 
 :class:`FrequencyGrid` is the one grid that the PEM and the Monte Carlo generator share, so that
 on it their ensemble variances agree exactly and MC-vs-PEM differences are pure sampling error.
@@ -174,7 +174,7 @@ def _mm(values):
     return tuple(v * 1e-6 for v in values)  # mm^2 -> m^2
 
 
-#: TB/T 3352-2014 mean spectra (SI), with the corrections of NOTES.md section 1.
+#: TB/T 3352-2014 mean spectra (SI), with the corrections of docs/paper_corrections.md, section 1.
 TBT3352 = {
     "profile": PowerLawSpectrum(_mm((1.0544e-5, 3.5588e-3, 1.9784e-2, 3.9488e-4)),
                                 (3.3891, 1.9271, 1.3643, 3.4516), (0.0187, 0.0474, 0.1533),

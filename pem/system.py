@@ -1,6 +1,6 @@
 """Coupled train–bridge system and its many-column Newmark integrator.
 
-Zhang et al. (2021), Eqs. (2)-(8); corrections of NOTES.md section 1.
+Zhang et al. (2021), Eqs. (2)-(8); corrections of docs/paper_corrections.md, section 1.
 
 Coupling (assumptions A1-A4)
 ----------------------------

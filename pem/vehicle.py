@@ -1,7 +1,7 @@
 """Rigid-body railway car: car body, two bogies, four wheelsets.
 
 Zhang et al. (2021), Table 2 (parameters) and Eqs. (3)-(8), (15)-(21) (coupling);
-model conventions of NOTES.md section 3.
+model conventions of docs/paper_corrections.md, section 3.
 
 Bodies and degrees of freedom
 -----------------------------
@@ -39,8 +39,8 @@ Suspension
 Every spring/damper acts in one global direction d between a point of body A and a point
 of body B; its elongation is e = d . (u_B - u_A) = L . X, and it adds k L L^T to K and
 c L L^T to C. The primary suspension has one spring per axle box (two per wheelset) in
-x, y, z; the secondary one per side of each bogie, in x, y, z (NOTES.md section 3: the
-Table 2 values are per side). Geometry (Table 2): wheelsets at +-d1 from the bogie centre,
+x, y, z; the secondary one per side of each bogie, in x, y, z (the Table 2 values are per
+side: docs/paper_corrections.md, section 3). Geometry (Table 2): wheelsets at +-d1 from the bogie centre,
 bogies at +-l2 from the car centre, springs at +-b1, +-b2 laterally; the secondary
 suspension is ``car_body_cg_to_secondary`` below the car body's centre of mass and
 ``secondary_to_bogie_cg`` above the bogie's; the primary suspension is
@@ -55,7 +55,7 @@ on the prescribed coordinates of a wheelset are
     lambda = lambda_0 + (M_e X'' + C_e X' + K_e X)_p                              (V.3)
 
 with lambda_0 the static reaction. Per wheelset lambda = [P_L + P_R, (g0/2)(P_L - P_R), 2Q],
-so (Eqs. (19)-(21), with the velocities of NOTES.md section 1)
+so (Eqs. (19)-(21), with the velocities of docs/paper_corrections.md, section 1)
 
     P_L = lambda_z / 2 + lambda_rx / g0,   P_R = lambda_z / 2 - lambda_rx / g0,   Q = lambda_y / 2.
 
