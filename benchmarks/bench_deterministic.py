@@ -54,8 +54,9 @@ def run(model, n_columns):
         exc, gw = HarmonicColumns(k, types, sys_.speed), np.r_[1.0, np.zeros(n_columns - 1)]
     t0 = time.perf_counter()
     peak = None
+    ev = model.outputs.stream()
     for st in sys_.integrate(model.n_steps, n_columns=n_columns, excitation=exc, gravity_weights=gw):
-        y = model.outputs.evaluate(st)
+        y = ev.evaluate(st)
         peak = y if peak is None else np.maximum(peak, y)
     return time.perf_counter() - t0
 

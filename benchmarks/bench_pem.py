@@ -83,9 +83,10 @@ def per_frequency_pass(case, rtype, point):
     exc = PseudoExcitation([[n]], [[amp]], [CONTACT_COMPONENT[rtype]], sys_.axle_positions0[0],
                            sys_.speed, deterministic=False)
     acc = 0.0
+    ev = outs.stream()
     for st in sys_.integrate(model.n_steps, n_columns=2, excitation=exc,
                              dtype=np.dtype(case["analysis"]["precision"])):
-        y = outs.evaluate(st)
+        y = ev.evaluate(st)
         acc += float((y * y).sum())
     return acc
 

@@ -64,8 +64,8 @@ def mean_errors(mean, mean_ref, std_ref):
 
 
 def kind(name):
-    """Output kind: 'bridge_acc_z', 'car*_acc_z', 'ws*_force_y', ..."""
-    return re.sub(r"^(car|ws)\d+_", r"\1*_", name)
+    """Output kind: 'bridge_acc_z', 'car*_acc_z', 'ws*_force_y', 'span*_deck_acc_z', ..."""
+    return re.sub(r"^(car|ws|span)\d+_", r"\1*_", name)
 
 
 def study_speed(speed, cars, jobs, dts, factors, extra=()):

@@ -51,7 +51,8 @@ BLOCK = 16
 #: Outputs whose time histories are kept per sample (float32).
 DEFAULT_HISTORY_OUTPUTS = (
     "bridge_disp_z", "bridge_disp_y", "bridge_rot_x", "bridge_acc_z", "bridge_acc_y", "bridge_acc_rx",
-    "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right", "ws1_force_y",
+    "bridge_deck_acc_z", "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right",
+    "ws1_force_y",
 )
 
 
@@ -154,10 +155,11 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     hist = np.full((count, len(hist_idx), n_t), 0.0, dtype=np.float32)
     Y = np.empty((n_blocks, n_out, BLOCK))
     mean, m2 = np.empty((n_blocks, n_out)), np.empty((n_blocks, n_out))
+    stream = outs.stream()
     t0 = time.perf_counter()
     for st in sys_.integrate(model.n_steps, n_columns=C, slab_width=BLOCK, excitation=exc, gravity_weights=gw,
                              dtype=dtype):
-        outs.evaluate_slabs(st, out=Y)
+        stream.evaluate_slabs(st, out=Y)
         i = st.step
         slab_moments(Y, block_n, mean, m2)  # per block of samples, in a fixed order
         block_mean[:, :, i] = mean

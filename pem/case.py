@@ -88,9 +88,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .deck import span_cutoff
+
 __all__ = [
     "CaseError",
     "Field",
+    "deck_cutoff",
     "SCHEMA",
     "TABLES",
     "STEPS_PER_PERIOD",
@@ -327,11 +330,19 @@ SCHEMA: dict[str, dict[str, Field]] = {
             0.1, 3.0),
         "car_body_acc_vertical": _between("m/s^2", "limit of the vertical car body acceleration", 0.05, 10.0),
         "car_body_acc_lateral": _between("m/s^2", "limit of the lateral car body acceleration", 0.05, 10.0),
+        # EN 1990 A2.4.4.2.1(4)P: 3.5 m/s^2 on ballasted track, 5 m/s^2 on direct-fastened decks
+        "deck_acceleration": _between(
+            "m/s^2", "limit of the peak vertical deck acceleration under the track (EN 1990 A2.4.4.2.1(4)P: "
+            "3.5 ballasted, 5 direct-fastened)", 0.1, 50.0),
     },
     "outputs": {
         "span": _count("span whose mid-span is reported (1 = first); 0 = the middle span", 0, 10),
         "wheelset": _count("wheelset whose safety factors Table 6 and the envelopes show (1 = front)",
                            1, 128),
+        "deck_filter_cutoff": Field("float", "Hz", "cut-off of the low-pass filter of the deck accelerations; "
+                                    "0 = the code's: the greatest of 30 Hz, 1.5 f1 and f3 of a span (pem.deck)",
+                                    lo=0.0, hi=1000.0),
+        "deck_filter_order": _count("order of the Butterworth low-pass filter of the deck accelerations", 2, 8),
     },
 }
 
@@ -643,6 +654,16 @@ def _check_consistency(c: dict) -> None:
             f"outputs.span = {out['span']}: must be in [0, bridge.n_spans] = [0, {br['n_spans']}] "
             f"(1 = first span, 0 = the middle span)")
 
+    if not br["rigid"]:
+        cutoff = deck_cutoff(c)
+        nyquist = 0.5 / an["dt"]
+        if not cutoff < nyquist:
+            given = (f"outputs.deck_filter_cutoff = {_fmt(out['deck_filter_cutoff'])}" if out["deck_filter_cutoff"]
+                     else f"outputs.deck_filter_cutoff = 0 (the code's cut-off of the span, {cutoff:.6g} Hz)")
+            raise CaseError(
+                f"{given}: must be below the Nyquist frequency 1 / (2 analysis.dt) = {nyquist:.6g} Hz "
+                f"(analysis.dt = {_fmt(an['dt'])})")
+
     if out["wheelset"] > 4 * trn["n_cars"]:
         raise CaseError(
             f"outputs.wheelset = {out['wheelset']}: must be in [1, 4 * train.n_cars] = "
@@ -899,6 +920,15 @@ def train_length(case: Mapping) -> float:
     """Distance from the first to the last wheelset, m."""
     v, t = case["vehicle"], case["train"]
     return (t["n_cars"] - 1) * t["car_length"] + 2.0 * (v["half_bogie_spacing"] + v["half_wheelbase"])
+
+
+def deck_cutoff(case: Mapping) -> float:
+    """Cut-off of the deck accelerations' low-pass filter, Hz: ``outputs.deck_filter_cutoff``, or
+    where that is 0 the code's cut-off of a span of the bridge's frequency targets
+    (:func:`pem.deck.span_cutoff`, EN 1990 A2.4.4.2.1(4)P)."""
+    b = case["bridge"]
+    return float(case["outputs"]["deck_filter_cutoff"]) or span_cutoff(
+        b["vertical_frequency"], b["lateral_frequency"], b["torsional_frequency"])
 
 
 def bridge_length(case: Mapping) -> float:

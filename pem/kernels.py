@@ -107,7 +107,7 @@ def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, n_rows, n_wheels, part_
     """One step's sums over the columns of each slab, written to ``part_o`` and ``part_w``.
 
     (T0, Tw0), (T1, Tw1), (T2, Tw2) : the outputs at t_i, t_i-1, t_i-2 by column
-        (:meth:`pem.outputs.OutputSet.evaluate_by_column`; float32 or float64): T (n_slabs, W,
+        (:meth:`pem.outputs.OutputStream.evaluate_by_column`; float32 or float64): T (n_slabs, W,
         n_other) the outputs before the wheel forces, Tw (n_slabs, W, 3, n_ax) the wheel forces,
         [P_L, P_R, Q] of every wheelset; a slab's columns are type-major, W // n_types per type.
     w : (n_slabs, W) circular frequency omega_k of each column (rad/s).

@@ -138,7 +138,9 @@ def build_model(case: dict) -> Model:
                                        scheme=a["integrator"])
         except TimeStepError as exc:
             raise _time_step_error(case, exc) from None
-        outputs = build_outputs(system, int(case["outputs"]["span"]))
+        o = case["outputs"]
+        outputs = build_outputs(system, int(o["span"]), deck_cutoff=case_mod.deck_cutoff(case),
+                                deck_order=int(o["deck_filter_order"]))
     return Model(case, system, outputs, case_mod.n_steps(case))
 
 
@@ -171,8 +173,9 @@ def run_deterministic(model: Model, progress: bool = False) -> DeterministicResu
     out = np.empty((n + 1, len(model.outputs.names)))
     xf = np.empty((n + 1, sys_.n_free))
     xq = np.empty((n + 1, sys_.n_modes))
+    outputs = model.outputs.stream()
     for st in sys_.integrate(n, progress=progress):
-        out[st.step] = model.outputs.evaluate(st)[:, 0]
+        out[st.step] = outputs.evaluate(st)[:, 0]
         xf[st.step] = st.xf[..., 0].T.ravel()  # unit-major, as vehicle_dof_labels
         xq[st.step] = st.xq[:, 0]
     return DeterministicResult(model.times, out, model.outputs.names, model.outputs.units, xf, xq)

@@ -5,6 +5,9 @@ Each output is a linear function of the state of a column (:class:`pem.system.St
 * ``bridge_disp_z``, ``bridge_disp_y`` (m), ``bridge_rot_x`` (rad) and the accelerations
   ``bridge_acc_z``, ``bridge_acc_y`` (m/s^2), ``bridge_acc_rx`` (rad/s^2): the section centre at
   mid-span of the reported span (``outputs.span``; default the middle span);
+* ``span{s}_deck_acc_z`` (m/s^2): the vertical deck acceleration under the track centre,
+  uz + e rx, at mid-span of span s, low-pass filtered for the deck-acceleration check
+  (:mod:`pem.deck`); ``bridge_deck_acc_z`` is the same at the reported span;
 * ``car{c}_acc_z``, ``car{c}_acc_y`` (m/s^2), ``car{c}_acc_rx`` (rad/s^2): car body c at its
   centre of mass;
 * ``ws{j}_force_z_left``, ``ws{j}_force_z_right`` (N): vertical contact forces P of the left and
@@ -18,10 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .deck import DEFAULT_ORDER, LowPassFilter, bridge_cutoff
 from .kernels import wheel_forces
 from .system import StepState, TrainBridgeSystem, to_columns
 
-__all__ = ["OutputSet", "build_outputs", "stats_dataframe"]
+__all__ = ["OutputSet", "OutputStream", "build_outputs", "stats_dataframe"]
 
 _BRIDGE = (
     ("bridge_disp_z", "m", "mid-span vertical displacement"),
@@ -31,6 +35,7 @@ _BRIDGE = (
     ("bridge_acc_y", "m s-2", "mid-span lateral acceleration"),
     ("bridge_acc_rx", "rad s-2", "mid-span torsional acceleration"),
 )
+_DECK = ("deck_acc_z", "m s-2", "filtered vertical deck acceleration under the track")
 _CAR = (
     ("acc_z", "m s-2", "car body vertical acceleration"),
     ("acc_y", "m s-2", "car body lateral acceleration"),
@@ -51,6 +56,8 @@ class OutputSet:
     units: tuple[str, ...]
     long_names: tuple[str, ...]
     bridge_shapes: np.ndarray | None  # (3, n_modes): uz, uy, rx at the section centre
+    deck_shapes: np.ndarray | None  # (n_deck, n_modes): uz + e rx under the track at the deck rows' mid-spans
+    deck_filter: LowPassFilter | None  # the low-pass filter of the deck rows
     car_dofs: np.ndarray  # indices of body.z, body.y, body.rx in a unit's free coordinates
     contact_spacing: float
     midspan_x: float | None
@@ -64,16 +71,63 @@ class OutputSet:
         """Outputs before the wheel forces (the bridge's and the cars')."""
         return len(self.names) - 3 * self.n_wheelsets
 
+    @property
+    def n_bridge(self) -> int:
+        """The bridge's outputs (the first rows): six at the section centre, then the deck rows."""
+        if self.bridge_shapes is None:
+            return 0
+        return 6 + (0 if self.deck_shapes is None else len(self.deck_shapes))
+
+    def stream(self) -> "OutputStream":
+        """An evaluator of these outputs for one integration, step by step (:class:`OutputStream`)."""
+        return OutputStream(self)
+
     def unit_blocks(self, Y: np.ndarray, n_units: int, axis: int = 0) -> list[np.ndarray]:
         """Views of the per-unit rows of outputs Y (rows along ``axis``): the cars' rows and the
         wheelsets' rows, each with that axis split into (rows per unit, n_units) (for
         :func:`pem.kernels.mirror_units`, with ``axis=1`` on the slab layout)."""
-        i = 0 if self.bridge_shapes is None else 6
+        i = self.n_bridge
         nc = 3 * n_units if self.car_dofs.size else 0
         rows = [slice(i, i + nc), slice(i + nc, Y.shape[axis])]
         blocks = [Y[(slice(None),) * axis + (r,)] for r in rows]
         return [b.reshape(b.shape[:axis] + (n_units, -1) + b.shape[axis + 1:]).swapaxes(axis, axis + 1)
                 for b in blocks if b.shape[axis]]
+
+    def by_column_shapes(self, n_slabs: int, slab_width: int) -> tuple[tuple, tuple]:
+        """Shapes of the outputs by column (:meth:`OutputStream.evaluate_by_column`): T (n_slabs,
+        W, n_other) and Tw (n_slabs, W, 3, n_wheelsets)."""
+        return (n_slabs, slab_width, self.n_other), (n_slabs, slab_width, 3, self.n_wheelsets)
+
+    def projection(self, dtype) -> np.ndarray | None:
+        """The bridge rows' matrix for :meth:`pem.system.StepState.project_q`: [[M, 0], [D, 0],
+        [0, M]] with M the section-centre shapes (uz, uy, rx) and D the deck rows' shapes, in
+        ``dtype`` (None without a bridge)."""
+        if self.bridge_shapes is None:
+            return None
+        M = self.bridge_shapes
+        D = np.zeros((0, M.shape[1])) if self.deck_shapes is None else self.deck_shapes
+        m, k, nm = len(M), len(D), M.shape[1]
+        pair = np.zeros((2 * m + k, 2 * nm), dtype)
+        pair[:m, :nm] = M
+        pair[m:m + k, :nm] = D
+        pair[m + k:, nm:] = M
+        return pair
+
+
+class OutputStream:
+    """The outputs of one integration, evaluated step by step: it holds the state of the deck
+    rows' low-pass filter (:mod:`pem.deck`), so every step must be evaluated once, in order, from
+    step 0 (one stream per integration; the columns' layout fixed by the first call).
+
+    The three methods write the same values in three layouts: :meth:`evaluate` by column (n_outputs,
+    n_columns), :meth:`evaluate_slabs` in the slab layout and :meth:`evaluate_by_column` for the
+    PEM's sums over columns.
+    """
+
+    def __init__(self, outputs: OutputSet):
+        self.outputs = outputs
+        self._pair = None
+        self._deck = None
 
     def evaluate(self, st: StepState) -> np.ndarray:
         """Outputs of every column, shape (n_outputs, n_columns), float64 (a view of the slab
@@ -86,20 +140,16 @@ class OutputSet:
         ``out`` if given, else a new float64 array). ``n_units``: only the rows of cars and
         wheelsets of units 0 .. n_units - 1 are written (with ``st.mirrored_from``: the advanced
         units)."""
+        o = self.outputs
         S, W = st.aq_slabs.shape[0], st.aq_slabs.shape[-1]
-        shape = (S, len(self.names), W)
+        shape = (S, len(o.names), W)
         if out is None:
             out = np.empty(shape)
         elif out.shape != shape:
             raise ValueError(f"out has shape {out.shape}: must be {shape}")
-        i = self.n_other
+        i = o.n_other
         self._evaluate(st, out[:, :i], out[:, i:].reshape(S, -1, 3, W), n_units)
         return out
-
-    def by_column_shapes(self, n_slabs: int, slab_width: int) -> tuple[tuple, tuple]:
-        """Shapes of the outputs by column (:meth:`evaluate_by_column`): T (n_slabs, W,
-        n_other) and Tw (n_slabs, W, 3, n_wheelsets)."""
-        return (n_slabs, slab_width, self.n_other), (n_slabs, slab_width, 3, self.n_wheelsets)
 
     def evaluate_by_column(self, st: StepState, T: np.ndarray, Tw: np.ndarray,
                            n_units: int | None = None) -> None:
@@ -112,30 +162,39 @@ class OutputSet:
     def _evaluate(self, st, other, wheels, n_units) -> None:
         """The outputs of ``st`` into views of the slab layout: ``other`` (n_slabs, n_other, W),
         ``wheels`` (n_slabs, n_wheelsets, 3, W); ``n_units`` as for :meth:`evaluate_slabs`."""
-        af, lam = st.advanced() if n_units is not None else (st.af_slabs(self.car_dofs), st.lam_slabs())
+        o = self.outputs
+        af, lam = st.advanced() if n_units is not None else (st.af_slabs(o.car_dofs), st.lam_slabs())
         S, W = lam.shape[0], lam.shape[3]
-        i = 0
-        if self.bridge_shapes is not None:  # displacements and accelerations from one product
-            nm = self.bridge_shapes.shape[1]
-            pair = np.zeros((6, 2 * nm), st.aq_slabs.dtype)
-            pair[:3, :nm] = pair[3:, nm:] = self.bridge_shapes
-            other[:, 0:3], other[:, 3:6] = st.project_q(pair)
-            i = 6
+        i = o.n_bridge
+        if i:  # displacements, accelerations and the deck rows from one product
+            if self._pair is None:
+                self._pair = o.projection(st.aq_slabs.dtype)
+            k = i - 6
+            other[:, 0:3], other[:, 3:i] = st.project_q(self._pair, acceleration_rows=k)
+            if k:
+                deck = other[:, 6:i]
+                if self._deck is None:
+                    self._deck = o.deck_filter.state(deck.shape, st.aq_slabs.dtype)
+                self._deck.step(deck)
         n_u = af.shape[2]
         n = n_u if n_units is None else n_units
-        if self.car_dofs.size:
+        if o.car_dofs.size:
             cars = other[:, i:i + 3 * n_u].reshape(S, n_u, 3, W)
-            for d, dof in enumerate(self.car_dofs):
+            for d, dof in enumerate(o.car_dofs):
                 cars[:, :n, d] = af[:, dof, :n]
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
         scalar = lam.dtype.type
-        wheel_forces(lam, n, scalar(0.5), scalar(1.0 / self.contact_spacing), wheels)
+        wheel_forces(lam, n, scalar(0.5), scalar(1.0 / o.contact_spacing), wheels)
 
 
-def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:
-    """Named outputs for ``system``; ``span`` (1-based) picks the reported span, 0 the middle one."""
+def build_outputs(system: TrainBridgeSystem, span: int = 0, deck_cutoff: float = 0.0,
+                  deck_order: int = DEFAULT_ORDER) -> OutputSet:
+    """Named outputs for ``system``; ``span`` (1-based) picks the reported span, 0 the middle one.
+
+    The deck rows' low-pass filter (:mod:`pem.deck`) has order ``deck_order`` and cut-off
+    ``deck_cutoff`` (Hz; 0: the code's cut-off of the bridge's span, :func:`pem.deck.bridge_cutoff`)."""
     names, units, long_names = [], [], []
-    shapes = None
+    shapes = deck = lowpass = None
     midspan_x = None
     if system.bridge is not None:
         n_spans = getattr(getattr(system.bridge, "parameters", None), "n_spans", 1)
@@ -147,6 +206,15 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:
             names.append(n)
             units.append(u)
             long_names.append(f"{ln} (span {span})")
+        spans = [span] + list(range(1, n_spans + 1))
+        deck = system.bridge.track_shapes(np.array([system.bridge.midspan(s) for s in spans]))[0]
+        n, u, ln = _DECK
+        names.append(f"bridge_{n}")
+        names += [f"span{s}_{n}" for s in spans[1:]]
+        units += [u] * len(spans)
+        long_names += [f"{ln}, mid-span of span {s}" for s in spans]
+        cutoff = float(deck_cutoff) or bridge_cutoff(system.bridge)
+        lowpass = LowPassFilter.butterworth(deck_order, cutoff, system.dt)
     unit = system.unit
     car_dofs = np.zeros(0, dtype=int)
     if unit.n_free:
@@ -161,7 +229,7 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0) -> OutputSet:
             names.append(f"ws{j + 1}_{n}")
             units.append(u)
             long_names.append(f"{ln}, wheelset {j + 1}")
-    return OutputSet(tuple(names), tuple(units), tuple(long_names), shapes, car_dofs,
+    return OutputSet(tuple(names), tuple(units), tuple(long_names), shapes, deck, lowpass, car_dofs,
                      unit.contact_spacing, midspan_x, system.n_axles)
 
 

@@ -89,10 +89,10 @@ from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequ
 __all__ = ["PseudoExcitation", "PEMResult", "PEMPlan", "plan_pem", "run_pem", "DEFAULT_PSD_OUTPUTS",
            "SLAB_POINTS"]
 
-#: Outputs whose evolutionary PSD is kept (the paper's Figs. 12-15).
+#: Outputs whose evolutionary PSD is kept (the paper's Figs. 12-15, and the filtered deck acceleration).
 DEFAULT_PSD_OUTPUTS = (
     "bridge_disp_z", "bridge_disp_y", "bridge_rot_x", "bridge_acc_z", "bridge_acc_y", "bridge_acc_rx",
-    "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right", "ws1_force_y",
+    "bridge_deck_acc_z", "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right", "ws1_force_y",
 )
 
 #: Grid points per slab: 6 * SLAB_POINTS columns (three types, real and imaginary parts).
@@ -352,6 +352,7 @@ class _Block:
         self.part_o = [p[self.rows] for p in parts[0]]
         self.part_w = [p[self.rows] for p in parts[1]]
         self.outs, self.n_steps = outs, model.n_steps
+        self.stream = outs.stream()  # this block's outputs, step by step (their filters' state)
         self.n_real = int(real.sum())
         self.psd, self.psd_idx, self.psd_every = psd, psd_idx, psd_every
         self.psd_slots = slice(lo * SLAB_POINTS, lo * SLAB_POINTS + self.n_real)  # in the chunk's PSD
@@ -359,7 +360,7 @@ class _Block:
         self.dw = np.where(real, 2 * np.pi * V * grid.dn[at], 1.0).reshape(self.S, SLAB_POINTS)
         w = (2 * np.pi * V * n).reshape(self.S, SLAB_POINTS)
         self.w_col = np.ascontiguousarray(np.tile(np.repeat(w, 2, axis=1), (1, _N_T)))  # (S, W), type-major
-        # the outputs of the last three steps by column (OutputSet.evaluate_by_column), in the
+        # the outputs of the last three steps by column (OutputStream.evaluate_by_column), in the
         # columns' precision (zeros before the first step: the central sums of the first two
         # steps, which the rates do not use, stay finite)
         self.ring = [tuple(np.zeros(shape, dtype) for shape in outs.by_column_shapes(self.S, self.W))
@@ -418,7 +419,7 @@ class _Block:
         i = st.step
         m = st.mirrored_from
         T0, T1, T2 = (self.ring[(i - lag) % 3] for lag in range(3))
-        self.outs.evaluate_by_column(st, *T0, n_units=m)
+        self.stream.evaluate_by_column(st, *T0, n_units=m)
         for Tl, ml, lag in zip((T1, T2), self.mirrored, (1, 2)):
             if ml is not None and i - lag >= 0 and (m is None or m > ml):
                 stop = self.U if m is None else m  # units advanced now that were mirrored then
@@ -506,6 +507,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     if deterministic:
         mean = np.full((n_out, n_t), 0.0)
         runs.append(sys_.integrate(n, n_columns=1, dtype=np.float64, blas_threads=None))
+        mean_outputs = outs.stream()
     with threadpool_limits(1, "blas"):
         for states in zip(*runs):  # one step of every block in turn
             for b, st in zip(blocks, states):
@@ -517,7 +519,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
             if i == n and i >= 1:
                 sums.deposit(n_t + 1, part[LAST])
             if deterministic:
-                mean[:, i] = outs.evaluate(states[-1])[:, 0]
+                mean[:, i] = mean_outputs.evaluate(states[-1])[:, 0]
     res = {**{f"sums_{k}": v for k, v in sums.arrays().items()}, "psd": psd, "wall_s": time.perf_counter() - t0,
            "n_columns": sum(b.C for b in blocks) + int(deterministic)}
     if deterministic:

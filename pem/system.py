@@ -445,14 +445,16 @@ class StepState:
             self._cache[key] = base + self._coef[which] * acc
         return self._cache[key]
 
-    def project_q(self, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(matrix @ xq, matrix @ aq) in the slab layout (n_slabs, rows of matrix, slab_width),
-        from one product per slab with ``pair`` = [[matrix, 0], [0, matrix]] (2 m x 2 n_modes)
-        on [a_q; x~_q], without forming xq = x~_q + beta dt^2 a_q."""
+    def project_q(self, pair: np.ndarray, acceleration_rows: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(M @ xq, [M; D] @ aq) in the slab layout (n_slabs, rows, slab_width), from one product
+        per slab with ``pair`` = [[M, 0], [D, 0], [0, M]] on [a_q; x~_q] (M of m rows, D of
+        ``acceleration_rows`` rows: rows whose acceleration alone is wanted), without forming
+        xq = x~_q + beta dt^2 a_q."""
         S, _, nm, W = self._Q.shape
         P = pair @ self._Q[:, :2].reshape(S, 2 * nm, W)
-        m = P.shape[1] // 2
-        return P[:, m:] + self._coef[0] * P[:, :m], P[:, :m]
+        k = int(acceleration_rows)
+        m = (P.shape[1] - k) // 2
+        return P[:, m + k:] + self._coef[0] * P[:, :m], P[:, :m + k]
 
     @property
     def xf(self) -> np.ndarray:

@@ -10,8 +10,8 @@ Table 6 and the three-sigma envelopes (Zhang et al. (2021), Section 3).
   band (0.95 expected when the PEM is right);
 * ``gates``: the accuracy gates of :mod:`montecarlo.gates` for the outputs with kept histories;
 * ``exceedance``: the largest pointwise probability over the crossing (while the wheelset or car
-  is on the bridge) of each factor beyond its limit, per wheelset and side and the largest over
-  wheelsets (:mod:`reliability.factors`);
+  is on the bridge; a span's deck over the whole run) of each factor beyond its limit, per
+  wheelset (car, span) and side and the largest over them (:mod:`reliability.factors`);
 * ``table6`` and ``envelopes`` for the reported wheelset (``outputs.wheelset``), over the steps
   while it is on the bridge (every step after t = 0 on rigid track);
 * ``first_passage``: per factor and wheelset, the probability of exceeding the limit at some time
@@ -28,7 +28,7 @@ import pandas as pd
 from scipy import stats
 
 from .envelopes import three_sigma_envelope
-from .factors import FACTORS, car_acceleration_distributions, factor_distributions, sample_factors, static_loads
+from .factors import FACTORS, acceleration_distributions, factor_distributions, sample_factors, static_loads
 from .crossings import crossing_windows, first_passage_table, maximum_comparison
 from .table6 import table6 as _table6
 
@@ -92,22 +92,20 @@ def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
 
 
 def exceedance_table(dists: dict, time: np.ndarray, windows: dict | None = None) -> pd.DataFrame:
-    """Largest pointwise exceedance probability over the crossing, per wheelset (or car) and side,
-    then the largest over wheelsets (scope "max"). ``windows`` ("wheelset", "car": bool (n, n_t),
-    :func:`reliability.crossings.crossing_windows`) limits each row to the steps while its
-    wheelset (car) is on the bridge; default every step."""
+    """Largest pointwise exceedance probability over the crossing, per wheelset (car, span) and
+    side, then the largest over the rows (scope "max"). ``windows`` ("wheelset", "car", "span":
+    bool (n, n_t), :func:`reliability.crossings.crossing_windows`) limits each row to its steps
+    (a wheelset or car while it is on the bridge); default every step."""
     rows = []
     for name, d in dists.items():
-        is_car = name.startswith("car_body")
         p = d.exceedance()  # (n_rows, n_sides, n_t)
         if windows is not None:
-            p = np.where(windows["car" if is_car else "wheelset"][:, None, :], p, 0.0)
+            p = np.where(windows[d.rows][:, None, :], p, 0.0)
         best = None
         for j in range(p.shape[0]):
             for s, side in enumerate(d.sides):
                 it = int(np.argmax(p[j, s]))
-                row = {"factor": name, "scope": "each", "wheelset": np.nan if is_car else j + 1,
-                       "car": j + 1 if is_car else np.nan, "side": side, "limit": d.limit,
+                row = {"factor": name, "scope": "each", **d.row_labels(j), "side": side, "limit": d.limit,
                        "probability": float(p[j, s, it]), "time": float(time[it])}
                 rows.append(row)
                 if best is None or row["probability"] > best["probability"]:
@@ -127,7 +125,7 @@ class SpeedAnalysis:
     wheelset: int
     window: np.ndarray
     distributions: dict
-    car_distributions: dict
+    acceleration_distributions: dict
     samples: dict
     envelopes: dict
     agreement: pd.DataFrame
@@ -179,12 +177,13 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
         mean = d.point_value()[0, s]
         envelopes[(name, side)] = three_sigma_envelope(time, mean, q[[1, 7]], x, window)
     t6 = _table6(series)
+    accelerations = acceleration_distributions(pem, case)
     return SpeedAnalysis(
         speed=float(pem.speed), case=case, pem=pem, mc=mc, wheelset=w, window=window,
-        distributions=dists, car_distributions=car_acceleration_distributions(pem, case),
+        distributions=dists, acceleration_distributions=accelerations,
         samples=samples, envelopes=envelopes, agreement=agreement_table(pem, mc),
         gates=accuracy_gates(pem, mc, sigma_scale=sigma_scale),
-        exceedance=exceedance_table({**dists, **car_acceleration_distributions(pem, case)}, time,
+        exceedance=exceedance_table({**dists, **accelerations}, time,
                                     crossing_windows(case, time)),
         table6=t6, first_passage=first_passage_table(pem, case),
         maxima=maximum_comparison(pem, case, samples, w),
@@ -192,10 +191,8 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
 
 
 def _scaled(d, k):
-    from .factors import FactorDistribution
-
     p = dict(d.params)
     for key in ("std", "std_num", "std_den"):
         if key in p:
             p[key] = p[key] * k
-    return FactorDistribution(d.name, d.kind, d.sides, d.two_sided, d.limit, p)
+    return d.with_params(**p)

@@ -44,8 +44,8 @@ import numpy as np
 import pandas as pd
 
 from . import first_passage as fp
-from .factors import (car_acceleration_distributions, factor_distributions, factor_limits, sample_factors,
-                      static_loads)
+from .factors import (acceleration_distributions, deck_outputs, factor_distributions, factor_limits,
+                      sample_factors, static_loads)
 
 __all__ = ["ProcessStats", "output_process", "factor_processes", "derailment_margin",
            "derailment_first_passage", "derailment_maximum_quantile", "crossing_windows",
@@ -129,8 +129,9 @@ def _wheel_names(n_ws):
 
 
 def factor_processes(pem, case) -> dict[str, ProcessStats]:
-    """Wheel unloading rate (n_ws, 2, n_t), lateral wheel-axle force (n_ws, 1, n_t) and car-body
-    accelerations (n_cars, 1, n_t), as affine maps of the PEM outputs (module docstring)."""
+    """Wheel unloading rate (n_ws, 2, n_t), lateral wheel-axle force (n_ws, 1, n_t), car-body
+    accelerations (n_cars, 1, n_t) and deck accelerations (n_spans, 1, n_t; not on rigid track), as
+    affine maps of the PEM outputs (module docstring)."""
     P0, _ = static_loads(case)
     P, Q = _wheel_names(len(P0))
     n_cars = int(case["train"]["n_cars"])
@@ -139,6 +140,7 @@ def factor_processes(pem, case) -> dict[str, ProcessStats]:
         "lateral_axle_force": output_process(pem, Q).affine(0.0, 2.0),
         "car_body_acc_vertical": output_process(pem, [[f"car{c + 1}_acc_z"] for c in range(n_cars)]),
         "car_body_acc_lateral": output_process(pem, [[f"car{c + 1}_acc_y"] for c in range(n_cars)]),
+        **({"deck_acceleration": output_process(pem, [[n] for n in deck_outputs(case)])} if deck_outputs(case) else {}),
     }
 
 
@@ -281,26 +283,29 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
 
 def crossing_windows(case, time) -> dict[str, np.ndarray]:
     """Bool masks (n, n_t): ``"wheelset"`` while each wheelset is on the bridge, ``"car"`` while any
-    wheelset of each car is (every step after t = 0 on rigid track)."""
+    wheelset of each car is (every step after t = 0 on rigid track), ``"span"`` every step after
+    t = 0 for each span (its deck vibrates before the train arrives and after it has left)."""
     from .comparison import wheelset_windows
 
+    time = np.asarray(time)
     ws = wheelset_windows(case, time)
     car = ws.reshape(-1, 4, len(time)).any(axis=1)
-    return {"wheelset": ws, "car": car}
+    span = np.broadcast_to(time > 0, (len(deck_outputs(case)), len(time))).copy()
+    return {"wheelset": ws, "car": car, "span": span}
 
 
 def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> pd.DataFrame:
-    """Per factor, wheelset (or car) and side: the limit, the largest pointwise exceedance
+    """Per factor, wheelset (car, span) and side: the limit, the largest pointwise exceedance
     probability, the first-passage probability over the crossing (Poisson) and the extreme value
-    not exceeded with ``probability``; then the largest over wheelsets (scope "max")."""
+    not exceeded with ``probability``; then the largest over the rows (scope "max": for the deck,
+    the worst span)."""
     lim = factor_limits(case)
     win = crossing_windows(case, pem.time)
-    dists = {**factor_distributions(pem, case), **car_acceleration_distributions(pem, case)}
+    dists = {**factor_distributions(pem, case), **acceleration_distributions(pem, case)}
     procs = factor_processes(pem, case)
     rows = []
     for name, d in dists.items():
-        is_car = name.startswith("car_body")
-        w = win["car" if is_car else "wheelset"]
+        w = win[d.rows]
         pointwise = np.where(w[:, None], d.exceedance(), 0.0).max(axis=-1)
         if name == "derailment_coefficient":
             # never below the exact pointwise ratio probability (it equals the margin's to ~Phi(-mu_P/sigma_P))
@@ -319,8 +324,7 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
         best = None
         for j in range(pf.shape[0]):
             for s, side in enumerate(d.sides):
-                row = {"factor": name, "scope": "each", "wheelset": np.nan if is_car else j + 1,
-                       "car": j + 1 if is_car else np.nan, "side": side, "limit": lim[name],
+                row = {"factor": name, "scope": "each", **d.row_labels(j), "side": side, "limit": lim[name],
                        "pointwise_max": float(pointwise[j, s]), "first_passage": float(pf[j, s]),
                        "first_passage_vanmarcke": float(pv[j, s]),
                        "extreme_value": float(ev[j, s]), "extreme_probability": probability}
@@ -383,7 +387,8 @@ def _wheel_series(procs, name, row, side, mask):
 
 def first_passage_series(pem, case, mc, wheelset: int = 1) -> dict:
     """Monte Carlo maxima over the crossing and the PEM first-passage function of each factor of a
-    wheelset (DR and OL per wheel, FAY) and of its car body (vertical, lateral acceleration).
+    wheelset (DR and OL per wheel, FAY), of its car body (vertical, lateral acceleration) and, where
+    the Monte Carlo kept ``bridge_deck_acc_z``, of the reported span's deck acceleration.
 
     ``mc`` must keep the histories of ``ws<w>_force_z_left``, ``_right``, ``_y`` and
     ``car<c>_acc_z``, ``_y``. Returns {series: (maxima (n_samples,), P_f(level) -> float)}."""
@@ -411,4 +416,9 @@ def first_passage_series(pem, case, mc, wheelset: int = 1) -> dict:
         out[key] = (m, lambda L, sc=sc: float(sc.first_passage(L, two_sided=True)))
         out[f"{key} (Vanmarcke)"] = (m, lambda L, sc=sc: float(sc.first_passage(L, two_sided=True,
                                                                                   method="vanmarcke")))
+    if "bridge_deck_acc_z" in mc.history_names:  # the deck of the reported span, over the whole run
+        later = pem.time > 0
+        sd = output_process(pem, [["bridge_deck_acc_z"]]).window(later).row(0, 0)
+        m = np.abs(mc.histories[:, mc.history_names.index("bridge_deck_acc_z")].astype(float)[:, later]).max(axis=1)
+        out["deck_acceleration"] = (m, lambda L: float(sd.first_passage(L, two_sided=True)))
     return out

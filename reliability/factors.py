@@ -14,7 +14,9 @@ P and Q are Gaussian (linear response to Gaussian irregularity), so
 
 and DR_s has the ratio distribution of correlated normals (Hinkley 1969; Eq. (27) corrected,
 :mod:`reliability.distributions`) with rho = cov(P_s, Q) / (sigma_P sigma_Q) from the PEM's
-pseudo-responses. Car-body accelerations a_z, a_y are Gaussian too (comfort limits).
+pseudo-responses. Car-body accelerations a_z, a_y are Gaussian too (comfort limits), and so is
+the filtered vertical deck acceleration of each span (the deck-acceleration check of EN 1990
+A2.4.4.2.1(4)P, :mod:`pem.deck`).
 
 One interface for the family: :class:`FactorDistribution` holds the distribution of one factor
 for every wheelset, side and time, and gives ``cdf``, ``sf``, ``ppf`` and ``exceedance`` whatever
@@ -22,7 +24,10 @@ the kind (normal or ratio). Where the PEM sigma is zero (e.g. a wheel still at r
 is a point mass at its mean.
 
 Exceedance of a limit L: P(DR > L or DR < -L) and P(FAY > L or FAY < -L) (both tails, the means
-are near zero), P(OL > L) (one tail: unloading), P(|a| > L) for car-body accelerations.
+are near zero), P(OL > L) (one tail: unloading), P(|a| > L) for car-body and deck accelerations.
+
+A distribution's rows are wheelsets, cars or spans (``rows``); :meth:`FactorDistribution.row_labels`
+names a row in the tables' columns ``wheelset``, ``car`` and ``span``.
 """
 
 from __future__ import annotations
@@ -34,8 +39,8 @@ from scipy import special
 
 from . import distributions as dist
 
-__all__ = ["FACTORS", "FactorDistribution", "factor_distributions", "car_acceleration_distributions",
-           "sample_factors", "static_loads", "factor_limits"]
+__all__ = ["FACTORS", "ROW_KINDS", "FactorDistribution", "factor_distributions", "acceleration_distributions",
+           "deck_outputs", "sample_factors", "static_loads", "factor_limits"]
 
 #: name -> (symbol, units, sides, two-sided exceedance, report label)
 FACTORS = {
@@ -45,9 +50,14 @@ FACTORS = {
 }
 
 
+#: What the rows of a distribution are, and the tables' column that numbers them.
+ROW_KINDS = ("wheelset", "car", "span")
+
+
 @dataclass(frozen=True)
 class FactorDistribution:
-    """Distribution of one factor: parameter arrays of shape (n_wheelsets, n_sides, n_time).
+    """Distribution of one factor: parameter arrays of shape (n_rows, n_sides, n_time), a row per
+    wheelset, car or span (``rows``, one of :data:`ROW_KINDS`).
 
     ``kind`` "normal": parameters ``mean``, ``std``. ``kind`` "ratio": ``mean_num``, ``std_num``,
     ``mean_den``, ``std_den``, ``rho`` (numerator Q, denominator P).
@@ -59,6 +69,17 @@ class FactorDistribution:
     two_sided: bool
     limit: float
     params: dict
+    rows: str = "wheelset"
+
+    def row_labels(self, row: int) -> dict:
+        """The table columns ``wheelset``, ``car``, ``span`` of row ``row`` (0-based): its number
+        (1-based) in the column of its kind, NaN in the others."""
+        return {k: row + 1 if k == self.rows else np.nan for k in ROW_KINDS}
+
+    def with_params(self, **params) -> "FactorDistribution":
+        """The same factor with other parameter arrays."""
+        return FactorDistribution(self.name, self.kind, self.sides, self.two_sided, self.limit, params,
+                                  self.rows)
 
     @property
     def shape(self):
@@ -130,8 +151,7 @@ class FactorDistribution:
 
     def select(self, wheelset: int) -> "FactorDistribution":
         """The distribution of one wheelset (1-based), shape (1, n_sides, n_time)."""
-        return FactorDistribution(self.name, self.kind, self.sides, self.two_sided, self.limit,
-                                  {k: v[wheelset - 1:wheelset] for k, v in self.params.items()})
+        return self.with_params(**{k: v[wheelset - 1:wheelset] for k, v in self.params.items()})
 
 
 def static_loads(case: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +167,8 @@ def static_loads(case: dict) -> tuple[np.ndarray, np.ndarray]:
 
 def factor_limits(case: dict) -> dict:
     """Limits of the case's named set (NOTES.md section 5), SI: DR, OL dimensionless, FAY in N
-    (factor * (15 kN + P_st / 3) with P_st the static axle load), car-body accelerations m/s^2."""
+    (factor * (15 kN + P_st / 3) with P_st the static axle load), car-body and deck accelerations
+    m/s^2."""
     lim = case["limits"]
     _, p_st = static_loads(case)
     return {
@@ -156,6 +177,7 @@ def factor_limits(case: dict) -> dict:
         "lateral_axle_force": float(lim["lateral_axle_force_factor"]) * (15e3 + float(p_st.max()) / 3.0),
         "car_body_acc_vertical": float(lim["car_body_acc_vertical"]),
         "car_body_acc_lateral": float(lim["car_body_acc_lateral"]),
+        "deck_acceleration": float(lim["deck_acceleration"]),
     }
 
 
@@ -190,16 +212,29 @@ def factor_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
     }
 
 
-def car_acceleration_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
-    """Vertical and lateral car-body accelerations (Gaussian, two-sided; one 'wheelset' row per
-    car) against the comfort limits of the case."""
+def deck_outputs(case: dict) -> list[str]:
+    """The filtered deck accelerations of every span (:mod:`pem.outputs`); none on rigid track."""
+    if case["bridge"]["rigid"]:
+        return []
+    return [f"span{s + 1}_deck_acc_z" for s in range(int(case["bridge"]["n_spans"]))]
+
+
+def acceleration_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
+    """Vertical and lateral car-body accelerations (one row per car) against the comfort limits,
+    and the filtered vertical deck acceleration (one row per span) against the deck limit
+    (EN 1990 A2.4.4.2.1(4)P; not on rigid track): Gaussian, two-sided."""
     lim = factor_limits(case)
     n_cars = int(case["train"]["n_cars"])
+    rows = {"car_body_acc_vertical": ("car", [f"car{c + 1}_acc_z" for c in range(n_cars)]),
+            "car_body_acc_lateral": ("car", [f"car{c + 1}_acc_y" for c in range(n_cars)])}
+    if deck_outputs(case):
+        rows["deck_acceleration"] = ("span", deck_outputs(case))
     out = {}
-    for name, comp in (("car_body_acc_vertical", "z"), ("car_body_acc_lateral", "y")):
-        idx = [pem.index(f"car{c + 1}_acc_{comp}") for c in range(n_cars)]
-        out[name] = FactorDistribution(name, "normal", ("body",), True, lim[name],
-                                       {"mean": pem.mean[idx][:, None], "std": pem.std[idx][:, None]})
+    for name, (kind, names) in rows.items():
+        idx = [pem.index(n) for n in names]
+        out[name] = FactorDistribution(name, "normal", ("body",) if kind == "car" else ("deck",), True,
+                                       lim[name], {"mean": pem.mean[idx][:, None], "std": pem.std[idx][:, None]},
+                                       kind)
     return out
 
 

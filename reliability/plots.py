@@ -178,11 +178,11 @@ def plot_envelopes(envelopes, speeds_kmh, factor_label: str, units: str = "-", t
 def plot_exceedance(analyses, title: str = ""):
     """Pointwise exceedance probability over time, largest over wheelsets and sides, per factor
     and speed (log scale)."""
-    names = list(analyses[0].distributions) + list(analyses[0].car_distributions)
+    names = list(analyses[0].distributions) + list(analyses[0].acceleration_distributions)
     fig, axes = _figure(len(names), height=2.0)
     for ax, name in zip(axes, names):
         for a in analyses:
-            d = {**a.distributions, **a.car_distributions}[name]
+            d = {**a.distributions, **a.acceleration_distributions}[name]
             p = d.exceedance().max(axis=(0, 1))
             ax.semilogy(a.pem.time, np.maximum(p, 1e-300), lw=0.8, label=f"{a.speed_kmh:g} km/h")
         ax.set_ylim(1e-12, 1)

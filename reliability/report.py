@@ -401,6 +401,10 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
         "frequency grid": f"{len(grid)} points, {grid.spacing} spacing, wavelengths {tr['wavelength_min']:g}-{tr['wavelength_max']:g} m",
         "time step": f"{case['analysis']['dt']:g} s",
         "limits": f"{case['limits']['name']}",
+        **({} if case["bridge"]["rigid"] else {"deck acceleration check": (
+            f"limit {case['limits']['deck_acceleration']:g} m/s² (EN 1990 A2.4.4.2.1(4)P), vertical acceleration "
+            f"under the track at every mid-span, Butterworth low-pass of order {case['outputs']['deck_filter_order']} "
+            f"at {case_mod.deck_cutoff(case):.4g} Hz")}),
         "reported wheelset (Table 6, envelopes)": str(an[0].wheelset),
         "jobs": str(n_jobs),
         "timings [s]": html.escape(json.dumps(rep.timings)),
@@ -413,9 +417,11 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     mx = ex[ex["scope"] == "max"].copy()
     mx["speed [km/h]"] = mx["speed"] * 3.6
     parts.append("<h2>Probability of exceeding the limits</h2><p>Largest pointwise probability while the "
-                 "wheelset (car) is on the bridge, largest over wheelsets (cars) and sides; per wheelset in <code>exceedance.csv</code>. "
+                 "wheelset (car) is on the bridge, over the whole run for a span's deck, largest over wheelsets (cars, spans) and sides; "
+                 "per wheelset in <code>exceedance.csv</code>. "
                  "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
-    parts.append(_html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "probability", "time"]]))
+    parts.append(_html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "probability",
+                                 "time"]]))
     fpt = rep.tables["first_passage"]
     fpm = fpt[fpt["scope"] == "max"].copy()
     fpm["speed [km/h]"] = fpm["speed"] * 3.6
@@ -423,9 +429,9 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                  "exceeds its limit at some time while the wheelset (car) is on the bridge, from Rice's crossing "
                  "rate of the PEM statistics (Poisson; Vanmarcke's clumping correction with the bandwidth of the evolutionary "
                  "spectrum beside it for the Gaussian factors), beside the largest pointwise probability; and the 99.85 % "
-                 "value of the maximum over the crossing. Largest over wheelsets; all in "
+                 "value of the maximum over the crossing. Largest over wheelsets (cars; for the deck, the worst span); all in "
                  "<code>first_passage.csv</code>.</p>")
-    parts.append(_html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "side", "limit", "pointwise_max",
+    parts.append(_html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "pointwise_max",
                                   "first_passage", "first_passage_vanmarcke", "extreme_value"]]))
     if rep.sweep_dir is not None:
         parts.append(f"<p>Speed sweep: <a href='{rep.sweep_dir}/index.html'>{rep.sweep_dir}/index.html</a> "

@@ -35,7 +35,8 @@ def test_deterministic_command(tmp_path):
     assert r.returncode == 0, r.stderr
     df = pd.read_csv(out / "deterministic.csv")
     expected = (["time", "bridge_disp_z", "bridge_disp_y", "bridge_rot_x", "bridge_acc_z",
-                 "bridge_acc_y", "bridge_acc_rx", "car1_acc_z", "car1_acc_y", "car1_acc_rx"]
+                 "bridge_acc_y", "bridge_acc_rx", "bridge_deck_acc_z", "span1_deck_acc_z", "span2_deck_acc_z",
+                 "car1_acc_z", "car1_acc_y", "car1_acc_rx"]
                 + [f"ws{j}_{f}" for j in range(1, 5) for f in ("force_z_left", "force_z_right", "force_y")])
     assert list(df.columns) == expected
     dt = np.diff(df.time)

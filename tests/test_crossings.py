@@ -16,7 +16,7 @@ from reliability.crossings import (crossing_windows, derailment_first_passage, d
                                    derailment_maximum_quantile, first_passage_series, first_passage_table)
 
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=200"]
-HISTORIES = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y")
+HISTORIES = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y", "bridge_deck_acc_z")
 N = 2000
 LEVELS = (0.8, 0.95, 0.99)  # MC quantiles of the maxima: first-passage probabilities 20 %, 5 %, 1 %
 
@@ -56,6 +56,7 @@ def _check_first_passage(case, pem, mc, conservatism=0.0):
 
 def test_first_passage_against_mc_maxima(small):
     seen = _check_first_passage(*small)
+    assert "deck_acceleration" in seen  # the filtered deck acceleration of the reported span
     for key in ("car_body_acc_vertical", "car_body_acc_lateral"):
         assert seen[key][0][2] > seen[key][0][1]  # the stated conservatism of Poisson for the car body
     # Vanmarcke with the PEM's bandwidth q(t): the lateral car-body acceleration is the narrow-band
@@ -138,7 +139,7 @@ def test_extreme_values_invert_and_match_mc(small):
     ev = tab[(tab["factor"] == "derailment_coefficient") & (tab["scope"] == "each")]
     assert np.all(ev["extreme_value"] >= 0) and np.all(ev["first_passage"] >= ev["pointwise_max"])
     assert set(tab["factor"]) == {"derailment_coefficient", "wheel_unloading_rate", "lateral_axle_force",
-                                  "car_body_acc_vertical", "car_body_acc_lateral"}
+                                  "car_body_acc_vertical", "car_body_acc_lateral", "deck_acceleration"}
 
 
 @pytest.mark.slow
@@ -151,7 +152,7 @@ def test_first_passage_paper_case_against_2000_samples():
     Gaussian -- a wheel force then has only ~20 effective harmonics -- and MC falls below the PEM
     by up to a factor 3 at 1 %: a property of the samples, not of the estimate.)"""
     seen = _check_first_passage(*_runs([]), conservatism=1.0)
-    assert len(seen) == 9
+    assert len(seen) == 10
 
 
 def test_sweep_pem_equals_direct_pem_run(tmp_path):

@@ -20,7 +20,7 @@ def _close(got, ref, scale):
 
 def _by_column(Y, n_ax):
     """Outputs Y (n_slabs, n_out, W), the wheel forces last ([P_L, P_R, Q] per wheelset), by
-    column as OutputSet.evaluate_by_column writes them: T (n_slabs, W, n_other) and Tw
+    column as OutputStream.evaluate_by_column writes them: T (n_slabs, W, n_other) and Tw
     (n_slabs, W, 3, n_ax)."""
     S, n_out, W = Y.shape
     n_o = n_out - 3 * n_ax

@@ -82,9 +82,11 @@ def test_accuracy_gates_pass_and_have_power(extra):
     row = gates[0].as_dict()  # one flat row of plain numbers, as gates.csv holds it
     assert all(isinstance(v, (bool, int, float, str)) for v in row.values()), row
     assert row["var_chi2_band_lo"] < row["var_chi2_range_lo"] <= row["var_chi2_range_hi"] < row["var_chi2_band_hi"]
+    assert "bridge_deck_acc_z" in {g.output for g in gates}  # the filtered output, PEM against MC
     for scale in (1.1, 0.9):
         failed = [g.output for g in accuracy_gates(pem, mc, sigma_scale=scale) if not g.passed]
         assert len(failed) >= len(gates) // 2, (scale, failed)
+        assert "bridge_deck_acc_z" in failed, scale
 
 
 def test_mc_command_writes_stats_and_dataset(tmp_path):

@@ -28,7 +28,8 @@ def test_fe_single_span_moving_force_against_fryba(alpha):
     sys_ = TrainBridgeSystem(moving_load_unit([P], [0.0]), [0.0], V, dt, bm)
     out = build_outputs(sys_)
     n = 4000
-    w = np.array([out.evaluate(st)[out.index("bridge_disp_z"), 0] for st in sys_.integrate(n)])
+    ev = out.stream()
+    w = np.array([ev.evaluate(st)[out.index("bridge_disp_z"), 0] for st in sys_.integrate(n)])
     tau = np.arange(n + 1) * dt * V / L
     ref = -2 * P * L**3 / (np.pi**4 * EI) * fryba_midspan(tau, alpha)
     # FE Hermite beam: first-mode error ~1e-6; the 400 Hz cutoff leaves out terms < 1e-4

@@ -48,12 +48,14 @@ def test_pem_column_is_phase_average_of_cosine_runs(rtype):
     cos = PhasedCosines(2 * np.pi * n, A, comp, sys_.axle_positions0[0], sys_.speed)
     iP, iQ = outs.index("ws1_force_z_left"), outs.index("ws1_force_y")
     pem_pow, det_pow, pem_pq, det_pq = [], [], [], []
+    ev = outs.stream()
     for st in sys_.integrate(model.n_steps, n_columns=2, excitation=pe):
-        Y = outs.evaluate(st)
+        Y = ev.evaluate(st)
         pem_pow.append(Y[:, 0] ** 2 + Y[:, 1] ** 2)
         pem_pq.append(Y[iP, 0] * Y[iQ, 0] + Y[iP, 1] * Y[iQ, 1])
+    ev = outs.stream()
     for st in sys_.integrate(model.n_steps, n_columns=4, excitation=cos):
-        Y = outs.evaluate(st)
+        Y = ev.evaluate(st)
         det_pow.append((Y**2).mean(axis=1))
         det_pq.append((Y[iP] * Y[iQ]).mean())
     pem_pow, det_pow = np.array(pem_pow), np.array(det_pow)

@@ -66,7 +66,8 @@ def test_single_precision_really_is_single(pem_pair):
 
 def _outputs(sys_, outs, n_steps, exc, n_columns, slab_width, gravity_weights=None):
     """Every step's outputs (n_steps + 1, n_outputs, n_columns) of a float32 integration."""
-    return np.array([outs.evaluate(st).copy() for st in sys_.integrate(
+    ev = outs.stream()
+    return np.array([ev.evaluate(st).copy() for st in sys_.integrate(
         n_steps, n_columns=n_columns, slab_width=slab_width, excitation=exc, gravity_weights=gravity_weights,
         dtype=np.float32)])
 

@@ -135,7 +135,7 @@ def test_pointwise_exceedance_against_monte_carlo(runs, analysis, factor, side):
 def test_exceedance_table(analysis):
     ex = analysis.exceedance
     assert set(ex["factor"]) == {"derailment_coefficient", "wheel_unloading_rate", "lateral_axle_force",
-                                 "car_body_acc_vertical", "car_body_acc_lateral"}
+                                 "car_body_acc_vertical", "car_body_acc_lateral", "deck_acceleration"}
     for f, g in ex.groupby("factor"):
         best = g[g["scope"] == "max"]
         assert len(best) == 1
@@ -143,6 +143,9 @@ def test_exceedance_table(analysis):
         assert ((g["probability"] >= 0) & (g["probability"] <= 1)).all()
     ws = ex[(ex["factor"] == "wheel_unloading_rate") & (ex["scope"] == "each")]
     assert sorted(set(ws["wheelset"])) == [1, 2, 3, 4] and set(ws["side"]) == {"left", "right"}
+    deck = ex[(ex["factor"] == "deck_acceleration") & (ex["scope"] == "each")]
+    n_spans = analysis.case["bridge"]["n_spans"]
+    assert sorted(deck["span"]) == list(range(1, n_spans + 1)) and deck["wheelset"].isna().all()
 
 
 def test_agreement_and_gates(analysis):

@@ -162,7 +162,8 @@ def test_moving_force_against_fryba(alpha):
     sys_ = TrainBridgeSystem(unit, [0.0], V, dt, beam)
     out = build_outputs(sys_)
     n = int(round((L / V) / dt))
-    w = np.array([out.evaluate(st)[out.index("bridge_disp_z"), 0] for st in sys_.integrate(n)])
+    ev = out.stream()
+    w = np.array([ev.evaluate(st)[out.index("bridge_disp_z"), 0] for st in sys_.integrate(n)])
     tau = np.arange(n + 1) * dt * V / L
     v0 = 2 * P * L**3 / (np.pi**4 * EI)
     ref = -v0 * fryba_midspan(tau, alpha)
@@ -225,7 +226,8 @@ def _convergence_errors():
             sys_ = TrainBridgeSystem(unit, [-2.0], V, dt, _beam(8, 0.01), scheme=sch)
             out = build_outputs(sys_)
             n = int(round(T / dt))
-            ys = [out.evaluate(st)[[out.index("bridge_disp_z"), out.index("bridge_acc_z"), out.index("car1_acc_z")], 0]
+            ev = out.stream()
+            ys = [ev.evaluate(st)[[out.index("bridge_disp_z"), out.index("bridge_acc_z"), out.index("car1_acc_z")], 0]
                   for st in sys_.integrate(n)]
             res[dt] = np.array(ys)[:: int(round(1e-3 / dt))]
         ref = res[1.25e-4]
@@ -354,8 +356,9 @@ def test_wheel_loads_sum_to_train_weight_on_rigid_track():
     sys_ = TrainBridgeSystem(unit, [0.0, -25.0, -50.0], V, 1e-3, bridge=None)
     out = build_outputs(sys_)
     zl = [i for i, n in enumerate(out.names) if n.endswith("force_z_left") or n.endswith("force_z_right")]
+    ev = out.stream()
     for st in sys_.integrate(50):
-        total = out.evaluate(st)[zl, 0].sum()
+        total = ev.evaluate(st)[zl, 0].sum()
         assert total == pytest.approx(3 * unit.weight, rel=1e-12)
 
 
