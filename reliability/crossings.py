@@ -329,7 +329,8 @@ def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> 
                        "first_passage_vanmarcke": float(pv[j, s]),
                        "extreme_value": float(ev[j, s]), "extreme_probability": probability}
                 rows.append(row)
-                if best is None or row["first_passage"] > best["first_passage"]:
+                key = (row["first_passage"], row["extreme_value"])  # ties (e.g. all 0): the larger extreme
+                if best is None or key > (best["first_passage"], best["extreme_value"]):
                     best = row
         rows.append(dict(best, scope="max", extreme_value=max(r["extreme_value"] for r in rows
                                                               if r["factor"] == name and r["scope"] == "each")))
