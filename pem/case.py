@@ -657,12 +657,16 @@ def _check_consistency(c: dict) -> None:
     if not br["rigid"]:
         cutoff = deck_cutoff(c)
         nyquist = 0.5 / an["dt"]
+        given = (f"outputs.deck_filter_cutoff = {_fmt(out['deck_filter_cutoff'])}" if out["deck_filter_cutoff"]
+                 else f"outputs.deck_filter_cutoff = 0 (the code's cut-off of the span, {cutoff:.6g} Hz)")
         if not cutoff < nyquist:
-            given = (f"outputs.deck_filter_cutoff = {_fmt(out['deck_filter_cutoff'])}" if out["deck_filter_cutoff"]
-                     else f"outputs.deck_filter_cutoff = 0 (the code's cut-off of the span, {cutoff:.6g} Hz)")
             raise CaseError(
                 f"{given}: must be below the Nyquist frequency 1 / (2 analysis.dt) = {nyquist:.6g} Hz "
                 f"(analysis.dt = {_fmt(an['dt'])})")
+        if br["mode_cutoff"] < cutoff:
+            raise CaseError(
+                f"{given}: must not exceed bridge.mode_cutoff = {_fmt(br['mode_cutoff'])} Hz (the deck check "
+                f"counts the modes below its cut-off, so the model must keep them)")
 
     if out["wheelset"] > 4 * trn["n_cars"]:
         raise CaseError(

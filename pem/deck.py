@@ -16,12 +16,12 @@ order N,
 
     |H_a(f)|^2 = 1 / (1 + (f / f_c)^(2 N)),                                            (D.2)
 
-in the state space x' = A x + b u, y = c^T x (the companion form of its denominator, with time
-scaled by omega_c = 2 pi f_c).  It is applied exactly to the acceleration u interpolated linearly
-between the integrator's steps (first-order hold; Franklin, Powell & Workman, Digital Control of
-Dynamic Systems, Section 6.3): with Phi = exp(A dt), g_0 = int_0^dt exp(A s) ds b and
-g_1 = int_0^dt exp(A (dt - s)) s ds b / dt (both from one matrix exponential of an augmented
-matrix),
+in the state space x' = A x + b u, y = c^T x (the companion form of its denominator, in the
+scaled time tau = omega_c t, omega_c = 2 pi f_c, where a step is h = omega_c dt).  It is applied
+exactly to the acceleration u interpolated linearly between the integrator's steps (first-order
+hold; Franklin, Powell & Workman, Digital Control of Dynamic Systems, Section 6.3): with
+Phi = exp(A h), g_0 = int_0^h exp(A s) ds b and g_1 = int_0^h exp(A (h - s)) s ds b / h (all three
+from one matrix exponential of an augmented matrix),
 
     x_{n+1} = Phi x_n + (g_0 - g_1) u_n + g_1 u_{n+1}.                                  (D.3)
 
@@ -44,13 +44,13 @@ sampled exp(i 2 pi f t) is therefore
 
     H(f) = sum_k sinc^2(f dt + k) (1 + (2 pi (f dt + k))^2 / 12) H_a(f + k/dt),          (D.5)
 
-sinc(x) = sin(pi x) / (pi x); it tends to H_a(f) as dt -> 0, to 1 - (pi f dt)^4 / 15 of it in the
-pass band.
+sinc(x) = sin(pi x) / (pi x); it tends to H_a(f) as dt -> 0: in the pass band the term k = 0 is
+1 - (pi f dt)^4 / 15 of it, and the images add about 2 (pi f dt)^2 (f_c dt)^N.
 
 The filter is linear and time-invariant, so the filtered output of every column (pseudo-
 excitation or Monte Carlo sample) is the same linear map of its own unfiltered history: the PEM's
 sigma of the filtered output is the sigma of the filtered process, exactly as for the other
-outputs.  It starts at rest at t = 0, where the deck is at rest (the train is on the approach).
+outputs.  It is at rest before t = 0: x_0 = 0, i.e. xi_0 = -g_1 u_0, whatever the first value.
 The recursion is elementwise over the signals, in a fixed order, so a column's bits do not depend
 on how many columns are filtered beside it.
 """
@@ -99,7 +99,8 @@ def span_cutoff(vertical: float, lateral: float, torsional: float) -> float:
 def bridge_cutoff(bridge) -> float:
     """:func:`code_cutoff` of a bridge's span: from its span parameters where it has them
     (:class:`pem.bridge.BridgeParameters`, :func:`span_cutoff`), else from its own modes (f_1 and
-    f_3 its first and third natural frequencies: a bridge of one member)."""
+    f_3 its first and third natural frequencies, or its highest where it has fewer: a bridge of
+    one member)."""
     p = getattr(bridge, "parameters", None)
     if p is not None:
         return span_cutoff(p.vertical_frequency, p.lateral_frequency, p.torsional_frequency)
@@ -124,7 +125,8 @@ class LowPassFilter:
     exactly to the input interpolated linearly between steps of ``dt`` (s), its output corrected
     for the interpolation's loss: Eqs. (D.2)-(D.4).
 
-    ``phi`` (N, N), ``e``, ``c`` (N,) and ``d`` are the recursion's coefficients (D.4).
+    ``phi`` (N, N), ``e``, ``c`` (N,) and ``d`` are the recursion's coefficients (D.4); ``g1``
+    (N,) gives its start at rest, xi_0 = -g_1 u_0.
     """
 
     order: int
@@ -134,6 +136,7 @@ class LowPassFilter:
     e: np.ndarray
     c: np.ndarray
     d: float
+    g1: np.ndarray
 
     @classmethod
     def butterworth(cls, order: int, cutoff: float, dt: float) -> "LowPassFilter":
@@ -162,7 +165,7 @@ class LowPassFilter:
         phi, g0, g1 = E[:N, :N], E[:N, N], E[:N, N + 1]
         k = h * h / 12.0  # the output's correction (1 - dt^2/12 d^2/dt^2), in scaled time
         c_out = c - k * (A @ A).T @ c
-        return cls(order, cutoff, dt, phi, phi @ g1 + g0 - g1, c_out, float(c_out @ g1 - k * (c @ A @ b)))
+        return cls(order, cutoff, dt, phi, phi @ g1 + g0 - g1, c_out, float(c_out @ g1 - k * (c @ A @ b)), g1)
 
     def analog_magnitude(self, frequency) -> np.ndarray:
         """|H_a| of the analog filter at ``frequency`` (Hz), Eq. (D.2)."""
@@ -198,7 +201,8 @@ class FilterState:
     """The running state of a :class:`LowPassFilter` for an array of signals, Eq. (D.4).
 
     :meth:`step` takes the signals' values at the next step (an array of the state's shape) and
-    overwrites them with the filtered values; the steps must come in order, each once, from t = 0.
+    overwrites them with the filtered values; the steps must come in order, each once, from t = 0
+    (the first call sets the start at rest, xi_0 = -g_1 u_0).
     """
 
     def __init__(self, lowpass: LowPassFilter, shape, dtype=np.float64):
@@ -209,6 +213,8 @@ class FilterState:
         self._e = [t(v) for v in lowpass.e]
         self._c = [t(v) for v in lowpass.c]
         self._d = t(lowpass.d)
+        self._g1 = [t(v) for v in lowpass.g1]
+        self._started = False
         n = lowpass.order
         self._xi = np.zeros((n,) + self.shape, self.dtype)
         self._next = np.empty((n,) + self.shape, self.dtype)
@@ -220,6 +226,10 @@ class FilterState:
         """Filter one step in place: ``x`` (the state's shape) becomes the filtered value."""
         xi, nxt, u, y, tmp = self._xi, self._next, self._u, self._y, self._tmp
         np.copyto(u, x)  # the input u_n (x is overwritten with y_n)
+        if not self._started:  # at rest before t = 0: x_0 = 0
+            for i, g in enumerate(self._g1):
+                np.multiply(u, -g, out=xi[i])
+            self._started = True
         np.multiply(u, self._d, out=y)  # y_n = c^T xi_n + d u_n
         for j, cj in enumerate(self._c):
             if cj:

@@ -128,6 +128,7 @@ class OutputStream:
         self.outputs = outputs
         self._pair = None
         self._deck = None
+        self._next = 0  # the step expected next
 
     def evaluate(self, st: StepState) -> np.ndarray:
         """Outputs of every column, shape (n_outputs, n_columns), float64 (a view of the slab
@@ -163,6 +164,10 @@ class OutputStream:
         """The outputs of ``st`` into views of the slab layout: ``other`` (n_slabs, n_other, W),
         ``wheels`` (n_slabs, n_wheelsets, 3, W); ``n_units`` as for :meth:`evaluate_slabs`."""
         o = self.outputs
+        if st.step != self._next:
+            raise ValueError(f"step {st.step}: an output stream takes every step once, in order "
+                             f"(expected step {self._next})")
+        self._next += 1
         af, lam = st.advanced() if n_units is not None else (st.af_slabs(o.car_dofs), st.lam_slabs())
         S, W = lam.shape[0], lam.shape[3]
         i = o.n_bridge

@@ -418,7 +418,7 @@ def first_passage_series(pem, case, mc, wheelset: int = 1) -> dict:
         out[f"{key} (Vanmarcke)"] = (m, lambda L, sc=sc: float(sc.first_passage(L, two_sided=True,
                                                                                   method="vanmarcke")))
     if "bridge_deck_acc_z" in mc.history_names:  # the deck of the reported span, over the whole run
-        later = pem.time > 0
+        later = win["span"][0]  # a span's window (every span's is the same)
         sd = output_process(pem, [["bridge_deck_acc_z"]]).window(later).row(0, 0)
         m = np.abs(mc.histories[:, mc.history_names.index("bridge_deck_acc_z")].astype(float)[:, later]).max(axis=1)
         out["deck_acceleration"] = (m, lambda L: float(sd.first_passage(L, two_sided=True)))

@@ -326,7 +326,7 @@ def _final_figures(analyses, ref: SpeedAnalysis, fig_dir: Path) -> dict:
             figs["envelopes"].append(_save(fig_dir, plots.plot_envelopes(env, speeds, f"{sym}", units, cap),
                                            f"fig{num:02d}_envelope_{sym}_{side}.png", cap))
             num += 1
-    cap = "Pointwise probability of exceeding the limits, largest over wheelsets (cars) and sides"
+    cap = "Pointwise probability of exceeding the limits, largest over wheelsets (cars, spans) and sides"
     figs["exceedance"].append(_save(fig_dir, plots.plot_exceedance(analyses, cap), "exceedance.png", cap))
     return figs
 

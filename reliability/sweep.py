@@ -3,14 +3,15 @@
 For each speed the nonstationary PEM runs (:func:`pem.pseudo_excitation.run_pem`) and is reduced
 to, per factor (:mod:`reliability.crossings`): the largest pointwise probability of exceeding the
 limit, the first-passage probability over the crossing (Poisson; Rice's rate) and the extreme
-value not exceeded with probability 99.85 %, each the largest over wheelsets (or cars).
+value not exceeded with probability 99.85 %, each the largest over wheelsets (cars; for the deck
+acceleration, spans).
 
 Speeds run in parallel as joblib tasks (loky or dask), one PEM per task; each finished speed is
 written atomically to ``DIR/v<kmh>/pem.nc`` (with its checksum record, after its PEM chunk files,
 :mod:`pem.pseudo_excitation`) and ``first_passage.csv``. ``DIR`` is a run folder
 (:mod:`pem.runfolder`), locked for the sweep; ``resume`` keeps the speeds whose ``pem.nc`` (or
 chunks) of the same PEM plan verify. ``DIR/sweep.csv`` (speed in m/s, factor,
-wheelset, car, side, limit, pointwise_max, first_passage, extreme_value, extreme_probability),
+wheelset, car, span, side, limit, pointwise_max, first_passage, extreme_value, extreme_probability),
 ``DIR/sweep.png`` and ``DIR/index.html`` summarise; resonance speeds v = f d / i of the first
 vertical span frequency f and the car length d (i = 1, 2, ...) are marked.
 """
@@ -128,7 +129,7 @@ def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -
             f"{case_mod.case_hash(case)}, limits {html.escape(case['limits']['name'])}, "
             f"{wall:.1f} s. Resonance speeds v = f d / i (f = {case['bridge']['vertical_frequency']:g} Hz, "
             f"d = {case['train']['car_length']:g} m): {res_txt}.</p>"
-            "<p>Per factor, the largest over wheelsets (cars): pointwise exceedance probability, first-passage "
+            "<p>Per factor, the largest over wheelsets (cars, spans): pointwise exceedance probability, first-passage "
             "probability over the crossing (Rice, Poisson) and the 99.85 % extreme value; all rows in "
             "<a href='sweep_all.csv'>sweep_all.csv</a>, this table in <a href='sweep.csv'>sweep.csv</a>.</p>"
             "<figure><img src='sweep.png' alt='sweep'></figure>"

@@ -60,7 +60,7 @@ def test_filter_converges_to_the_analog_filter():
         lp = LowPassFilter.butterworth(4, 30.0, dt)
         err.append(np.abs(lp.transfer(f) / lp.analog_response(f) - 1))
     assert np.all(err[0] / err[1] > 12) and np.all(err[1] / err[2] > 14)
-    assert err[0][3] < 1e-3  # 100 Hz at dt = 1 ms (the bilinear map with a pre-warped cut-off: 12 %)
+    assert err[0][3] < 1e-3  # 100 Hz at dt = 1 ms
 
 
 def test_filter_state_is_the_recursion_of_the_discretised_system():
@@ -69,6 +69,7 @@ def test_filter_state_is_the_recursion_of_the_discretised_system():
     precision."""
     lp = LowPassFilter.butterworth(4, 30.0, DT)
     x = np.random.default_rng(1).standard_normal((3, 5, 4000))
+    x[..., 0] = 0.0  # scipy's simulation starts its state at zero, which is at rest for u_0 = 0
     sys_ = _scipy_foh(4, 30.0, DT) + (DT,)
     ref = np.array([[signal.dlsim(sys_, xi)[1][:, 0] for xi in row] for row in x])
     for dtype, tol in ((np.float64, 1e-10), (np.float32, 2e-5)):
@@ -79,6 +80,36 @@ def test_filter_state_is_the_recursion_of_the_discretised_system():
             st.step(xi)
             y[..., i] = xi
         assert np.max(np.abs(y - ref)) < tol * np.max(np.abs(ref)), dtype
+
+
+@pytest.mark.parametrize("order", [2, 4, 7])
+def test_filter_starts_at_rest(order):
+    """A unit step from t = 0 (the input 1 at the first step already) gives the analog filter's
+    step response from rest, within the output's correction dt^2/12 |y''| (y'' <= omega_c^2 here)
+    and the hold's second-order error."""
+    lp = LowPassFilter.butterworth(order, 30.0, DT)
+    st = lp.state((1,))
+    y = np.empty(400)
+    for i in range(len(y)):
+        v = np.array([1.0])
+        st.step(v)
+        y[i] = v[0]
+    b, a = signal.butter(order, 2 * np.pi * 30.0, analog=True)
+    _, ref = signal.step((b, a), T=np.arange(len(y)) * DT)
+    assert abs(y[0]) < 1e-12 if order > 2 else abs(y[0]) < 0.01
+    tol = (2 * np.pi * 30.0 * DT) ** 2 / 12 * 1.5
+    assert np.max(np.abs(y - ref)) < tol, (np.max(np.abs(y - ref)), tol)
+
+
+def test_stream_takes_every_step_once_in_order(deterministic):
+    """The deck rows' state needs every step once, in order: a repeated step is refused."""
+    case, model, _ = deterministic
+    ev = model.outputs.stream()
+    states = model.system.integrate(3)
+    st = next(states)
+    ev.evaluate(st)
+    with pytest.raises(ValueError, match="every step once, in order"):
+        ev.evaluate(st)
 
 
 @pytest.mark.parametrize("f", [3.0, 30.0, 60.0])
@@ -128,6 +159,9 @@ def test_case_cutoff_and_its_check():
         load_case("paper", ["outputs.deck_filter_cutoff=600"])
     with pytest.raises(CaseError, match=r"outputs.deck_filter_cutoff = 0 \(the code's cut-off of the span, 30 Hz\)"):
         load_case("paper", ["analysis.dt=0.02", "analysis.speed_kmh=10", "track.wavelength_min=5"])
+    with pytest.raises(CaseError, match=r"must not exceed bridge.mode_cutoff = 25"):
+        load_case("paper", ["bridge.mode_cutoff=25"])
+    assert deck_cutoff(load_case("paper", ["bridge.mode_cutoff=25", "outputs.deck_filter_cutoff=20"])) == 20.0
 
 
 @pytest.fixture(scope="module")
