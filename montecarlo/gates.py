@@ -1,6 +1,6 @@
 """Statistical accuracy gates: does the Monte Carlo ensemble agree with the PEM?
 
-NOTES.md section 6. The samples of one run are strongly autocorrelated in time, so pooled
+docs/statistics.md, section 2. The samples of one run are strongly autocorrelated in time, so pooled
 counts over time steps are not valid; every gate here is built on independent histories.
 
 Pointwise gates (every time step, Bonferroni over the m steps where the PEM sigma is

@@ -696,8 +696,7 @@ def _stored_chunks(plan: PEMPlan, resume: bool) -> dict:
 
 #: With the default split on loky, the parent integrates the first chunk while n_jobs - 1 workers
 #: take the others; its chunk is larger by what a worker spends starting and sending its result
-#: back (about 1.1 s, some 8 % of a chunk of the paper case's 100 points on 2 cores, measured),
-#: so that all end together.
+#: back (a fraction of the slabs, set from the paper case on 2 cores), so that all end together.
 PARENT_SHARE_EXTRA = 0.04
 
 

@@ -624,8 +624,8 @@ class TrainBridgeSystem:
     ``low_rank_limit``: the bridge solve of a step takes the low-rank (Woodbury) form when
     r^2 < low_rank_limit * n_modes^2, r the number of prescribed rows on the bridge
     (:meth:`_step_operators`). Per column the two forms cost the same at r^2 = n_modes^2 / 3;
-    the full form's per-step inverse moves the balance up: with 0.6 a 1200-column chunk of the
-    paper case ran in 13.2-14.7 s against 14.8-16.3 s with 1/3 (four alternating pairs).
+    the full form's per-step inverse moves the balance up, and 0.6 is the faster of 0.6 and 1/3
+    for a 1200-column chunk of the paper case in alternating runs.
 
     Parameters
     ----------

@@ -4,7 +4,8 @@ Zhang et al. (2021), end of Section 3: the probability of a factor exceeding its
 time grows with the duration, which the pointwise probabilities of :mod:`reliability.factors` do
 not answer. Here the PEM's mean mu(t), its rate, sigma(t), sigma of the time derivative and
 cov(X, X') (:class:`pem.pseudo_excitation.PEMResult`) feed Rice's crossing rate and the Poisson
-(or Vanmarcke) first-passage estimate of :mod:`reliability.first_passage` (NOTES.md section 7).
+(or Vanmarcke) first-passage estimate of :mod:`reliability.first_passage` (docs/statistics.md,
+section 3).
 
 Gaussian factors are affine in one output, X = a + b Y, so their statistics follow from those of
 Y: mu_X = a + b mu_Y, sigma_X = |b| sigma_Y, mu_X' = b mu_Y', sigma_X' = |b| sigma_Y',

@@ -8,7 +8,7 @@ the mean +- 3 sigma across histories.
 
 The fraction of Monte Carlo values outside the PEM band estimates 2 Phi(-3) = 0.27 %. Its
 standard error is taken across histories (fraction per history, independent across histories;
-NOTES.md section 6), not from the pooled count.
+docs/statistics.md, section 2), not from the pooled count.
 """
 
 from __future__ import annotations

@@ -392,7 +392,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
              f"<style>{_CSS}</style></head><body>",
              "<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
              "<p>Method: Zhang, Zhou, Wu (2021), <i>Railway Engineering Science</i> 30(1):41-56, with the "
-             "corrections of NOTES.md. Every figure and table is computed from the runs of this report.</p>"]
+             "corrections of docs/paper_corrections.md in the pemvbi repository. Every figure and table is computed from the runs of this report.</p>"]
     # provenance
     prov = {
         "pemvbi version": __version__, "case": case_name, "case hash (at the case speed)": case_mod.case_hash(case),

@@ -12,7 +12,7 @@ The paper's comparison and why it is not a test
 -----------------------------------------------
 Pooling 100 runs x 3000 steps and comparing the counts with a chi^2 test treats 300,000 strongly
 autocorrelated values as independent; such a test rejects a correct model most of the time
-(NOTES.md section 6). :func:`table6` still reports it (``pooled_chi2_p``) beside the valid test.
+(docs/statistics.md, section 2). :func:`table6` still reports it (``pooled_chi2_p``) beside the valid test.
 
 The valid test
 --------------

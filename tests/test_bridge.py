@@ -1,6 +1,6 @@
 """Tests of pem.beam and pem.bridge (the FE bridge of Zhang et al. (2021), Table 3, reduced to modes).
 
-Closed forms: NOTES.md §7 (simply supported beam frequencies) and the static mid-span deflection
+Closed forms: docs/paper_corrections.md, section 4 (simply supported beam frequencies) and the static mid-span deflection
 P L³ / (48 EI).  Mesh tolerances: for the consistent-mass cubic Hermite beam element the relative
 frequency error is ≈ (k h)⁴ / 1440 with k = nπ/L and h the element length (h⁴ convergence); for the
 linear torsion element with consistent mass it is ≈ (k h)² / 24 (h² convergence).  The tests allow

@@ -45,7 +45,7 @@ def test_gaussian_factor_moments_follow_eqs_25_26(runs):
     case, pem, _ = runs
     d = factor_distributions(pem, case)
     P0, p_st = static_loads(case)
-    assert np.allclose(P0, 0.5 * 9.81 * (40e3 + 2 * 3e3 + 4 * 2e3) / 4, rtol=1e-9)  # NOTES 3: G/2
+    assert np.allclose(P0, 0.5 * 9.81 * (40e3 + 2 * 3e3 + 4 * 2e3) / 4, rtol=1e-9)  # docs/paper_corrections.md 3: G/2
     j = 2  # wheelset 3
     for s, side in enumerate(("left", "right")):
         i = pem.index(f"ws{j + 1}_force_z_{side}")
@@ -59,7 +59,7 @@ def test_gaussian_factor_moments_follow_eqs_25_26(runs):
     # the Gaussian quantiles are mu + k sigma
     q = d["lateral_axle_force"].standard_quantiles([-1.0, 2.0])
     assert np.allclose(q[j, 0, 1], fay["mean"][j, 0] + 2 * fay["std"][j, 0], rtol=1e-12, atol=1e-9)
-    # the limit of FAY: 0.85 (15 kN + P_st / 3) (NOTES 5), about 50.3 kN for the paper's car
+    # the limit of FAY: 0.85 (15 kN + P_st / 3) (README, Limits), about 50.3 kN for the paper's car
     assert factor_limits(case)["lateral_axle_force"] == pytest.approx(0.85 * (15e3 + p_st[0] / 3), rel=1e-12)
     assert factor_limits(case)["lateral_axle_force"] == pytest.approx(50.3e3, rel=2e-3)
 
@@ -83,7 +83,7 @@ def test_bin_counts_against_direct_count():
 
 def test_table6_valid_test_passes_and_has_power(runs, analysis):
     """The MC counts of the small case pass the test across histories; a PEM sigma 10 % too large
-    (bins too wide) fails it (power check, NOTES 6)."""
+    (bins too wide) fails it (power check, docs/statistics.md 2)."""
     t = analysis.table6
     assert set(t["factor"]) == {"derailment_coefficient", "wheel_unloading_rate", "lateral_axle_force"}
     assert len(t) == 5 * 10

@@ -9,7 +9,7 @@ from pem.spectra import TBT3352, FrequencyGrid, TabulatedSpectrum, frequency_gri
 
 @pytest.mark.parametrize("name, rms_mm", [("profile", 1.220), ("alignment", 0.668), ("cross_level", 0.524)])
 def test_rms_over_2_to_200_m(name, rms_mm):
-    """NOTES.md section 2 regression facts (3 significant figures)."""
+    """docs/paper_corrections.md section 2: regression facts (3 significant figures)."""
     S = TBT3352[name]
     assert np.sqrt(S.variance(1 / 200, 1 / 2)) * 1e3 == pytest.approx(rms_mm, abs=5e-4)
 
@@ -25,7 +25,7 @@ def test_continuous_at_breakpoints(name):
 
 def test_paper_table4_misprints_would_be_discontinuous():
     """The printed k = 1.9217 (profile 2) and A = 765.33e-6 (alignment 3) open jumps more than
-    ten times larger than the standard's values do (NOTES.md section 1)."""
+    ten times larger than the standard's values do (docs/paper_corrections.md section 1)."""
     b = 0.0474
     seg3 = 1.9784e-2 / b**1.3643
     jump_printed = abs(3.5588e-3 / b**1.9217 / seg3 - 1)

@@ -24,7 +24,7 @@ def test_point_map_is_small_rotation_cross_product():
 
 
 def test_static_wheelset_load(unit):
-    """G = (m_c/4 + m_b/2 + m_w) g per wheelset (NOTES.md section 3), no static roll or lateral force."""
+    """G = (m_c/4 + m_b/2 + m_w) g per wheelset (docs/paper_corrections.md section 3), no static roll or lateral force."""
     p = VehicleParameters()
     lam0 = unit.static_reaction.reshape(4, 3)
     g_ws = (p.car_body_mass / 4 + p.bogie_mass / 2 + p.wheelset_mass) * G
