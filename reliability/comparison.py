@@ -93,15 +93,22 @@ def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
 
 def exceedance_table(dists: dict, time: np.ndarray, windows: dict | None = None) -> pd.DataFrame:
     """Largest pointwise exceedance probability over the crossing, per wheelset (car, span) and
-    side, then the largest over the rows (scope "max"). ``windows`` ("wheelset", "car", "span":
-    bool (n, n_t), :func:`reliability.crossings.crossing_windows`) limits each row to its steps
-    (a wheelset or car while it is on the bridge); default every step."""
+    side, then the largest over the rows (scope "max"; between equal probabilities, such as all 0
+    where the limit is far, the row of the largest three-sigma value |F^-1(Phi(+-3))| over its
+    steps). ``windows`` ("wheelset", "car", "span": bool (n, n_t),
+    :func:`reliability.crossings.crossing_windows`) limits each row to its steps (a wheelset or car
+    while it is on the bridge); default every step."""
     rows = []
     for name, d in dists.items():
         p = d.exceedance()  # (n_rows, n_sides, n_t)
-        if windows is not None:
-            p = np.where(windows[d.rows][:, None, :], p, 0.0)
-        best = None
+        win = np.ones(p[:, 0].shape, bool) if windows is None else windows[d.rows]
+        p = np.where(win[:, None, :], p, 0.0)
+
+        def three_sigma(j, s):
+            q = d.select(j + 1).standard_quantiles([-3.0, 3.0])[0, s][:, win[j]]
+            return float(np.abs(q).max()) if q.size else 0.0
+
+        best = best_at = best_level = None
         for j in range(p.shape[0]):
             for s, side in enumerate(d.sides):
                 it = int(np.argmax(p[j, s]))
@@ -109,7 +116,13 @@ def exceedance_table(dists: dict, time: np.ndarray, windows: dict | None = None)
                        "probability": float(p[j, s, it]), "time": float(time[it])}
                 rows.append(row)
                 if best is None or row["probability"] > best["probability"]:
-                    best = row
+                    best, best_at, best_level = row, (j, s), None
+                elif row["probability"] == best["probability"]:
+                    if best_level is None:
+                        best_level = three_sigma(*best_at)
+                    level = three_sigma(j, s)
+                    if level > best_level:
+                        best, best_at, best_level = row, (j, s), level
         rows.append(dict(best, scope="max"))
     return pd.DataFrame(rows)
 

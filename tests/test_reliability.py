@@ -146,6 +146,13 @@ def test_exceedance_table(analysis):
     deck = ex[(ex["factor"] == "deck_acceleration") & (ex["scope"] == "each")]
     n_spans = analysis.case["bridge"]["n_spans"]
     assert sorted(deck["span"]) == list(range(1, n_spans + 1)) and deck["wheelset"].isna().all()
+    # far below its limit every span's probability is 0: the worst span is the one of the largest
+    # three-sigma value |mu| + 3 sigma
+    assert (deck["probability"] == 0).all()
+    d = analysis.acceleration_distributions["deck_acceleration"]
+    level = (np.abs(d.params["mean"]) + 3 * d.params["std"])[:, 0, analysis.pem.time > 0].max(axis=1)
+    worst = ex[(ex["factor"] == "deck_acceleration") & (ex["scope"] == "max")]["span"].iloc[0]
+    assert worst == np.argmax(level) + 1 and len(set(np.round(level, 12))) == n_spans
 
 
 def test_agreement_and_gates(analysis):
