@@ -200,46 +200,35 @@ class LowPassFilter:
 class FilterState:
     """The running state of a :class:`LowPassFilter` for an array of signals, Eq. (D.4).
 
-    :meth:`step` takes the signals' values at the next step (an array of the state's shape) and
-    overwrites them with the filtered values; the steps must come in order, each once, from t = 0
-    (the first call sets the start at rest, xi_0 = -g_1 u_0).
+    :meth:`step` takes the signals' values at the next step (an array of the state's shape, of up
+    to three axes) and overwrites them with the filtered values; the steps must come in order,
+    each once, from t = 0 (the first call sets the start at rest, xi_0 = -g_1 u_0). The arithmetic
+    is elementwise in a fixed order (:func:`pem.kernels.lowpass_step`), so a signal's bits do not
+    depend on the others.
     """
 
     def __init__(self, lowpass: LowPassFilter, shape, dtype=np.float64):
         self.dtype = np.dtype(dtype)
         self.shape = tuple(shape)
-        t = self.dtype.type
-        self._phi = [[t(v) for v in row] for row in lowpass.phi]
-        self._e = [t(v) for v in lowpass.e]
-        self._c = [t(v) for v in lowpass.c]
-        self._d = t(lowpass.d)
-        self._g1 = [t(v) for v in lowpass.g1]
+        if len(self.shape) > 3:
+            raise ValueError(f"shape {self.shape}: at most three axes")
+        self._view = (1,) * (3 - len(self.shape)) + self.shape  # the kernel's three axes
+        cast = lambda a: np.ascontiguousarray(a, self.dtype)
+        self._phi, self._e, self._c, self._g1 = cast(lowpass.phi), cast(lowpass.e), cast(lowpass.c), cast(lowpass.g1)
+        self._d = self.dtype.type(lowpass.d)
+        self._xi = np.zeros((lowpass.order,) + self._view, self.dtype)
         self._started = False
-        n = lowpass.order
-        self._xi = np.zeros((n,) + self.shape, self.dtype)
-        self._next = np.empty((n,) + self.shape, self.dtype)
-        self._u = np.empty(self.shape, self.dtype)
-        self._y = np.empty(self.shape, self.dtype)
-        self._tmp = np.empty(self.shape, self.dtype)
+        # numba takes 0.15 s to import: not at module level, where the case validation reads the
+        # cut-off rule without filtering anything
+        from .kernels import lowpass_step
+
+        self._kernel = lowpass_step
 
     def step(self, x: np.ndarray) -> None:
         """Filter one step in place: ``x`` (the state's shape) becomes the filtered value."""
-        xi, nxt, u, y, tmp = self._xi, self._next, self._u, self._y, self._tmp
-        np.copyto(u, x)  # the input u_n (x is overwritten with y_n)
-        if not self._started:  # at rest before t = 0: x_0 = 0
-            for i, g in enumerate(self._g1):
-                np.multiply(u, -g, out=xi[i])
-            self._started = True
-        np.multiply(u, self._d, out=y)  # y_n = c^T xi_n + d u_n
-        for j, cj in enumerate(self._c):
-            if cj:
-                np.multiply(xi[j], cj, out=tmp)
-                y += tmp
-        for i, (row, e_i) in enumerate(zip(self._phi, self._e)):  # xi_n+1 = Phi xi_n + e u_n
-            out = nxt[i]
-            np.multiply(u, e_i, out=out)
-            for j, p in enumerate(row):
-                np.multiply(xi[j], p, out=tmp)
-                out += tmp
-        x[...] = y
-        self._xi, self._next = nxt, xi
+        if x.shape != self.shape or x.dtype != self.dtype:
+            raise ValueError(f"signals of shape {x.shape} and {x.dtype}: the state holds {self.shape}, "
+                             f"{self.dtype}")
+        self._kernel(x[(None,) * (3 - x.ndim)], self._xi, self._phi, self._e, self._c, self._d, self._g1,
+                     not self._started)
+        self._started = True

@@ -51,6 +51,11 @@ The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
 * :func:`rail_interp`: the rail shapes Gamma at the wheels, interpolated in the table of
   :class:`pem.coupling.RailShapes` (per step; numpy's version is a dozen small passes).
 
+The outputs:
+
+* :func:`lowpass_step`: one step of the deck accelerations' low-pass filter (:mod:`pem.deck`,
+  Eq. (D.4)) for every signal, in place (numpy's version is a pass per coefficient).
+
 Loops index slices from 0 so that numba can prove the indices non-negative (a possibly
 negative index costs a wrap-around branch that stops vectorisation). Kernels are compiled on
 first use and cached on disk (``cache=True``): later processes, joblib workers included, load
@@ -435,3 +440,43 @@ def rail_interp(table, x0, dx, x, out):  # pragma: no cover - compiled
         for c in range(table.shape[1]):
             for m in range(table.shape[2]):
                 out[j, c, m] = g * table[i, c, m] + f * table[i + 1, c, m]
+
+
+@njit(cache=True, nogil=True)
+def lowpass_step(x, xi, phi, e, c, d, g1, start):  # pragma: no cover (compiled)
+    """Eq. (D.4) of :mod:`pem.deck` for each signal x[a, b, k] (any strides): y = d u + sum_j c_j
+    xi_j, xi <- Phi xi + e u, x <- y; ``start``: first set xi = -g1 u (at rest before t = 0).
+    ``xi`` (N, *x.shape), C-contiguous; the coefficients in x's dtype, each sum in the order of
+    its index (the loops over k innermost, across signals, so that they vectorise)."""
+    N = xi.shape[0]
+    K = x.shape[2]
+    u = np.empty(K, x.dtype)
+    y = np.empty(K, x.dtype)
+    nxt = np.empty((N, K), x.dtype)
+    for a in range(x.shape[0]):
+        for b in range(x.shape[1]):
+            for k in range(K):
+                u[k] = x[a, b, k]
+            if start:
+                for i in range(N):
+                    for k in range(K):
+                        xi[i, a, b, k] = -g1[i] * u[k]
+            for k in range(K):
+                y[k] = d * u[k]
+            for j in range(N):
+                cj = c[j]
+                for k in range(K):
+                    y[k] += cj * xi[j, a, b, k]
+            for i in range(N):
+                ei = e[i]
+                for k in range(K):
+                    nxt[i, k] = ei * u[k]
+                for j in range(N):
+                    p = phi[i, j]
+                    for k in range(K):
+                        nxt[i, k] += p * xi[j, a, b, k]
+            for i in range(N):
+                for k in range(K):
+                    xi[i, a, b, k] = nxt[i, k]
+            for k in range(K):
+                x[a, b, k] = y[k]

@@ -99,19 +99,13 @@ class OutputSet:
         return (n_slabs, slab_width, self.n_other), (n_slabs, slab_width, 3, self.n_wheelsets)
 
     def projection(self, dtype) -> np.ndarray | None:
-        """The bridge rows' matrix for :meth:`pem.system.StepState.project_q`: [[M, 0], [D, 0],
-        [0, M]] with M the section-centre shapes (uz, uy, rx) and D the deck rows' shapes, in
-        ``dtype`` (None without a bridge)."""
+        """The bridge rows' shapes for :meth:`pem.system.StepState.project_q`, in ``dtype``: the
+        section-centre shapes (uz, uy, rx), whose displacements and accelerations are outputs,
+        then the deck rows' shapes, whose accelerations are (None without a bridge)."""
         if self.bridge_shapes is None:
             return None
-        M = self.bridge_shapes
-        D = np.zeros((0, M.shape[1])) if self.deck_shapes is None else self.deck_shapes
-        m, k, nm = len(M), len(D), M.shape[1]
-        pair = np.zeros((2 * m + k, 2 * nm), dtype)
-        pair[:m, :nm] = M
-        pair[m:m + k, :nm] = D
-        pair[m + k:, nm:] = M
-        return pair
+        rows = [self.bridge_shapes] + ([] if self.deck_shapes is None else [self.deck_shapes])
+        return np.ascontiguousarray(np.concatenate(rows, axis=0), dtype)
 
 
 class OutputStream:
@@ -175,11 +169,11 @@ class OutputStream:
             if self._pair is None:
                 self._pair = o.projection(st.aq_slabs.dtype)
             k = i - 6
-            other[:, 0:3], other[:, 3:i] = st.project_q(self._pair, acceleration_rows=k)
+            other[:, 0:3], other[:, 3:i] = st.project_q(self._pair, 3)
             if k:
                 deck = other[:, 6:i]
                 if self._deck is None:
-                    self._deck = o.deck_filter.state(deck.shape, st.aq_slabs.dtype)
+                    self._deck = o.deck_filter.state(deck.shape, deck.dtype)
                 self._deck.step(deck)
         n_u = af.shape[2]
         n = n_u if n_units is None else n_units

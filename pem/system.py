@@ -445,16 +445,13 @@ class StepState:
             self._cache[key] = base + self._coef[which] * acc
         return self._cache[key]
 
-    def project_q(self, pair: np.ndarray, acceleration_rows: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """(M @ xq, [M; D] @ aq) in the slab layout (n_slabs, rows, slab_width), from one product
-        per slab with ``pair`` = [[M, 0], [D, 0], [0, M]] on [a_q; x~_q] (M of m rows, D of
-        ``acceleration_rows`` rows: rows whose acceleration alone is wanted), without forming
-        xq = x~_q + beta dt^2 a_q."""
-        S, _, nm, W = self._Q.shape
-        P = pair @ self._Q[:, :2].reshape(S, 2 * nm, W)
-        k = int(acceleration_rows)
-        m = (P.shape[1] - k) // 2
-        return P[:, m + k:] + self._coef[0] * P[:, :m], P[:, :m + k]
+    def project_q(self, shapes: np.ndarray, n_displaced: int) -> tuple[np.ndarray, np.ndarray]:
+        """(M @ xq, shapes @ aq) in the slab layout (n_slabs, rows, slab_width), M the first
+        ``n_displaced`` rows of ``shapes`` (rows, n_modes), from two products per slab (on a_q and
+        on x~_q) without forming xq = x~_q + beta dt^2 a_q."""
+        acc = shapes @ self._Q[:, 0]
+        m = int(n_displaced)
+        return shapes[:m] @ self._Q[:, 1] + self._coef[0] * acc[:, :m], acc
 
     @property
     def xf(self) -> np.ndarray:

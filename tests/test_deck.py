@@ -184,7 +184,8 @@ def test_deck_outputs_are_the_filtered_acceleration_under_the_track(deterministi
     got = y[:, o.index("bridge_deck_acc_z")]
     assert np.max(np.abs(got - ref)) < 1e-9 * np.max(np.abs(ref))
     span = (case["bridge"]["n_spans"] + 1) // 2
-    assert np.array_equal(got, y[:, o.index(f"span{span}_deck_acc_z")])
+    # the same shapes in two rows of one product: equal to rounding (BLAS may round rows alike or not)
+    np.testing.assert_allclose(got, y[:, o.index(f"span{span}_deck_acc_z")], rtol=0, atol=1e-12 * np.abs(got).max())
     assert [n for n in o.names if n.endswith("_deck_acc_z")] == ["bridge_deck_acc_z", "span1_deck_acc_z",
                                                                  "span2_deck_acc_z"]
     # the filter takes out content the unfiltered acceleration has (the wheels' passing above 30 Hz)

@@ -8,8 +8,8 @@ sums are the same bits whatever the other slabs hold and whatever the arrays' st
 import numpy as np
 import pytest
 
-from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step, rail_interp,
-                         slab_moments, wheel_forces)
+from pem.kernels import (OUTPUT_SUMS, WHEEL_SUMS, lowpass_step, mirror_units, pem_step_sums, psd_step,
+                         rail_interp, slab_moments, wheel_forces)
 
 RTOL = 1e-12
 
@@ -205,3 +205,30 @@ def test_mirror_units_matches_numpy(dtype):
     mirror_units(A, rows, ref, first, stop, phase, pairs, other)
     eps = np.finfo(dtype).eps
     np.testing.assert_allclose(A, ref_out, rtol=0, atol=4 * eps * np.abs(base).max())
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_lowpass_step_matches_numpy(dtype):
+    """Eq. (D.4) of pem.deck, y = d u + c . xi and xi <- Phi xi + e u, with the start at rest
+    (xi = -g1 u) on the first step, against numpy over a strided (transposed) view, as the PEM
+    passes its outputs by column; a few steps in sequence."""
+    rng = np.random.default_rng(5)
+    N, S, R, W = 4, 3, 5, 7
+    phi, e, c, g1 = rng.normal(size=(N, N)) * 0.3, rng.normal(size=N), rng.normal(size=N), rng.normal(size=N)
+    d = float(rng.normal())
+    cast = lambda a: np.ascontiguousarray(a, dtype)
+    xi = np.zeros((N, S, R, W), dtype)
+    xi_ref = np.zeros((N, S, R, W))
+    for n in range(4):
+        base = rng.normal(size=(S, W, R)).astype(dtype)
+        x = base.copy().transpose(0, 2, 1)  # (S, R, W), not contiguous
+        u = x.astype(np.float64)
+        if n == 0:
+            xi_ref = -g1[:, None, None, None] * u[None]
+        y_ref = d * u + np.tensordot(c, xi_ref, axes=1)
+        xi_ref = np.tensordot(phi, xi_ref, axes=1) + e[:, None, None, None] * u[None]
+        lowpass_step(x, xi, cast(phi), cast(e), cast(c), dtype(d), cast(g1), n == 0)
+        eps = np.finfo(dtype).eps
+        scale = np.abs(y_ref).max() + np.abs(xi_ref).max()
+        np.testing.assert_allclose(x, y_ref, rtol=0, atol=32 * eps * scale)
+        np.testing.assert_allclose(xi, xi_ref, rtol=0, atol=32 * eps * scale)
