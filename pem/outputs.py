@@ -25,7 +25,7 @@ from .deck import DEFAULT_ORDER, LowPassFilter, bridge_cutoff
 from .kernels import wheel_forces
 from .system import StepState, TrainBridgeSystem, to_columns
 
-__all__ = ["OutputSet", "OutputStream", "build_outputs", "stats_dataframe"]
+__all__ = ["OutputSet", "OutputStream", "build_outputs", "deck_output_names", "stats_dataframe"]
 
 _BRIDGE = (
     ("bridge_disp_z", "m", "mid-span vertical displacement"),
@@ -56,8 +56,9 @@ class OutputSet:
     units: tuple[str, ...]
     long_names: tuple[str, ...]
     bridge_shapes: np.ndarray | None  # (3, n_modes): uz, uy, rx at the section centre
-    deck_shapes: np.ndarray | None  # (n_deck, n_modes): uz + e rx under the track at the deck rows' mid-spans
+    deck_shapes: np.ndarray | None  # (n_spans, n_modes): uz + e rx under the track at each mid-span
     deck_filter: LowPassFilter | None  # the low-pass filter of the deck rows
+    deck_span: int  # the reported span's place among the deck rows (bridge_deck_acc_z repeats it)
     car_dofs: np.ndarray  # indices of body.z, body.y, body.rx in a unit's free coordinates
     contact_spacing: float
     midspan_x: float | None
@@ -73,10 +74,11 @@ class OutputSet:
 
     @property
     def n_bridge(self) -> int:
-        """The bridge's outputs (the first rows): six at the section centre, then the deck rows."""
+        """The bridge's outputs (the first rows): six at the section centre, then
+        ``bridge_deck_acc_z`` and the deck row of every span."""
         if self.bridge_shapes is None:
             return 0
-        return 6 + (0 if self.deck_shapes is None else len(self.deck_shapes))
+        return 6 + (0 if self.deck_shapes is None else 1 + len(self.deck_shapes))
 
     def stream(self) -> "OutputStream":
         """An evaluator of these outputs for one integration, step by step (:class:`OutputStream`)."""
@@ -101,7 +103,7 @@ class OutputSet:
     def projection(self, dtype) -> np.ndarray | None:
         """The bridge rows' shapes for :meth:`pem.system.StepState.project_q`, in ``dtype``: the
         section-centre shapes (uz, uy, rx), whose displacements and accelerations are outputs,
-        then the deck rows' shapes, whose accelerations are (None without a bridge)."""
+        then the spans' deck shapes, whose accelerations are (None without a bridge)."""
         if self.bridge_shapes is None:
             return None
         rows = [self.bridge_shapes] + ([] if self.deck_shapes is None else [self.deck_shapes])
@@ -120,7 +122,7 @@ class OutputStream:
 
     def __init__(self, outputs: OutputSet):
         self.outputs = outputs
-        self._pair = None
+        self._shapes = None  # OutputSet.projection in the columns' precision
         self._deck = None
         self._next = 0  # the step expected next
 
@@ -165,16 +167,18 @@ class OutputStream:
         af, lam = st.advanced() if n_units is not None else (st.af_slabs(o.car_dofs), st.lam_slabs())
         S, W = lam.shape[0], lam.shape[3]
         i = o.n_bridge
-        if i:  # displacements, accelerations and the deck rows from one product
-            if self._pair is None:
-                self._pair = o.projection(st.aq_slabs.dtype)
-            k = i - 6
-            other[:, 0:3], other[:, 3:i] = st.project_q(self._pair, 3)
-            if k:
-                deck = other[:, 6:i]
+        if i:  # displacements, accelerations and the spans' deck accelerations
+            if self._shapes is None:
+                self._shapes = o.projection(st.aq_slabs.dtype)
+            other[:, 0:3], acc = st.project_q(self._shapes, 3)
+            other[:, 3:6] = acc[:, :3]
+            if o.deck_shapes is not None:
+                deck = other[:, 7:i]
+                deck[...] = acc[:, 3:]
                 if self._deck is None:
                     self._deck = o.deck_filter.state(deck.shape, deck.dtype)
                 self._deck.step(deck)
+                other[:, 6] = deck[:, o.deck_span]
         n_u = af.shape[2]
         n = n_u if n_units is None else n_units
         if o.car_dofs.size:
@@ -205,13 +209,11 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0, deck_cutoff: float =
             names.append(n)
             units.append(u)
             long_names.append(f"{ln} (span {span})")
-        spans = [span] + list(range(1, n_spans + 1))
+        spans = range(1, n_spans + 1)
         deck = system.bridge.track_shapes(np.array([system.bridge.midspan(s) for s in spans]))[0]
-        n, u, ln = _DECK
-        names.append(f"bridge_{n}")
-        names += [f"span{s}_{n}" for s in spans[1:]]
-        units += [u] * len(spans)
-        long_names += [f"{ln}, mid-span of span {s}" for s in spans]
+        names += [f"bridge_{_DECK[0]}"] + deck_output_names(n_spans)
+        units += [_DECK[1]] * (1 + n_spans)
+        long_names += [f"{_DECK[2]}, mid-span of span {s}" for s in [span, *spans]]
         cutoff = float(deck_cutoff) or bridge_cutoff(system.bridge)
         lowpass = LowPassFilter.butterworth(deck_order, cutoff, system.dt)
     unit = system.unit
@@ -228,8 +230,14 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0, deck_cutoff: float =
             names.append(f"ws{j + 1}_{n}")
             units.append(u)
             long_names.append(f"{ln}, wheelset {j + 1}")
-    return OutputSet(tuple(names), tuple(units), tuple(long_names), shapes, deck, lowpass, car_dofs,
+    deck_span = span - 1 if deck is not None else 0
+    return OutputSet(tuple(names), tuple(units), tuple(long_names), shapes, deck, lowpass, deck_span, car_dofs,
                      unit.contact_spacing, midspan_x, system.n_axles)
+
+
+def deck_output_names(n_spans: int) -> list[str]:
+    """The names of the spans' filtered deck accelerations, ``span1_deck_acc_z`` ..."""
+    return [f"span{s}_{_DECK[0]}" for s in range(1, int(n_spans) + 1)]
 
 
 def stats_dataframe(time, names, mean, std):

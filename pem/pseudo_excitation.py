@@ -92,7 +92,8 @@ __all__ = ["PseudoExcitation", "PEMResult", "PEMPlan", "plan_pem", "run_pem", "D
 #: Outputs whose evolutionary PSD is kept (the paper's Figs. 12-15, and the filtered deck acceleration).
 DEFAULT_PSD_OUTPUTS = (
     "bridge_disp_z", "bridge_disp_y", "bridge_rot_x", "bridge_acc_z", "bridge_acc_y", "bridge_acc_rx",
-    "bridge_deck_acc_z", "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right", "ws1_force_y",
+    "bridge_deck_acc_z", "car1_acc_z", "car1_acc_y", "car1_acc_rx", "ws1_force_z_left", "ws1_force_z_right",
+    "ws1_force_y",
 )
 
 #: Grid points per slab: 6 * SLAB_POINTS columns (three types, real and imaginary parts).

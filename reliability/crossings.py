@@ -136,12 +136,13 @@ def factor_processes(pem, case) -> dict[str, ProcessStats]:
     P0, _ = static_loads(case)
     P, Q = _wheel_names(len(P0))
     n_cars = int(case["train"]["n_cars"])
+    deck = deck_outputs(case)
     return {
         "wheel_unloading_rate": output_process(pem, P).affine(1.0, -1.0 / P0[:, None, None]),
         "lateral_axle_force": output_process(pem, Q).affine(0.0, 2.0),
         "car_body_acc_vertical": output_process(pem, [[f"car{c + 1}_acc_z"] for c in range(n_cars)]),
         "car_body_acc_lateral": output_process(pem, [[f"car{c + 1}_acc_y"] for c in range(n_cars)]),
-        **({"deck_acceleration": output_process(pem, [[n] for n in deck_outputs(case)])} if deck_outputs(case) else {}),
+        **({"deck_acceleration": output_process(pem, [[n] for n in deck])} if deck else {}),
     }
 
 

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
+from pem.outputs import deck_output_names
+
 from . import distributions as dist
 
 __all__ = ["FACTORS", "ROW_KINDS", "FactorDistribution", "factor_distributions", "acceleration_distributions",
@@ -214,9 +216,7 @@ def factor_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
 
 def deck_outputs(case: dict) -> list[str]:
     """The filtered deck accelerations of every span (:mod:`pem.outputs`); none on rigid track."""
-    if case["bridge"]["rigid"]:
-        return []
-    return [f"span{s + 1}_deck_acc_z" for s in range(int(case["bridge"]["n_spans"]))]
+    return [] if case["bridge"]["rigid"] else deck_output_names(case["bridge"]["n_spans"])
 
 
 def acceleration_distributions(pem, case: dict) -> dict[str, FactorDistribution]:
@@ -227,8 +227,9 @@ def acceleration_distributions(pem, case: dict) -> dict[str, FactorDistribution]
     n_cars = int(case["train"]["n_cars"])
     rows = {"car_body_acc_vertical": ("car", [f"car{c + 1}_acc_z" for c in range(n_cars)]),
             "car_body_acc_lateral": ("car", [f"car{c + 1}_acc_y" for c in range(n_cars)])}
-    if deck_outputs(case):
-        rows["deck_acceleration"] = ("span", deck_outputs(case))
+    deck = deck_outputs(case)
+    if deck:
+        rows["deck_acceleration"] = ("span", deck)
     out = {}
     for name, (kind, names) in rows.items():
         idx = [pem.index(n) for n in names]
