@@ -9,6 +9,10 @@ Measures
   * the ratio against a per-frequency loop (one (type, frequency) per time-stepping pass, two
     real columns, as in the literature) at equal grid, measured on a reduced grid and, since a
     pass costs the same whatever the grid, extrapolated to the default grid;
+  * the default scheme (Fox-Goodwin, the mean at ``analysis.mean_substeps`` = 2 steps per dt)
+    against the textbook trapezoidal rule with the mean at dt (``analysis.integrator =
+    "average-acceleration"``, ``analysis.mean_substeps = 1``), serial and with 2 jobs,
+    alternated in one process, best of two each;
   * the cost of the fixed-shape slabs: the time stepping of the default grid's pseudo columns
     alone (no outputs or sums), in slabs of 48 columns against one slab of all columns,
     alternated in one process.
@@ -161,6 +165,18 @@ def main(argv=None):
         "per_pass_s": round(t_loop / (3 * args.reduced), 3),
         "default_grid_per_frequency_loop_s_extrapolated": round(t_loop / (3 * args.reduced) * 3 * N, 1),
     })
+    # the default scheme against the trapezoidal rule with the mean at dt, alternated
+    trapezoidal = load_case("paper", ['analysis.integrator="average-acceleration"', "analysis.mean_substeps=1"])
+    for jobs in (1, 2):
+        walls = {"default": [], "trapezoidal": []}
+        for _ in range(2):
+            for label, c in (("default", case), ("trapezoidal", trapezoidal)):
+                t = time.perf_counter()
+                run_pem(c, n_jobs=jobs)
+                walls[label].append(time.perf_counter() - t)
+        res[f"scheme_jobs{jobs}_default_s"] = round(min(walls["default"]), 2)
+        res[f"scheme_jobs{jobs}_trapezoidal_s"] = round(min(walls["trapezoidal"]), 2)
+        res[f"scheme_jobs{jobs}_cost_ratio"] = round(min(walls["default"]) / min(walls["trapezoidal"]), 3)
     # slabs of 48 columns against one slab, alternated (the host's speed drifts)
     width = 6 * SLAB_POINTS
     times = {width: [], None: []}
@@ -170,8 +186,10 @@ def main(argv=None):
     res["stepping_slabs_48_s"] = round(min(times[width]), 2)
     res["stepping_one_slab_s"] = round(min(times[None]), 2)
     res["slab_cost_ratio"] = round(min(times[width]) / min(times[None]), 3)
-    best = min(v for k, v in res.items() if k in ("serial_wall_s", "jobs2_wall_s"))
-    res["default_grid_speedup_vs_loop"] = round(res["default_grid_per_frequency_loop_s_extrapolated"] / best, 1)
+    loop = res["default_grid_per_frequency_loop_s_extrapolated"]
+    for key in ("serial_wall_s", "jobs2_wall_s"):
+        if key in res:
+            res[key.replace("wall_s", "speedup_vs_loop")] = round(loop / res[key], 1)
     save("pem", res)
 
 if __name__ == "__main__":

@@ -311,6 +311,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "integrator": Field("str", "-", "time-integration scheme: Newmark with beta = 1/12 and the bridge modes "
                             "pre-warped (fourth-order period error), or the trapezoidal rule (README: Theory, Integrator)",
                             choices=("fox-goodwin", "average-acceleration")),
+        "mean_substeps": _count("steps of the deterministic run (the mean) per analysis.dt: the point loads "
+                                "stepping onto each beam end excite the bridge impulsively, which the mean "
+                                "resolves at the finer step (docs/convergence.md)", 1, 16),
         "precision": Field("str", "-", "floating-point precision of the PEM and Monte Carlo columns "
                            "(the deterministic command runs in float64)", choices=("float32", "float64")),
         "duration": Field("duration", "s", 'analysis duration, or "auto": until the last wheelset has left the bridge',

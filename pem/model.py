@@ -23,21 +23,33 @@ from .system import TimeStepError, TrainBridgeSystem, check_time_step
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
 __all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "check_case_time_step",
-           "axle_positions0", "run_deterministic", "DeterministicResult"]
+           "axle_positions0", "mean_outputs", "run_deterministic", "DeterministicResult"]
 
 
 @dataclass(frozen=True)
 class Model:
-    """A case turned into a system ready to integrate."""
+    """A case turned into a system ready to integrate.
+
+    ``system`` and ``outputs`` step at ``analysis.dt`` (the PEM's and the Monte Carlo runner's
+    columns); ``mean_system`` and ``mean_outputs`` are the same train on the same bridge at
+    ``analysis.dt / analysis.mean_substeps``, for the deterministic run (the mean,
+    :func:`mean_outputs`)."""
 
     case: dict
     system: TrainBridgeSystem
     outputs: OutputSet
     n_steps: int
+    mean_system: TrainBridgeSystem
+    mean_outputs: OutputSet
 
     @property
     def times(self) -> np.ndarray:
         return np.arange(self.n_steps + 1) * self.system.dt
+
+    @property
+    def mean_substeps(self) -> int:
+        """Steps of the deterministic run per analysis step."""
+        return int(round(self.system.dt / self.mean_system.dt))
 
 
 def case_car(case: dict) -> VehicleUnit:
@@ -127,21 +139,26 @@ def build_model(case: dict) -> Model:
 
     On one BLAS thread, like the integration (:mod:`pem.system`), so that the model is the
     same bits in whatever process builds it."""
-    a = case["analysis"]
+    a, o = case["analysis"], case["outputs"]
     speed = case_mod.speed_ms(case)
+    dt, substeps = float(a["dt"]), int(a["mean_substeps"])
     with threadpool_limits(1, "blas"):
         unit, unit_positions = _train(case)
         bridge = case_bridge(case)
-        try:
-            system = TrainBridgeSystem(unit, unit_positions, speed, float(a["dt"]), bridge,
-                                       load_spread=float(case["track"]["load_spread"]),
-                                       scheme=a["integrator"])
-        except TimeStepError as exc:
-            raise _time_step_error(case, exc) from None
-        o = case["outputs"]
-        outputs = build_outputs(system, int(o["span"]), deck_cutoff=case_mod.deck_cutoff(case),
-                                deck_order=int(o["deck_filter_order"]))
-    return Model(case, system, outputs, case_mod.n_steps(case))
+
+        def assemble(step: float) -> tuple[TrainBridgeSystem, OutputSet]:
+            try:
+                system = TrainBridgeSystem(unit, unit_positions, speed, step, bridge,
+                                           load_spread=float(case["track"]["load_spread"]),
+                                           scheme=a["integrator"])
+            except TimeStepError as exc:
+                raise _time_step_error(case, exc) from None
+            return system, build_outputs(system, int(o["span"]), deck_cutoff=case_mod.deck_cutoff(case),
+                                         deck_order=int(o["deck_filter_order"]))
+
+        system, outputs = assemble(dt)
+        mean_system, mean_outs = (system, outputs) if substeps == 1 else assemble(dt / substeps)
+    return Model(case, system, outputs, case_mod.n_steps(case), mean_system, mean_outs)
 
 
 @dataclass(frozen=True)
@@ -166,16 +183,32 @@ class DeterministicResult:
         return df
 
 
+def mean_outputs(model: Model, progress: bool = False, blas_threads: int | None = 1):
+    """Integrate the smooth-track run (the mean response, Zhang et al. (2021), Section 2) in
+    double precision at the mean's step, ``analysis.dt / analysis.mean_substeps``.
+
+    Yields ``(i, y, state)`` at every analysis step t_i = i dt, i = 0 .. n_steps: the outputs y
+    (n_outputs,) and the :class:`pem.system.StepState` of that instant (reused by the next step:
+    copy what you keep). Every substep is evaluated, so that the deck filter's state
+    (:mod:`pem.deck`) advances at the finer step too."""
+    k = model.mean_substeps
+    stream = model.mean_outputs.stream()
+    for st in model.mean_system.integrate(model.n_steps * k, progress=progress, blas_threads=blas_threads):
+        y = stream.evaluate(st)
+        if st.step % k == 0:
+            yield st.step // k, y[:, 0], st
+
+
 def run_deterministic(model: Model, progress: bool = False) -> DeterministicResult:
-    """Integrate the smooth-track run (the mean response, Zhang et al. (2021), Section 2)."""
-    sys_ = model.system
+    """The smooth-track run (the mean response, Zhang et al. (2021), Section 2) at the analysis
+    steps (:func:`mean_outputs`)."""
+    sys_ = model.mean_system
     n = model.n_steps
     out = np.empty((n + 1, len(model.outputs.names)))
     xf = np.empty((n + 1, sys_.n_free))
     xq = np.empty((n + 1, sys_.n_modes))
-    outputs = model.outputs.stream()
-    for st in sys_.integrate(n, progress=progress):
-        out[st.step] = outputs.evaluate(st)[:, 0]
-        xf[st.step] = st.xf[..., 0].T.ravel()  # unit-major, as vehicle_dof_labels
-        xq[st.step] = st.xq[:, 0]
+    for i, y, st in mean_outputs(model, progress=progress):
+        out[i] = y
+        xf[i] = st.xf[..., 0].T.ravel()  # unit-major, as vehicle_dof_labels
+        xq[i] = st.xq[:, 0]
     return DeterministicResult(model.times, out, model.outputs.names, model.outputs.units, xf, xq)

@@ -17,8 +17,9 @@ which is Eqs. (12)-(14) with S(omega) d omega = S(n) dn (Eqs. (9)-(11)). It ente
 through the wheelsets' contact coordinates (:mod:`pem.system`, Eq. (S.2)), i.e. through the
 coupling terms of Eqs. (5)-(8). The real and imaginary parts of every (r, k) are two real columns
 of one many-column integration. The deterministic run (the mean: smooth track, the train's
-weight) is a column of its own, integrated in double precision beside them. The system starts
-from rest at t = 0, so the response is nonstationary.
+weight) is integrated in double precision beside them, at ``analysis.mean_substeps`` steps per
+analysis step (:func:`pem.model.mean_outputs`). The system starts from rest at t = 0, so the
+response is nonstationary.
 
 Statistics
 ----------
@@ -476,7 +477,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     ``psd`` (float32, the chunk's grid points), ``mean`` (if ``deterministic``), ``wall_s``,
     ``n_columns``.
     """
-    from .model import build_model
+    from .model import build_model, mean_outputs
 
     if model is None:
         model = build_model(case)
@@ -505,10 +506,9 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     runs = [sys_.integrate(n, n_columns=b.C, slab_width=b.W, excitation=b.exc, progress=progress and k == 0,
                            dtype=dtype, blas_threads=None) for k, b in enumerate(blocks)]
     mean = None
-    if deterministic:
+    if deterministic:  # the mean's run, in lockstep: its substeps between two analysis steps
         mean = np.full((n_out, n_t), 0.0)
-        runs.append(sys_.integrate(n, n_columns=1, dtype=np.float64, blas_threads=None))
-        mean_outputs = outs.stream()
+        runs.append(y for _, y, _ in mean_outputs(model, blas_threads=None))
     with threadpool_limits(1, "blas"):
         for states in zip(*runs):  # one step of every block in turn
             for b, st in zip(blocks, states):
@@ -520,7 +520,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
             if i == n and i >= 1:
                 sums.deposit(n_t + 1, part[LAST])
             if deterministic:
-                mean[:, i] = mean_outputs.evaluate(states[-1])[:, 0]
+                mean[:, i] = states[-1]
     res = {**{f"sums_{k}": v for k, v in sums.arrays().items()}, "psd": psd, "wall_s": time.perf_counter() - t0,
            "n_columns": sum(b.C for b in blocks) + int(deterministic)}
     if deterministic:

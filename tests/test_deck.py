@@ -11,6 +11,8 @@ from pem.model import build_model, run_deterministic
 
 DT = 1e-3
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5"]
+# the deterministic run at the analysis step itself, so that its outputs are the filter's input
+AT_DT = SMALL + ["analysis.mean_substeps=1"]
 
 
 def _scipy_foh(order, cutoff, dt):
@@ -166,7 +168,7 @@ def test_case_cutoff_and_its_check():
 
 @pytest.fixture(scope="module")
 def deterministic():
-    case = load_case("paper", SMALL)
+    case = load_case("paper", AT_DT)
     model = build_model(case)
     return case, model, run_deterministic(model)
 

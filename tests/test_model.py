@@ -110,6 +110,47 @@ def test_paper_case_time_step_convergence():
     assert et[1] > 10 * e1[1], (et, e1)
 
 
+def test_mean_substeps_are_the_finer_run_at_the_analysis_steps():
+    """With analysis.mean_substeps = k the deterministic run is the run at dt / k, read at every
+    k-th step: the same bits as a case with that step (the same system, the same operations), on
+    the analysis step's times."""
+    base = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "analysis.duration=0.6"]
+    for k in (2, 3):
+        sub = build_model(load_case("paper", base + [f"analysis.mean_substeps={k}"]))
+        fine = build_model(load_case("paper", base + [f"analysis.dt={0.001 / k}", "analysis.mean_substeps=1"]))
+        assert sub.mean_substeps == k and sub.mean_system.dt == fine.system.dt
+        a, b = run_deterministic(sub), run_deterministic(fine)
+        assert a.outputs.shape == (sub.n_steps + 1, len(sub.outputs.names))
+        np.testing.assert_array_equal(a.time, sub.times)
+        n = sub.n_steps + 1
+        assert np.array_equal(a.outputs, b.outputs[::k][:n])
+        assert np.array_equal(a.modal_coordinates, b.modal_coordinates[::k][:n])
+    one = build_model(load_case("paper", base + ["analysis.mean_substeps=1"]))
+    assert one.mean_system is one.system and one.mean_outputs is one.outputs
+
+
+def test_mean_substeps_resolve_the_beam_end_impulses():
+    """The point loads stepping onto each beam end excite the bridge impulsively: the mean's
+    bridge accelerations at the default two substeps are closer to a run at an eighth of the step
+    than a run at the analysis step itself by more than the factor 2 of a first-order error
+    (the smooth part's second order gives 4; the impulses converge at first order)."""
+    base = ["train.n_cars=2", "analysis.speed_kmh=300"]
+    outs = ("bridge_acc_z", "bridge_acc_rx")
+
+    def mean(extra):
+        r = run_deterministic(build_model(load_case("paper", base + extra)))
+        return np.array([r.column(o) for o in outs]), r
+
+    ref, r_ref = mean(["analysis.dt=0.000125", "analysis.mean_substeps=1"])
+    ref = ref[:, ::8]
+    errs = {}
+    for k in (1, 2):
+        y, r = mean([f"analysis.mean_substeps={k}"])
+        n = min(y.shape[1], ref.shape[1])
+        errs[k] = np.abs(y[:, :n] - ref[:, :n]).max(axis=1) / np.abs(ref[:, :n]).max(axis=1)
+    assert np.all(errs[2] * 2 < errs[1]), errs
+
+
 def test_mode_cutoff_convergence():
     """Results converge as the modal cutoff rises (the default 150 Hz against 400 Hz).
 
