@@ -35,10 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
+from pem import __version__
 from pem import case as case_mod
 from pem import runfolder
 from pem.io import atomic_write_text, ensure_dir, write_csv
 from pem.kernels import slab_moments
+from pem.model import Model, build_model
+from pem.outputs import stats_dataframe
+from pem.parallel import run_tasks
 from pem.spectra import frequency_grid, track_spectra
 
 from .excitation import SampleColumns
@@ -77,7 +81,6 @@ class MCResult:
 
     def to_dataframe(self):
         """Columns ``time``, then ``<output>_mean`` and ``<output>_std``."""
-        from pem.outputs import stats_dataframe
 
         return stats_dataframe(self.time, self.names, self.mean, self.std)
 
@@ -128,8 +131,6 @@ def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, r
     """Samples first .. first + count - 1 as columns of one integration, in slabs of
     :data:`BLOCK` (``model``: the case's built model, passed on by the parent so that workers do
     not rebuild the bridge's modes)."""
-    from pem.model import build_model
-
     if model is None:
         model = build_model(case)
     sys_, outs = model.system, model.outputs
@@ -221,15 +222,14 @@ class MCPlan:
         )
 
 
-def plan_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
+def plan_mc(case: dict | Model, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
             out_dir=None, resume: bool = False, history_outputs=None,
             random_offsets: bool = False, model=None) -> MCPlan:
     """The batches of a Monte Carlo run (arguments as :func:`run_mc`): writes the manifest and
     reads the finished batches back on resume. ``model``: ``build_model(case)`` if already built
-    (the report shares the PEM's)."""
-    from pem.model import build_model
-    from pem import __version__
-
+    (the report shares the PEM's); ``case`` may be the built model itself."""
+    if isinstance(case, Model):
+        case, model = case.case, case
     t0 = time.perf_counter()
     if n_samples < 1:
         raise ValueError(f"n_samples = {n_samples}: must be >= 1")
@@ -287,13 +287,20 @@ def _read_manifest(path: Path) -> dict | None:
     return manifest if isinstance(manifest, dict) else None
 
 
-def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
+def run_mc(case: dict | Model, n_samples: int, seed: int = 0, *, batch_size: int | None = None, n_jobs: int = 1,
            backend: str = "loky", out_dir=None, resume: bool = False,
            history_outputs=None, random_offsets: bool = False, progress: bool = False) -> MCResult:
     """Monte Carlo statistics of a validated case over ``n_samples`` HSM samples.
 
     Parameters
     ----------
+    case : dict or Model
+        A validated case (:func:`pem.case.load_case`), or its built model
+        (:func:`pem.model.build_model`), which is then not built again.
+    n_samples : int
+        Number of samples; sample k draws from ``SeedSequence(seed, spawn_key=(k,))``.
+    seed : int
+        Root seed of the samples.
     batch_size : int, optional
         Samples per integration (rounded up to a multiple of :data:`BLOCK`; default: the samples
         split evenly over the jobs, at most 256).
@@ -304,8 +311,6 @@ def run_mc(case: dict, n_samples: int, seed: int = 0, *, batch_size: int | None 
     resume : bool
         Read finished batches from ``out_dir`` instead of recomputing them.
     """
-    from pem.parallel import run_tasks
-
     plan = plan_mc(case, n_samples, seed, batch_size=batch_size, n_jobs=n_jobs, out_dir=out_dir,
                    resume=resume, history_outputs=history_outputs, random_offsets=random_offsets)
     return plan.combine(run_tasks(plan.tasks(), n_jobs, backend, progress=progress,

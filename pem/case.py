@@ -521,23 +521,39 @@ def _merge(base: dict, data: Mapping, origin: str) -> None:
 
 
 def _parse_override(item: str) -> tuple[str, str, Any]:
+    """``"TABLE.KEY=VALUE"``: VALUE parsed as TOML, else taken as a bare string."""
     if not isinstance(item, str) or "=" not in item:
         raise CaseError(f"override {item!r}: must be KEY=VALUE, e.g. analysis.speed_kmh=300")
     key, _, text = item.partition("=")
     key, text = key.strip(), text.strip()
-    parts = key.split(".")
-    if len(parts) != 2 or not all(parts):
-        raise CaseError(f"override {item!r}: KEY must be TABLE.KEY, e.g. analysis.speed_kmh=300")
-    table, name = parts
     try:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         value = text
+    return _override(key, value, repr(item))
+
+
+def _override(key: Any, value: Any, shown: str) -> tuple[str, str, Any]:
+    """The (table, key, value) of an override of ``"TABLE.KEY"`` (``shown`` in messages)."""
+    parts = key.split(".") if isinstance(key, str) else ()
+    if len(parts) != 2 or not all(parts):
+        raise CaseError(f"override {shown}: KEY must be TABLE.KEY, e.g. analysis.speed_kmh=300")
+    table, name = parts
     if table not in SCHEMA:
         raise _unknown_table(table, value, name)
     if name not in SCHEMA[table]:
         raise _unknown_key(table, name, value)
     return table, name, value
+
+
+def _overrides(overrides: Mapping[str, Any] | Sequence[str] | str) -> list[tuple[str, str, Any]]:
+    """The overrides as (table, key, value): a mapping ``{"TABLE.KEY": value}`` (values as
+    Python objects), or ``"TABLE.KEY=VALUE"`` strings (one or a sequence)."""
+    if isinstance(overrides, Mapping):
+        return [_override(k, v, f"{k!r}: {v!r}") for k, v in overrides.items()]
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    return [_parse_override(item) for item in overrides]
 
 
 # --------------------------------------------------------------------------- validation
@@ -814,27 +830,40 @@ def validate_case(case: Mapping) -> dict:
     return out
 
 
-def _build(data: Mapping | None, origin: str, overrides: Sequence[str]) -> dict:
-    if isinstance(overrides, str):
-        overrides = [overrides]
+def _build(data: Mapping | None, origin: str, overrides) -> dict:
     case = _paper_data()
     if data is not None:
         _merge(case, data, origin)
-    for item in overrides:
-        table, key, value = _parse_override(item)
+    for table, key, value in _overrides(overrides):
         case[table][key] = value
     return validate_case(case)
 
 
-def load_case(source: str | os.PathLike = "paper", overrides: Sequence[str] = ()) -> dict:
+def load_case(source: str | os.PathLike = "paper",
+              overrides: Mapping[str, Any] | Sequence[str] = ()) -> dict:
     """Read, merge and validate a case.
 
-    source: ``"paper"`` (or the name of any built-in case ``pem/data/<name>.toml``) or
-    the path of a TOML case file.  The file is read on top of ``paper.toml`` (table by
-    table), then each override ``"TABLE.KEY=VALUE"`` is applied (VALUE parsed as TOML,
-    else taken as a bare string).  Returns a plain nested dict ``{table: {key: value}}``.
-    Raises :class:`CaseError` for a missing file, bad TOML, unknown table or key, wrong
-    type, value out of range or inconsistent values.
+    Parameters
+    ----------
+    source : str or path-like
+        ``"paper"`` (or the name of any built-in case ``pem/data/<name>.toml``) or the path of
+        a TOML case file, read on top of ``paper.toml`` (table by table).
+    overrides : mapping or sequence of str
+        Values that replace the file's, applied in order: a mapping ``{"TABLE.KEY": value}``
+        (e.g. ``{"train.n_cars": 2, "analysis.speed_kmh": 300.0}``), or strings
+        ``"TABLE.KEY=VALUE"`` with VALUE parsed as TOML, else taken as a bare string.
+
+    Returns
+    -------
+    dict
+        A plain nested dict ``{table: {key: value}}`` in SI units (the keys' units are in the
+        README's case reference).
+
+    Raises
+    ------
+    CaseError
+        For a missing file, bad TOML, an unknown table or key, a wrong type, a value out of
+        range or inconsistent values.
     """
     path = _resolve(source)
     shown = os.fsdecode(os.fspath(source))
@@ -842,7 +871,7 @@ def load_case(source: str | os.PathLike = "paper", overrides: Sequence[str] = ()
     return _build(data, f"case file {shown!r}", overrides)
 
 
-def loads_case(text: str, overrides: Sequence[str] = (), *, name: str = "<string>") -> dict:
+def loads_case(text: str, overrides: Mapping[str, Any] | Sequence[str] = (), *, name: str = "<string>") -> dict:
     """Like :func:`load_case`, from the text of a case file (`name` is used in messages)."""
     return _build(_parse_toml(text, name), f"case {name!r}", overrides)
 

@@ -84,6 +84,9 @@ from . import runfolder
 from .exactsum import MAX_TERMS, BinnedSum
 from .io import ensure_dir, write_csv
 from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
+from .model import Model, build_model, mean_outputs
+from .outputs import stats_dataframe
+from .parallel import run_tasks, runs_here
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
@@ -219,7 +222,6 @@ class PEMResult:
 
     def to_dataframe(self):
         """Columns ``time``, then ``<output>_mean`` and ``<output>_std``."""
-        from pem.outputs import stats_dataframe
 
         return stats_dataframe(self.time, self.names, self.mean, self.std)
 
@@ -477,8 +479,6 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     ``psd`` (float32, the chunk's grid points), ``mean`` (if ``deterministic``), ``wall_s``,
     ``n_columns``.
     """
-    from .model import build_model, mean_outputs
-
     if model is None:
         model = build_model(case)
     sys_, outs = model.system, model.outputs
@@ -701,7 +701,7 @@ def _stored_chunks(plan: PEMPlan, resume: bool) -> dict:
 PARENT_SHARE_EXTRA = 0.04
 
 
-def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
+def plan_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 1, psd_outputs=None,
              psd_every: int = 1, block_columns: int = BLOCK_COLUMNS, first_share: float | None = None,
              out_dir=None, resume: bool = False) -> PEMPlan:
     """The chunks of a PEM run (arguments as :func:`run_pem`); builds the model once.
@@ -710,14 +710,13 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     points, rounded up to whole slabs; default: into ``n_jobs - 1`` equal chunks). ``out_dir``:
     the run folder (module docstring), where ``resume`` reads back this case's verified
     ``pem.nc`` or else the plan's verified chunks."""
-    from .model import build_model
-
     t0 = time.perf_counter()
     if psd_every < 1:
         raise ValueError(f"psd_every = {psd_every}: must be >= 1")
     if block_columns < 1:
         raise ValueError(f"block_columns = {block_columns}: must be >= 1")
-    model = build_model(case)
+    model = case if isinstance(case, Model) else build_model(case)
+    case = model.case
     outs = model.outputs
     grid = frequency_grid(case)
     NS = -(-len(grid) // SLAB_POINTS)
@@ -761,7 +760,7 @@ def plan_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, psd_
     return replace(plan, loaded=_stored_chunks(plan, resume))
 
 
-def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
+def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
             psd_outputs=None, psd_every: int = 1, progress: bool = False,
             block_columns: int = BLOCK_COLUMNS, out_dir=None, resume: bool = False) -> PEMResult:
     """Nonstationary PEM statistics of a validated case (see the module docstring).
@@ -771,8 +770,9 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
 
     Parameters
     ----------
-    case : dict
-        A validated case (:func:`pem.case.load_case`).
+    case : dict or Model
+        A validated case (:func:`pem.case.load_case`), or its built model
+        (:func:`pem.model.build_model`), which is then not built again.
     chunk_size : int, optional
         Grid points per integration (all three types each; rounded up to whole slabs of
         :data:`SLAB_POINTS`); default: all in one pass when ``n_jobs == 1``; else on loky a
@@ -798,8 +798,6 @@ def run_pem(case: dict, *, chunk_size: int | None = None, n_jobs: int = 1, backe
         Read back this case's verified ``pem.nc`` from ``out_dir``, or else the plan's verified
         chunks.
     """
-    from .parallel import run_tasks, runs_here
-
     serial = runs_here(n_jobs, backend)
     here = not serial and backend == "loky"  # this process integrates the first chunk meanwhile
     share = min(1.0, 1.0 / n_jobs + PARENT_SHARE_EXTRA) if here and chunk_size is None else None

@@ -14,4 +14,19 @@ Modules, one per concept:
 * :mod:`reliability.comparison` -- PEM against Monte Carlo at one speed;
 * :mod:`reliability.plots`, :mod:`reliability.report`, :mod:`reliability.sweep` -- figures, the
   HTML report and the speed sweep.
+
+The public API, re-exported here: :func:`analyse_speed` and :class:`SpeedAnalysis` (PEM against
+Monte Carlo at one speed), :func:`run_report` and :func:`run_sweep` (the HTML report and the
+speed sweep), :func:`factor_distributions` (the safety factors' distributions from a PEM result),
+:func:`three_sigma_envelope` and :func:`table6`.
 """
+
+from .comparison import SpeedAnalysis, analyse_speed
+from .envelopes import three_sigma_envelope
+from .factors import factor_distributions
+from .report import run_report
+from .sweep import run_sweep
+from .table6 import table6
+
+__all__ = ["analyse_speed", "SpeedAnalysis", "run_report", "run_sweep", "factor_distributions",
+           "three_sigma_envelope", "table6"]

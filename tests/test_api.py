@@ -1,0 +1,92 @@
+"""The public API at the packages' roots: the re-exports, mapping overrides, a built model as the
+input of the PEM and Monte Carlo runs, and the README's Python example run as written."""
+
+import importlib
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import montecarlo
+import pem
+import reliability
+from pem import pseudo_excitation
+from montecarlo import runner
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+SMALL = {"train.n_cars": 1, "bridge.n_spans": 2, "analysis.approach_length": 5.0,
+         "analysis.duration": 0.6, "track.n_frequencies": 16}
+
+
+@pytest.mark.parametrize("package", [pem, montecarlo, reliability])
+def test_every_public_name_is_the_defining_modules_object(package):
+    """Each name of ``__all__`` resolves at the root to the object of the module that defines it
+    (a re-export, not a copy), and ``dir()`` lists it."""
+    assert package.__all__
+    for name in package.__all__:
+        obj = getattr(package, name)
+        assert name in dir(package)
+        if name == "__version__":
+            assert isinstance(obj, str)
+            continue
+        home = importlib.import_module(obj.__module__)
+        assert getattr(home, name) is obj, name
+        assert obj.__module__.startswith(package.__name__ + "."), (name, obj.__module__)
+
+
+def test_unknown_root_attribute_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'run_everything'"):
+        pem.run_everything  # noqa: B018
+
+
+def test_mapping_overrides_equal_the_string_overrides():
+    a = pem.load_case("paper", {"train.n_cars": 2, "analysis.speed_kmh": 300.0, "limits.name": "EN 14363"})
+    b = pem.load_case("paper", ["train.n_cars=2", "analysis.speed_kmh=300", 'limits.name="EN 14363"'])
+    assert a == b and a["train"]["n_cars"] == 2 and a["analysis"]["speed_kmh"] == 300.0
+    text = "[train]\nn_cars = 3\n"
+    assert pem.loads_case(text, {"analysis.dt": 0.0005})["analysis"]["dt"] == 0.0005
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"train.n_car": 2}, r"^train\.n_car = 2: unknown key \(did you mean 'n_cars'\?\)"),
+    ({"train": 2}, r"^override 'train': 2: KEY must be TABLE\.KEY"),
+    ({"analysis.speed_kmh": "fast"}, r'^analysis\.speed_kmh = "fast": must be a number in \[1, 600\]'),
+    ({"train.n_cars": 0}, r"^train\.n_cars = 0: must be an integer in \[1, 32\]"),
+])
+def test_mapping_override_errors_name_key_value_and_what_is_allowed(overrides, message):
+    with pytest.raises(pem.CaseError, match=message) as err:
+        pem.load_case("paper", overrides)
+    assert "\n" not in str(err.value)
+
+
+def _refuse_build(case):
+    raise AssertionError("the model was built again")
+
+
+def test_run_pem_and_run_mc_take_a_built_model(monkeypatch):
+    """A built model is used as given (not built again) and gives the case's bits."""
+    case = pem.load_case("paper", SMALL)
+    model = pem.build_model(case)
+    ref_pem = pem.run_pem(case)
+    ref_mc = montecarlo.run_mc(case, n_samples=16, seed=3)
+    monkeypatch.setattr(pseudo_excitation, "build_model", _refuse_build)
+    monkeypatch.setattr(runner, "build_model", _refuse_build)
+    res = pem.run_pem(model)
+    mc = montecarlo.run_mc(model, n_samples=16, seed=3)
+    assert res.case == case and np.array_equal(res.std, ref_pem.std) and np.array_equal(res.mean, ref_pem.mean)
+    assert np.array_equal(mc.mean, ref_mc.mean) and np.array_equal(mc.std, ref_mc.std)
+    assert res.std.shape == mc.std.shape == (len(model.outputs.names), model.n_steps + 1)
+
+
+def test_readme_python_example_runs_as_written(capsys):
+    """The README's Python example, executed as it stands."""
+    text = README.read_text(encoding="utf-8").split("## Python\n", 1)[1]
+    block = re.search(r"```python\n(.*?)```", text, flags=re.S).group(1)
+    namespace = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102
+    analysis = namespace["analysis"]
+    assert isinstance(analysis, reliability.SpeedAnalysis)
+    assert analysis.speed_kmh == 300.0 and analysis.case["train"]["n_cars"] == 2
+    assert namespace["mc"].n_samples == 32 and len(analysis.exceedance) > 0
+    assert "bridge_acc_z_std" in capsys.readouterr().out
