@@ -231,6 +231,9 @@ def _pem_options(p: argparse.ArgumentParser) -> None:
                    help="joblib backend for the chunks (default loky)")
     p.add_argument("--resume", action="store_true",
                    help="keep the finished pem.nc or PEM chunks of the same run in --out")
+    p.add_argument("--error-estimate", action="store_true",
+                   help="also estimate each output's discretisation error (runs at dt/2 and on twice the "
+                        "grid points: about 4 times the cost) into pem.nc")
 
 
 def _positive_float(text: str) -> float:
@@ -303,7 +306,8 @@ def _mc(args: argparse.Namespace) -> int:
 def _pem(args: argparse.Namespace) -> int:
     case, commands, out_dir = _prepare_run(args)
     commands.run_pem_command(case, out_dir, n_jobs=args.jobs, chunk_size=args.chunk_size,
-                             psd_every=args.psd_every, backend=args.backend, resume=args.resume)
+                             psd_every=args.psd_every, backend=args.backend, resume=args.resume,
+                             error_estimate=args.error_estimate)
     return 0
 
 
@@ -319,6 +323,9 @@ def _report_options(p: argparse.ArgumentParser) -> None:
                    help="reuse the finished PEM runs and Monte Carlo batches in --out")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default reports/<case name>)")
+    p.add_argument("--error-estimate", action="store_true",
+                   help="also estimate each PEM output's discretisation error (runs at dt/2 and on twice the "
+                        "grid points: about 4 times the PEM's cost)")
     p.add_argument("--sweep", nargs="+", default=None, metavar="KMH",
                    help="also run a PEM speed sweep (START:STOP:STEP or speeds) into DIR/sweep, linked from the page")
 
@@ -338,7 +345,7 @@ def _report(args: argparse.Namespace) -> int:
     report = _lazy_module("reliability.report")
     speeds = args.speeds or [case["analysis"]["speed_kmh"]]
     kw = dict(n_samples=args.samples, seed=args.seed, n_jobs=args.jobs, resume=args.resume, case_name=name,
-              sweep_speeds=sweep)
+              sweep_speeds=sweep, error_estimate=args.error_estimate)
     if args.backend == "dask":
         from pem.parallel import dask_client
 

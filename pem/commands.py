@@ -71,16 +71,17 @@ def run_deterministic(case: dict, out_dir) -> None:
 
 
 def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, psd_every: int = 1,
-                    backend: str = "loky", resume: bool = False) -> None:
+                    backend: str = "loky", resume: bool = False, error_estimate: bool = False) -> None:
     """Nonstationary PEM in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): the chunk
     files while it runs, then ``pem.nc`` (xarray Dataset, h5netcdf) and ``pem_stats.csv``
     (``time``, then ``<output>_mean`` and ``<output>_std``). ``resume``: keep the verified
-    ``pem.nc`` or chunks of the same plan."""
+    ``pem.nc`` or chunks of the same plan. ``error_estimate``: also the discretisation error
+    estimate (:mod:`pem.discretisation`) in ``pem.nc``."""
     from .pseudo_excitation import run_pem
 
     with runfolder.locked(out_dir, "pem") as out:
         kw = dict(chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every, progress=True, out_dir=out,
-                  resume=resume)
+                  resume=resume, error_estimate=error_estimate)
         if backend == "dask":
             from .parallel import dask_client
 

@@ -81,6 +81,7 @@ from threadpoolctl import threadpool_limits
 from . import __version__
 from . import case as case_mod
 from . import runfolder
+from .discretisation import ErrorEstimate, estimate_errors, refined_cases
 from .exactsum import MAX_TERMS, BinnedSum
 from .io import ensure_dir, write_csv
 from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
@@ -194,6 +195,7 @@ class PEMResult:
     (the crossing rate of the derailment coefficient Q/P); ``spectral_moments`` (n_outputs, 2,
     n_time): lambda_1, lambda_2 = sum_k omega_k^m |y~_k|^2 (rad/s per unit, m = 1, 2), the
     evolutionary spectral moments for Vanmarcke's bandwidth q = sqrt(1 - lambda_1^2/(lambda_0 lambda_2)).
+    ``errors``: the discretisation error estimate (:mod:`pem.discretisation`), if it was made.
     """
 
     time: np.ndarray
@@ -216,6 +218,7 @@ class PEMResult:
     speed: float
     case: dict = field(repr=False, default_factory=dict)
     timings: dict = field(default_factory=dict)
+    errors: ErrorEstimate | None = field(default=None, repr=False)
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -281,6 +284,8 @@ class PEMResult:
                 "timings_s": str(self.timings),
             },
         )
+        if self.errors is not None:
+            ds = ds.assign(self.errors.to_variables())
         units = dict(zip(self.names, self.units))
         ds["mean"].attrs["units"] = ds["std"].attrs["units"] = "see output_units"
         ds.attrs["output_units"] = str(units)
@@ -306,7 +311,7 @@ class PEMResult:
             psd_time=arr("psd_time"), pq_cov=arr("pq_cov"), pq_rate_cov=arr("pq_rate_cov"),
             spectral_moments=arr("spectral_moments"), grid=grid,
             speed=float(ds.attrs["speed_m_s"]),
-            case=case, timings={"loaded": True},
+            case=case, timings={"loaded": True}, errors=ErrorEstimate.from_dataset(ds),
         )
 
 
@@ -660,6 +665,17 @@ class PEMPlan:
         runfolder.save_netcdf(self.folder / "pem.nc", res.to_dataset(), self.key)
         self.discard_chunks()
 
+    def discard(self) -> None:
+        """Remove this plan's files and its run folder (a refined run's of an error estimate,
+        whose result the checked run's ``pem.nc`` holds), and the parent folder if that leaves
+        it empty."""
+        self.discard_chunks()
+        for name in ("pem.nc", "pem_stats.csv"):
+            runfolder.discard(self.folder / name)
+        with contextlib.suppress(OSError):
+            self.folder.rmdir()
+            self.folder.parent.rmdir()
+
     def discard_chunks(self) -> None:
         """Remove the chunk files of this plan, and their folder if that leaves it empty."""
         for i in range(len(self.chunks)):
@@ -762,7 +778,8 @@ def plan_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int =
 
 def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 1, backend: str = "loky",
             psd_outputs=None, psd_every: int = 1, progress: bool = False,
-            block_columns: int = BLOCK_COLUMNS, out_dir=None, resume: bool = False) -> PEMResult:
+            block_columns: int = BLOCK_COLUMNS, out_dir=None, resume: bool = False,
+            error_estimate: bool = False) -> PEMResult:
     """Nonstationary PEM statistics of a validated case (see the module docstring).
 
     The result is the same to the bit for any ``chunk_size``, ``n_jobs``, ``backend`` and
@@ -797,6 +814,11 @@ def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 
     resume : bool
         Read back this case's verified ``pem.nc`` from ``out_dir``, or else the plan's verified
         chunks.
+    error_estimate : bool
+        Also estimate the discretisation errors (:mod:`pem.discretisation`) from a run at half
+        the step and a run on twice the grid points (their chunks in the same queue, in
+        ``out_dir/error_estimate/{time,grid}`` while they run), into ``result.errors`` and
+        ``pem.nc``. About four times the cost of the run itself.
     """
     serial = runs_here(n_jobs, backend)
     here = not serial and backend == "loky"  # this process integrates the first chunk meanwhile
@@ -804,11 +826,32 @@ def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 
     plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
                     psd_every=psd_every, block_columns=block_columns, first_share=share,
                     out_dir=out_dir, resume=resume)
-    if plan.result is not None:
+    if plan.result is not None and (plan.result.errors is not None or not error_estimate):
         return plan.result
-    parts = run_tasks(plan.tasks(progress=progress and serial), n_jobs, backend,
-                      progress=progress and not serial, desc="PEM chunks", unit="chunk", here_first=here)
-    res = plan.combine(parts)
+    plans = [plan] + (error_plans(plan, n_jobs=n_jobs, block_columns=block_columns, first_share=share,
+                                  resume=resume) if error_estimate else [])
+    tasks = [t for p in plans for t in p.tasks(progress=progress and serial)]
+    parts = run_tasks(tasks, n_jobs, backend, progress=progress and not serial, desc="PEM chunks",
+                      unit="chunk", here_first=here)
+    results = [p.combine([next(parts) for _ in p.todo]) for p in plans]
+    res = results[0]
+    if error_estimate:
+        res = replace(res, errors=estimate_errors(*results))
     if plan.folder is not None:
         plan.save(res)
+        for p in plans[1:]:
+            p.discard()
     return res
+
+
+#: The run folder's subfolder of the error estimate's refined runs (``time``, ``grid``).
+ERROR_FOLDER = "error_estimate"
+
+
+def error_plans(plan: PEMPlan, *, n_jobs: int = 1, block_columns: int = BLOCK_COLUMNS,
+                first_share: float | None = None, resume: bool = False) -> list[PEMPlan]:
+    """The plans of the two refined runs of ``plan``'s error estimate (:func:`pem.discretisation.refined_cases`),
+    without PSDs, in ``ERROR_FOLDER/time`` and ``ERROR_FOLDER/grid`` of its run folder (if it has one)."""
+    return [plan_pem(c, n_jobs=n_jobs, psd_outputs=(), block_columns=block_columns, first_share=first_share,
+                     out_dir=None if plan.folder is None else plan.folder / ERROR_FOLDER / part, resume=resume)
+            for part, c in refined_cases(plan.case).items()]

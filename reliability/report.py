@@ -36,7 +36,7 @@ import copy
 import html
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,7 @@ import pandas as pd
 from montecarlo.runner import save_mc
 from pem import case as case_mod
 from pem import runfolder
+from pem.discretisation import FLAG_LEVEL, estimate_errors
 
 from . import plots
 from .comparison import SpeedAnalysis, analyse_speed, history_outputs_for
@@ -106,26 +107,32 @@ class _SpeedRun:
     folder: Path
     pem_plan: object
     mc_plan: object
+    error_plans: list  # the refined runs of the PEM's error estimate (none if not asked or read back)
 
 
-def _plan_speed(i, v, cv, out: Path, n_samples, seed, n_jobs, resume) -> _SpeedRun:
+def _plan_speed(i, v, cv, out: Path, n_samples, seed, n_jobs, resume, error_estimate) -> _SpeedRun:
     from montecarlo.runner import plan_mc
     from pem.io import ensure_dir
-    from pem.pseudo_excitation import plan_pem
+    from pem.pseudo_excitation import error_plans, plan_pem
 
     folder = Path(ensure_dir(out / speed_folder(v)))
     pem_plan = plan_pem(cv, n_jobs=n_jobs, psd_outputs=_psd_outputs(cv), out_dir=folder, resume=resume)
     mc_plan = plan_mc(cv, n_samples, seed, n_jobs=n_jobs, out_dir=folder / "mc", resume=resume,
                       history_outputs=history_outputs_for(cv), model=pem_plan.model)
-    return _SpeedRun(i, v, cv, folder, pem_plan, mc_plan)
+    loaded = pem_plan.result
+    refine = error_estimate and (loaded is None or loaded.errors is None)
+    return _SpeedRun(i, v, cv, folder, pem_plan, mc_plan,
+                     error_plans(pem_plan, n_jobs=n_jobs, resume=resume) if refine else [])
 
 
 def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: int = 0, n_jobs: int = 1,
                backend: str = "loky", resume: bool = False, progress: bool = True,
-               case_name: str = "", sweep_speeds=None) -> Report:
+               case_name: str = "", sweep_speeds=None, error_estimate: bool = False) -> Report:
     """Run PEM and Monte Carlo at each speed (km/h) and write the report (module docstring);
     with ``sweep_speeds`` also the speed sweep (:mod:`reliability.sweep`) into ``out_dir/sweep``,
-    linked from the page. ``out_dir`` is locked for the run (:func:`pem.runfolder.locked`)."""
+    linked from the page; with ``error_estimate`` also each PEM's discretisation error estimate
+    (:mod:`pem.discretisation`: ``errors.csv``, a table and the figures' captions). ``out_dir``
+    is locked for the run (:func:`pem.runfolder.locked`)."""
     speeds_kmh = [float(v) for v in speeds_kmh]
     if not speeds_kmh:
         raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
@@ -137,11 +144,11 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     with runfolder.locked(out_dir, "report") as out:
         return _run_report(case, cases, speeds_kmh, out, n_samples=n_samples, seed=seed, n_jobs=n_jobs,
                            backend=backend, resume=resume, progress=progress, case_name=case_name,
-                           sweep_speeds=sweep_speeds)
+                           sweep_speeds=sweep_speeds, error_estimate=error_estimate)
 
 
 def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, backend, resume, progress,
-                case_name, sweep_speeds) -> Report:
+                case_name, sweep_speeds, error_estimate) -> Report:
     """:func:`run_report` in the locked run folder ``out``, the speeds' cases validated."""
     from pem.io import ensure_dir
     from pem.parallel import run_tasks, runs_here
@@ -153,11 +160,14 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
     # here as soon as its tasks are done, while the workers go on with the next speeds.
     ref = _reference_index(speeds_kmh, case)
     order = [ref] + [i for i in range(len(cases)) if i != ref]
-    runs = [_plan_speed(i, speeds_kmh[i], cases[i], out, n_samples, seed, n_jobs, resume) for i in order]
+    runs = [_plan_speed(i, speeds_kmh[i], cases[i], out, n_samples, seed, n_jobs, resume, error_estimate)
+            for i in order]
     serial = runs_here(n_jobs, backend)
     tasks = []
     for run in runs:
         tasks += run.pem_plan.tasks(progress=progress and serial)
+        for p in run.error_plans:
+            tasks += p.tasks(progress=progress and serial)
         tasks += run.mc_plan.tasks()
     results = run_tasks(tasks, n_jobs, backend, progress=progress and not serial, desc="report tasks")
     by_index, timings, figures = {}, {}, {}
@@ -166,8 +176,13 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
         t0 = time.perf_counter()
         plan = run.pem_plan
         pem = plan.combine([next(results) for _ in plan.todo])
-        if plan.result is None:
+        if run.error_plans:
+            refined = [p.combine([next(results) for _ in p.todo]) for p in run.error_plans]
+            pem = replace(pem, errors=estimate_errors(pem, *refined))
+        if plan.result is None or run.error_plans:
             plan.save(pem)
+        for p in run.error_plans:
+            p.discard()
         t1 = time.perf_counter()
         mc = run.mc_plan.combine([next(results) for _ in run.mc_plan.todo])
         save_mc(mc, run.case, run.folder)
@@ -246,9 +261,40 @@ def _write_tables(analyses, out: Path) -> dict:
              "outside_stderr": e.outside_stderr, "expected": THREE_SIGMA_OUTSIDE}
             for a in analyses for (f, s), e in a.envelopes.items()]),
     }
+    estimated = [a for a in analyses if a.pem.errors is not None]
+    if estimated:
+        tables["errors"] = pd.concat([_with_speed(a.pem.errors.to_dataframe(), a) for a in estimated],
+                                     ignore_index=True)
     for name, df in tables.items():
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False))
     return tables
+
+
+def _error_kinds(errors) -> pd.DataFrame:
+    """Per output kind (every car, wheelset and span one kind), the output of the largest
+    estimated error and its estimates, in per cent."""
+    df = errors.to_dataframe()
+    df["kind"] = df["output"].str.replace(r"^(car|ws|span)\d+_", r"\1*_", regex=True)
+    df["worst"] = np.maximum(df["std_error"], df["mean_error"])
+    rows = df.loc[df.groupby("kind", sort=False)["worst"].idxmax()]
+    out = pd.DataFrame({"output kind": rows["kind"], "worst output": rows["output"]})
+    for col, label in (("std_error", "σ [%]"), ("std_error_time", "σ, step [%]"),
+                       ("std_error_grid", "σ, grid [%]"), ("mean_error", "mean [%]")):
+        out[label] = 100 * rows[col].to_numpy()
+    out["above 1 %"] = np.where(rows["worst"].to_numpy() > FLAG_LEVEL, "FLAG", "")
+    return out
+
+
+def _error_caption(a: SpeedAnalysis, outs) -> str:
+    """The caption's note of the PEM's estimated discretisation error over the outputs ``outs``."""
+    e = a.pem.errors
+    if e is None:
+        return ""
+    idx = [e.names.index(o) for o in outs if o in e.names]
+    if not idx:
+        return ""
+    return (f"; estimated discretisation error of the PEM: σ {100 * e.std_error[idx].max():.2f} %, "
+            f"mean {100 * e.mean_error[idx].max():.2f} %")
 
 
 # --------------------------------------------------------------------------- figures
@@ -292,14 +338,15 @@ def _speed_figures(a: SpeedAnalysis, fig_dir: Path, reference: bool) -> dict:
         for key, outs, what, num in groups:
             for k, stat in enumerate(("mean", "std")):
                 label = "Mean values" if stat == "mean" else "Standard deviations"
-                cap = f"Fig. {num + k}: {label} of the {what}, {v} (black: PEM; red: Monte Carlo)"
+                cap = (f"Fig. {num + k}: {label} of the {what}, {v} (black: PEM; red: Monte Carlo)"
+                       + _error_caption(a, outs))
                 figs["reference"].append(_save(fig_dir, plots.plot_statistics(a.pem, a.mc, outs, stat, cap),
                                                f"fig{num + k:02d}_{key}_{stat}.png", cap))
         psd_num = {"bridge_disp": 12, "bridge_acc": 13, "car_acc": 14, "wheel_force": 15}
         for key, outs, what, _ in groups:
             outs = [o for o in outs if o in a.pem.psd_names]
             if outs:
-                cap = f"Fig. {psd_num[key]}: evolutionary PSD of the {what}, {v}"
+                cap = f"Fig. {psd_num[key]}: evolutionary PSD of the {what}, {v}" + _error_caption(a, outs)
                 figs["reference"].append(_save(fig_dir, plots.plot_psd(a.pem, outs, cap),
                                                f"fig{psd_num[key]}_{key}_psd.png", cap))
     cap = (f"Figs. 16-18: distributions of the safety factors (Table 6 bins), {v}, "
@@ -436,6 +483,25 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     if rep.sweep_dir is not None:
         parts.append(f"<p>Speed sweep: <a href='{rep.sweep_dir}/index.html'>{rep.sweep_dir}/index.html</a> "
                      f"(<a href='{rep.sweep_dir}/sweep.csv'>sweep.csv</a>).</p>")
+    # discretisation error
+    parts.append("<h2>Discretisation error of the PEM</h2>")
+    if "errors" not in rep.tables:
+        parts.append("<p>Not estimated: <code>pemvbi report --error-estimate</code> estimates each output's error "
+                     "from a run at half the time step and one on twice the grid points.</p>")
+    else:
+        parts.append("<p>Estimated from a run at half the time step and one on twice the grid points (Richardson, "
+                     "<code>pem.discretisation</code>): the largest relative error of σ(t) where σ exceeds 5 % of its "
+                     "maximum, from the step and from the grid, and of the mean (relative to the mean, or to a tenth "
+                     f"of the output's σ scale where the mean is near zero). Flagged above {100 * FLAG_LEVEL:g} %. "
+                     "The output of the largest estimate of each kind; all in <code>errors.csv</code>.</p>")
+        for a in an:
+            if a.pem.errors is None:
+                continue
+            flagged = a.pem.errors.flagged()
+            parts.append(f"<p><b>{a.speed_kmh:g} km/h</b>: " + (
+                f"{len(flagged)} outputs above {100 * FLAG_LEVEL:g} %: " + html.escape(", ".join(flagged))
+                if flagged else f"no output above {100 * FLAG_LEVEL:g} %") + ".</p>")
+            parts.append(_html_table(_error_kinds(a.pem.errors)).replace(">FLAG<", " class='fail'>FLAG<"))
     # agreement
     parts.append("<h2>PEM against Monte Carlo</h2><p>Over the steps where the PEM σ exceeds 5 % of its maximum: "
                  "largest relative σ difference, mean σ ratio, fraction of steps inside the pointwise 95 % χ² band "
@@ -473,9 +539,8 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
         parts.append(f"<figure><img src='{html.escape(src)}' alt='{html.escape(cap)}'>"
                      f"<figcaption>{html.escape(cap)}</figcaption></figure>")
     parts.append("<h2>Data</h2><ul>" + "".join(
-        f"<li><a href='{n}'>{n}</a></li>" for n in ("table6.csv", "exceedance.csv", "first_passage.csv",
-                                                    "agreement.csv", "gates.csv", "envelopes.csv",
-                                                    "provenance.json"))
+        f"<li><a href='{n}.csv'>{n}.csv</a></li>" for n in rep.tables)
+                 + "<li><a href='provenance.json'>provenance.json</a></li>"
                  + "".join(f"<li><a href='{speed_folder(a.speed_kmh)}/pem.nc'>{speed_folder(a.speed_kmh)}/pem.nc</a>, "
                            f"<a href='{speed_folder(a.speed_kmh)}/mc.nc'>mc.nc</a></li>" for a in an) + "</ul>")
     parts.append("</body></html>\n")

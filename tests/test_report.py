@@ -144,3 +144,27 @@ def test_report_bad_input(tmp_path, args, needle):
     assert needle in lines[-1] and "Traceback" not in r.stderr
     assert sum("error:" in ln for ln in lines) == 1  # one error line (after argparse's usage, if any)
     assert not (tmp_path / "x" / "index.html").exists()
+
+
+def test_error_estimate_added_to_a_finished_report(report_dir):
+    """``--error-estimate`` on a finished report (run last: it adds to the folder): each speed's
+    pem.nc gains the estimate while the PEM and the Monte Carlo batches are read back; errors.csv,
+    the HTML table and the figures' captions show it."""
+    text = (report_dir / "index.html").read_text()
+    assert "Discretisation error of the PEM" in text and "Not estimated" in text
+    cmd = [sys.executable, "-m", "pem.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
+           "--seed", "4", "--jobs", "2", "--out", str(report_dir), "--resume", "--error-estimate"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    er = pd.read_csv(report_dir / "errors.csv")
+    assert {"speed", "output", "std_error", "std_error_time", "std_error_grid", "mean_error", "flagged"} <= set(er.columns)
+    assert sorted(set(np.round(er["speed"] * 3.6, 6))) == [250.0, 350.0]
+    assert (er[["std_error", "std_error_time", "std_error_grid", "mean_error"]] >= 0).all().all()
+    assert (er["std_error"] <= er["std_error_time"] + er["std_error_grid"] + 1e-15).all()
+    text = (report_dir / "index.html").read_text()
+    assert "Not estimated" not in text and "errors.csv" in text
+    assert len(re.findall(r"estimated discretisation error of the PEM: σ [0-9.]+ %, mean [0-9.]+ %", text)) >= 8
+    prov = json.loads((report_dir / "provenance.json").read_text())
+    for v, folder in (("250 km/h", "v250"), ("350 km/h", "v350")):
+        assert prov["timings_s"][v]["pem_loaded"] is True and prov["timings_s"][v]["mc_batches_computed"] == 0
+        assert not (report_dir / folder / "error_estimate").exists()
