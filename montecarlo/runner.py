@@ -257,7 +257,7 @@ def plan_mc(case: dict | Model, n_samples: int, seed: int = 0, *, batch_size: in
             old = _read_manifest(mpath)
             if old is not None and old != manifest:
                 diff = sorted(k for k in manifest if old.get(k) != manifest[k])
-                raise case_mod.CaseError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
+                raise case_mod.ParameterError([("resume", None)], f"{out} holds another run (differs in {', '.join(diff)})")
         atomic_write_text(mpath, json.dumps(manifest, indent=2) + "\n")
         key = runfolder.key_of("mc batch", manifest)
     elif resume:

@@ -92,6 +92,7 @@ from .deck import span_cutoff
 
 __all__ = [
     "CaseError",
+    "ParameterError",
     "Field",
     "deck_cutoff",
     "SCHEMA",
@@ -131,6 +132,32 @@ class CaseError(ValueError):
 
     def __init__(self, message: str):
         super().__init__(" ".join(str(message).split()))
+
+
+class ParameterError(CaseError):
+    """A bad argument of a library function, named as the function names it
+    (``"n_samples = 1: must be >= 2"``); an application names its own option instead
+    (:meth:`for_options`).
+
+    ``arguments``: (parameter, value shown) pairs, the value None for a switch;
+    ``requirement``: what is allowed."""
+
+    def __init__(self, arguments: Sequence[tuple[str, str | None]], requirement: str):
+        self.arguments, self.requirement = tuple(arguments), str(requirement)
+        super().__init__(self._text({p: f"{p} = {v}" if v is not None else p for p, v in self.arguments}))
+
+    def _text(self, shown: dict) -> str:
+        return ", ".join(shown[p] for p, _ in self.arguments) + ": " + self.requirement
+
+    def for_options(self, options: Mapping[str, str]) -> str:
+        """The message with each parameter that ``options`` maps (parameter -> option, e.g.
+        ``{"n_samples": "--samples"}``) named as that option: ``"--samples 1: must be >= 2"``."""
+        shown = {}
+        for p, v in self.arguments:
+            name = options.get(p)
+            shown[p] = (f"{p} = {v}" if v is not None else p) if name is None else \
+                (f"{name} {v}" if v is not None else name)
+        return " ".join(self._text(shown).split())
 
 
 # --------------------------------------------------------------------------- schema

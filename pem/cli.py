@@ -38,7 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from pem.case import CaseError, case_hash, case_summary, load_case, render_case
+from pem.case import CaseError, ParameterError, case_hash, case_summary, load_case, render_case
 
 __all__ = ["main", "build_parser", "command", "COMMANDS"]
 
@@ -459,6 +459,11 @@ def _os_message(exc: OSError) -> str:
     return str(exc) or type(exc).__name__
 
 
+#: The library's parameter names -> this command line's options (:class:`pem.case.ParameterError`).
+OPTION_OF = {"speeds_kmh": "--speeds", "n_samples": "--samples", "resume": "--resume", "backend": "--backend",
+             "length": "--length", "dx": "--dx"}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``pemvbi`` command line; return the exit status."""
     parser = build_parser()
@@ -468,6 +473,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     try:
         status = args._run(args)
+    except ParameterError as exc:  # a library function's argument, named as this command's option
+        _error(exc.for_options(OPTION_OF))
+        return 2
     except CaseError as exc:
         _error(str(exc))
         return 2

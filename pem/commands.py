@@ -103,8 +103,8 @@ def run_irregularity(case: dict, out_dir, *, length: float, seed: int = 0, index
     dx = float(dx) if dx else float(case["track"]["wavelength_min"]) / 20
     n_points = int(np.floor(length / dx)) + 1
     if n_points > 20_000_000:
-        raise case_mod.CaseError(f"--length {length:g} m at --dx {dx:g} m: {n_points} points; "
-                                 "allowed at most 20,000,000")
+        raise case_mod.ParameterError([("length", f"{length:g} m"), ("dx", f"{dx:g} m")],
+                                      f"{n_points} points; allowed at most 20,000,000")
     x = dx * np.arange(n_points)
     gen = HarmonicSuperposition(frequency_grid(case), track_spectra(case, roll=False))
     sample = gen.sample(seed, index)

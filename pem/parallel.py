@@ -92,9 +92,9 @@ def dask_client(address: str | None = None, n_workers: int = 2):
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:  # optional dependency: a user-facing one-line error
-        from .case import CaseError
+        from .case import ParameterError
 
-        raise CaseError("--backend dask: needs dask.distributed (pip install 'pemvbi[dask]')") from None
+        raise ParameterError([("backend", "dask")], "needs dask.distributed (pip install 'pemvbi[dask]')") from None
     if address:
         client = Client(address)
         cluster = None

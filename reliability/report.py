@@ -63,7 +63,7 @@ def case_at_speed(case: dict, speed_kmh: float) -> dict:
     try:
         return case_mod.validate_case(c)
     except case_mod.CaseError as exc:
-        raise case_mod.CaseError(f"--speeds {speed_kmh:g}: {exc}") from None
+        raise case_mod.ParameterError([("speeds_kmh", f"{speed_kmh:g}")], str(exc)) from None
 
 
 def speed_folder(speed_kmh: float) -> str:
@@ -135,11 +135,13 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
     is locked for the run (:func:`pem.runfolder.locked`)."""
     speeds_kmh = [float(v) for v in speeds_kmh]
     if not speeds_kmh:
-        raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
+        raise case_mod.ParameterError([("speeds_kmh", "[]")], "give at least one speed (km/h)")
     if len(set(speeds_kmh)) != len(speeds_kmh):
-        raise case_mod.CaseError(f"--speeds {' '.join(f'{v:g}' for v in speeds_kmh)}: speeds must be distinct")
+        raise case_mod.ParameterError([("speeds_kmh", " ".join(f"{v:g}" for v in speeds_kmh))],
+                                      "speeds must be distinct")
     if n_samples < 2:
-        raise case_mod.CaseError(f"--samples {n_samples}: must be >= 2 (standard deviations across samples)")
+        raise case_mod.ParameterError([("n_samples", f"{n_samples}")],
+                                      "must be >= 2 (standard deviations across samples)")
     cases = [case_at_speed(case, v) for v in speeds_kmh]
     with runfolder.locked(out_dir, "report") as out:
         return _run_report(case, cases, speeds_kmh, out, n_samples=n_samples, seed=seed, n_jobs=n_jobs,

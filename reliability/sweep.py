@@ -44,12 +44,12 @@ def parse_speeds(spec) -> list[float]:
         try:
             nums = [float(p) for p in parts]
         except ValueError:
-            raise case_mod.CaseError(f"--speeds {spec!r}: must be START:STOP:STEP in km/h, or numbers") from None
+            raise case_mod.ParameterError([("speeds_kmh", repr(spec))], "must be START:STOP:STEP in km/h, or numbers") from None
         if len(nums) != 3:
-            raise case_mod.CaseError(f"--speeds {spec!r}: must be START:STOP:STEP in km/h, or numbers")
+            raise case_mod.ParameterError([("speeds_kmh", repr(spec))], "must be START:STOP:STEP in km/h, or numbers")
         a, b, s = nums
         if not (a > 0 and b >= a and s > 0):
-            raise case_mod.CaseError(f"--speeds {spec!r}: need 0 < START <= STOP and STEP > 0 (km/h)")
+            raise case_mod.ParameterError([("speeds_kmh", repr(spec))], "need 0 < START <= STOP and STEP > 0 (km/h)")
         n = int(np.floor((b - a) / s + 1e-9)) + 1
         return [round(a + i * s, 9) for i in range(n)]
     return [float(v) for v in spec]
@@ -92,7 +92,7 @@ def run_sweep(case: dict, speeds_kmh, out_dir, *, n_jobs: int = 1, backend: str 
     the summary table (scope "max" rows)."""
     speeds_kmh = parse_speeds(speeds_kmh)
     if not speeds_kmh:
-        raise case_mod.CaseError("--speeds: give at least one speed (km/h)")
+        raise case_mod.ParameterError([("speeds_kmh", "[]")], "give at least one speed (km/h)")
     cases = [case_at_speed(case, v) for v in speeds_kmh]
     with runfolder.locked(out_dir, "sweep") as out:
         return _run_sweep(case, cases, speeds_kmh, out, n_jobs, backend, resume, progress)

@@ -90,3 +90,32 @@ def test_readme_python_example_runs_as_written(capsys):
     assert analysis.speed_kmh == 300.0 and analysis.case["train"]["n_cars"] == 2
     assert namespace["mc"].n_samples == 32 and len(analysis.exceedance) > 0
     assert "bridge_acc_z_std" in capsys.readouterr().out
+
+
+def test_library_errors_name_parameters_and_the_cli_its_options(tmp_path):
+    case = pem.load_case("paper", SMALL)
+    with pytest.raises(pem.case.ParameterError) as err:
+        reliability.run_report(case, [250.0], tmp_path / "r", n_samples=1)
+    assert str(err.value) == "n_samples = 1: must be >= 2 (standard deviations across samples)"
+    assert err.value.for_options({"n_samples": "--samples"}) == \
+        "--samples 1: must be >= 2 (standard deviations across samples)"
+    with pytest.raises(pem.case.ParameterError, match=r"^speeds_kmh = 250 250: speeds must be distinct$"):
+        reliability.run_report(case, [250.0, 250.0], tmp_path / "r")
+    with pytest.raises(pem.case.ParameterError, match=r"^speeds_kmh = '1:2': must be START:STOP:STEP"):
+        reliability.run_sweep(case, "1:2", tmp_path / "s")
+    switch = pem.case.ParameterError([("resume", None), ("n_samples", "3")], "another run")
+    assert str(switch) == "resume, n_samples = 3: another run"
+    assert switch.for_options({"resume": "--resume"}) == "--resume, n_samples = 3: another run"
+    assert isinstance(switch, pem.CaseError)
+
+
+def test_no_library_error_message_names_a_command_line_option():
+    """Messages raised outside the command line (pem/cli.py, pem/commands.py) name parameters:
+    none starts with an option's "--"."""
+    root = Path(__file__).resolve().parents[1]
+    allowed = {root / "pem" / "cli.py", root / "pem" / "commands.py"}
+    pattern = re.compile(r"""(?:Error|raise)\w*\(\s*f?["']--""")
+    found = [f"{p.relative_to(root)}:{i}" for pkg in ("pem", "montecarlo", "reliability")
+             for p in sorted((root / pkg).glob("*.py")) if p not in allowed
+             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if pattern.search(line)]
+    assert not found, found
