@@ -43,6 +43,7 @@ from pem.kernels import slab_moments
 from pem.model import Model, build_model
 from pem.outputs import stats_dataframe
 from pem.parallel import run_tasks
+from pem.results import Result, case_attrs, case_of
 from pem.spectra import frequency_grid, track_spectra
 
 from .excitation import SampleColumns
@@ -61,8 +62,9 @@ DEFAULT_HISTORY_OUTPUTS = (
 
 
 @dataclass
-class MCResult:
-    """Monte Carlo statistics: mean and std across samples (n_outputs, n_time), SI units."""
+class MCResult(Result):
+    """Monte Carlo statistics: mean and std across samples (n_outputs, n_time), SI units, of
+    the validated ``case`` (:class:`pem.results.Result`)."""
 
     time: np.ndarray
     names: tuple[str, ...]
@@ -75,16 +77,16 @@ class MCResult:
     history_names: tuple[str, ...]
     histories: np.ndarray  # (n_samples, n_history, n_time) float32
     timings: dict = field(default_factory=dict)
+    case: dict = field(repr=False, default_factory=dict)
 
-    def index(self, name: str) -> int:
-        return self.names.index(name)
+    kind = "mc"
 
     def to_dataframe(self):
         """Columns ``time``, then ``<output>_mean`` and ``<output>_std``."""
 
         return stats_dataframe(self.time, self.names, self.mean, self.std)
 
-    def to_dataset(self, case: dict | None = None):
+    def to_dataset(self):
         """xarray Dataset: mean and std (output, time), per-sample extremes and histories."""
         import xarray as xr
 
@@ -107,10 +109,19 @@ class MCResult:
                 "extreme": ("extreme", ["max", "min"]),
             },
             attrs={"title": "pemvbi Monte Carlo statistics", "seed": self.seed, "n_samples": self.n_samples,
-                   "case_toml": case_mod.render_case(case) if case else "",
-                   "case_hash": case_mod.case_hash(case) if case else "",
-                   "timings_s": str(self.timings)},
+                   **case_attrs(self.kind, self.case), "timings_s": str(self.timings)},
         )
+
+    @classmethod
+    def from_dataset(cls, ds) -> "MCResult":
+        """The result back from :meth:`to_dataset` (e.g. ``xarray.open_dataset("mc.nc")``)."""
+        arr = lambda k: np.asarray(ds[k].values)
+        return cls(time=arr("time"), names=tuple(str(x) for x in ds["output"].values),
+                   units=tuple(str(x) for x in ds["output_units"].values),
+                   n_samples=int(ds.attrs["n_samples"]), seed=int(ds.attrs["seed"]), mean=arr("mean"),
+                   std=arr("std"), extremes=arr("extremes"),
+                   history_names=tuple(str(x) for x in ds["history_output"].values),
+                   histories=arr("history"), timings={"loaded": True}, case=case_of(ds))
 
 
 def _combine(blocks):
@@ -219,6 +230,7 @@ class MCPlan:
             histories=np.concatenate([p["histories"] for p in ordered]),
             timings={"wall_s": round(time.perf_counter() - self.started, 3), "batches": len(self.starts),
                      "computed": len(self.todo)},
+            case=self.case,
         )
 
 
@@ -317,11 +329,11 @@ def run_mc(case: dict | Model, n_samples: int, seed: int = 0, *, batch_size: int
                                   desc="MC batches", unit="batch"))
 
 
-def save_mc(res: MCResult, case: dict, folder) -> None:
+def save_mc(res: MCResult, folder) -> None:
     """``folder/mc_stats.csv`` (``time``, ``<output>_mean``, ``<output>_std``) and ``folder/mc.nc``
     (:meth:`MCResult.to_dataset`) with its checksum record (:mod:`pem.runfolder`)."""
     folder = Path(folder)
     df = res.to_dataframe()
     write_csv(folder / "mc_stats.csv", {c: df[c].to_numpy() for c in df.columns})
-    runfolder.save_netcdf(folder / "mc.nc", res.to_dataset(case),
-                          runfolder.key_of("mc.nc", case_mod.case_hash(case), res.seed, res.n_samples))
+    runfolder.save_netcdf(folder / "mc.nc", res.to_dataset(),
+                          runfolder.key_of("mc.nc", case_mod.case_hash(res.case), res.seed, res.n_samples))

@@ -3,14 +3,13 @@ output folder, and write their files atomically (:mod:`pem.io`). SI units in eve
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 from . import case as case_mod
 from . import runfolder
-from .io import atomic_save_npz, ensure_dir, write_csv
+from .io import ensure_dir, write_csv
 from .model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
 from .vehicle import vehicle_modes
 
@@ -42,32 +41,13 @@ def run_modes(case: dict, out_dir) -> None:
 
 def run_deterministic(case: dict, out_dir) -> None:
     """One time history on smooth track: ``deterministic.csv`` (time, then every named output)
-    and ``deterministic.npz`` (outputs, units, vehicle coordinates, modal coordinates, case)."""
+    and ``deterministic.nc`` (:class:`pem.model.DeterministicResult`: the outputs, the vehicle's
+    and the bridge's coordinates, the case; ``DeterministicResult.load`` reads it back)."""
     out = Path(ensure_dir(out_dir))
-    t0 = time.perf_counter()
-    model = build_model(case)
-    res = _run_deterministic(model, progress=True)
-    wall = time.perf_counter() - t0
-    columns = {"time": res.time}
-    columns.update({n: res.outputs[:, i] for i, n in enumerate(res.names)})
-    write_csv(out / "deterministic.csv", columns)
-    sys_ = model.system
-    atomic_save_npz(
-        out / "deterministic.npz",
-        time=res.time,
-        outputs=res.outputs,
-        output_names=np.array(res.names),
-        output_units=np.array(res.units),
-        vehicle_dofs=res.vehicle_dofs,
-        vehicle_dof_labels=np.array([f"car{c + 1}.{lab}" for c in range(sys_.n_units)
-                                     for lab in sys_.unit.free_labels]),
-        modal_coordinates=res.modal_coordinates,
-        modal_frequencies_hz=(np.asarray(sys_.bridge.frequencies_hz) if sys_.bridge is not None
-                              else np.zeros(0)),
-        case_toml=np.array(case_mod.render_case(case)),
-        case_hash=np.array(case_mod.case_hash(case)),
-        wall_time_s=np.array(wall),
-    )
+    res = _run_deterministic(build_model(case), progress=True)
+    df = res.to_dataframe()
+    write_csv(out / "deterministic.csv", {c: df[c].to_numpy() for c in df.columns})
+    res.save(out / "deterministic.nc")
 
 
 def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, psd_every: int = 1,
@@ -131,4 +111,4 @@ def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs
                 res = run_mc(case, n_samples, seed, backend="dask", **kw)
         else:
             res = run_mc(case, n_samples, seed, **kw)
-        save_mc(res, case, out)
+        save_mc(res, out)

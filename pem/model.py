@@ -10,7 +10,8 @@ beam end of the bridge (x = 0), on rigid track; the train runs in +x at ``analys
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -18,6 +19,7 @@ from threadpoolctl import threadpool_limits
 from . import case as case_mod
 from .bridge import BridgeModelError, BridgeModes, BridgeParameters, bridge_modes
 from .outputs import OutputSet, build_outputs
+from .results import Result, case_attrs, case_of
 from .spectra import track_spectra
 from .system import TimeStepError, TrainBridgeSystem, check_time_step
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
@@ -162,25 +164,61 @@ def build_model(case: dict) -> Model:
 
 
 @dataclass(frozen=True)
-class DeterministicResult:
-    """One time history on smooth track: outputs (n_steps + 1, n_outputs) in SI units."""
+class DeterministicResult(Result):
+    """One time history on smooth track (:class:`pem.results.Result`), SI units: ``values``
+    (n_outputs, n_time); ``vehicle_dofs`` (n_free, n_time), the vehicle's free coordinates
+    (unit-major, labelled ``vehicle_dof_labels``); ``modal_coordinates`` (n_modes, n_time), the
+    bridge's modal coordinates (their frequencies ``modal_frequencies_hz``)."""
 
     time: np.ndarray
-    outputs: np.ndarray
+    values: np.ndarray
     names: tuple[str, ...]
     units: tuple[str, ...]
-    vehicle_dofs: np.ndarray  # (n_steps + 1, n_free) vehicle free coordinates
-    modal_coordinates: np.ndarray  # (n_steps + 1, n_modes)
+    vehicle_dofs: np.ndarray
+    vehicle_dof_labels: tuple[str, ...]
+    modal_coordinates: np.ndarray
+    modal_frequencies_hz: np.ndarray
+    case: dict = field(repr=False, default_factory=dict)
+
+    kind: ClassVar[str] = "deterministic"
 
     def column(self, name: str) -> np.ndarray:
-        return self.outputs[:, self.names.index(name)]
+        """The history of output ``name`` (n_time,)."""
+        return self.values[self.index(name)]
 
     def to_dataframe(self):
+        """Columns ``time``, then every output."""
         import pandas as pd
 
-        df = pd.DataFrame(self.outputs, columns=list(self.names))
+        df = pd.DataFrame(self.values.T, columns=list(self.names))
         df.insert(0, "time", self.time)
         return df
+
+    def to_dataset(self):
+        """xarray Dataset: ``value`` (output, time), ``vehicle_dofs``, ``modal_coordinates``."""
+        import xarray as xr
+
+        return xr.Dataset(
+            {"value": (("output", "time"), self.values, {"long_name": "output on smooth track"}),
+             "vehicle_dofs": (("vehicle_dof", "time"), self.vehicle_dofs,
+                              {"long_name": "vehicle free coordinates (m, rad)"}),
+             "modal_coordinates": (("mode", "time"), self.modal_coordinates,
+                                   {"long_name": "bridge modal coordinates (mass-normalised modes)"})},
+            coords={"time": ("time", self.time, {"units": "s"}), "output": ("output", list(self.names)),
+                    "output_units": ("output", list(self.units)),
+                    "vehicle_dof": ("vehicle_dof", list(self.vehicle_dof_labels)),
+                    "mode": ("mode", np.arange(1, len(self.modal_frequencies_hz) + 1)),
+                    "modal_frequency": ("mode", self.modal_frequencies_hz, {"units": "Hz"})},
+            attrs={"title": "pemvbi deterministic run (smooth track)", **case_attrs(self.kind, self.case)})
+
+    @classmethod
+    def from_dataset(cls, ds) -> "DeterministicResult":
+        arr = lambda k: np.asarray(ds[k].values)
+        return cls(time=arr("time"), values=arr("value"), names=tuple(str(x) for x in ds["output"].values),
+                   units=tuple(str(x) for x in ds["output_units"].values), vehicle_dofs=arr("vehicle_dofs"),
+                   vehicle_dof_labels=tuple(str(x) for x in ds["vehicle_dof"].values),
+                   modal_coordinates=arr("modal_coordinates"),
+                   modal_frequencies_hz=np.asarray(ds["modal_frequency"].values, float), case=case_of(ds))
 
 
 def mean_outputs(model: Model, progress: bool = False, blas_threads: int | None = 1):
@@ -204,11 +242,14 @@ def run_deterministic(model: Model, progress: bool = False) -> DeterministicResu
     steps (:func:`mean_outputs`)."""
     sys_ = model.mean_system
     n = model.n_steps
-    out = np.empty((n + 1, len(model.outputs.names)))
-    xf = np.empty((n + 1, sys_.n_free))
-    xq = np.empty((n + 1, sys_.n_modes))
+    out = np.empty((len(model.outputs.names), n + 1))
+    xf = np.empty((sys_.n_free, n + 1))
+    xq = np.empty((sys_.n_modes, n + 1))
     for i, y, st in mean_outputs(model, progress=progress):
-        out[i] = y
-        xf[i] = st.xf[..., 0].T.ravel()  # unit-major, as vehicle_dof_labels
-        xq[i] = st.xq[:, 0]
-    return DeterministicResult(model.times, out, model.outputs.names, model.outputs.units, xf, xq)
+        out[:, i] = y
+        xf[:, i] = st.xf[..., 0].T.ravel()  # unit-major, as the labels
+        xq[:, i] = st.xq[:, 0]
+    labels = tuple(f"car{c + 1}.{lab}" for c in range(sys_.n_units) for lab in sys_.unit.free_labels)
+    freqs = np.asarray(sys_.bridge.frequencies_hz, float) if sys_.bridge is not None else np.zeros(0)
+    return DeterministicResult(model.times, out, model.outputs.names, model.outputs.units, xf, labels, xq, freqs,
+                               model.case)

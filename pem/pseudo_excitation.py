@@ -87,6 +87,7 @@ from .io import ensure_dir, write_csv
 from .kernels import OUTPUT_SUMS, WHEEL_SUMS, mirror_units, pem_step_sums, psd_step
 from .model import Model, build_model, mean_outputs
 from .outputs import stats_dataframe
+from .results import Result, case_attrs, case_of
 from .parallel import run_tasks, runs_here
 from .system import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
@@ -184,7 +185,7 @@ class PseudoExcitation:
 
 
 @dataclass
-class PEMResult:
+class PEMResult(Result):
     """PEM statistics of every named output (SI units; see the module docstring).
 
     Arrays: ``mean``, ``std``, ``std_rate`` (sigma of dy/dt), ``cov_rate`` (cov(y, dy/dt)),
@@ -220,8 +221,7 @@ class PEMResult:
     timings: dict = field(default_factory=dict)
     errors: ErrorEstimate | None = field(default=None, repr=False)
 
-    def index(self, name: str) -> int:
-        return self.names.index(name)
+    kind = "pem"
 
     def to_dataframe(self):
         """Columns ``time``, then ``<output>_mean`` and ``<output>_std``."""
@@ -277,8 +277,7 @@ class PEMResult:
                 "title": "pemvbi nonstationary PEM statistics",
                 "references": "Zhang, Zhou, Wu (2021), Railway Engineering Science 30(1):41-56",
                 "speed_m_s": self.speed,
-                "case_toml": case_mod.render_case(self.case) if self.case else "",
-                "case_hash": case_mod.case_hash(self.case) if self.case else "",
+                **case_attrs(self.kind, self.case),
                 "grid_spacing": self.grid.spacing,
                 "grid_knee_m-1": float(self.grid.knee) if self.grid.knee is not None else np.nan,
                 "timings_s": str(self.timings),
@@ -298,8 +297,7 @@ class PEMResult:
         knee = float(ds.attrs.get("grid_knee_m-1", np.nan))
         grid = FrequencyGrid(np.asarray(f, float), np.asarray(ds["spatial_frequency_weight"].values, float),
                              str(ds.attrs.get("grid_spacing", "log")), None if np.isnan(knee) else knee)
-        text = ds.attrs.get("case_toml", "")
-        case = case_mod.loads_case(text, name="pem.nc") if text else {}
+        case = case_of(ds)
         arr = lambda k: np.asarray(ds[k].values)
         return cls(
             time=arr("time"), names=tuple(str(x) for x in ds["output"].values),

@@ -187,7 +187,7 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
             p.discard()
         t1 = time.perf_counter()
         mc = run.mc_plan.combine([next(results) for _ in run.mc_plan.todo])
-        save_mc(mc, run.case, run.folder)
+        save_mc(mc, run.folder)
         t2 = time.perf_counter()
         a = analyse_speed(run.case, pem, mc)
         t3 = time.perf_counter()

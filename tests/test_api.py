@@ -119,3 +119,28 @@ def test_no_library_error_message_names_a_command_line_option():
              for p in sorted((root / pkg).glob("*.py")) if p not in allowed
              for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if pattern.search(line)]
     assert not found, found
+
+
+def test_the_three_results_share_one_base_axis_order_and_files(tmp_path):
+    """Deterministic, PEM and MC results: (output, time) arrays, the case and its hash in the
+    dataset, save/load to the same values, and a file of one kind refused by another."""
+    case = pem.load_case("paper", SMALL)
+    model = pem.build_model(case)
+    results = {"deterministic": pem.run_deterministic(model), "pem": pem.run_pem(model),
+               "mc": montecarlo.run_mc(model, n_samples=16, seed=2)}
+    n_out, n_t = len(model.outputs.names), model.n_steps + 1
+    arrays = {"deterministic": "values", "pem": "std", "mc": "std"}
+    for kind, res in results.items():
+        assert isinstance(res, pem.results.Result) and res.kind == kind and res.case == case
+        assert getattr(res, arrays[kind]).shape == (n_out, n_t)
+        assert res.index("bridge_acc_z") == model.outputs.names.index("bridge_acc_z")
+        ds = res.to_dataset()
+        assert ds.attrs["case_hash"] == pem.case.case_hash(case) and ds.attrs["result_kind"] == kind
+        assert list(res.to_dataframe().columns)[0] == "time"
+        path = res.save(tmp_path / f"{kind}.nc")
+        back = type(res).load(path)
+        assert back.case == case and back.names == res.names
+        assert np.array_equal(getattr(back, arrays[kind]), getattr(res, arrays[kind]))
+    assert np.array_equal(results["deterministic"].values, results["pem"].mean)
+    with pytest.raises(ValueError, match="holds a pem result, not a mc result"):
+        montecarlo.MCResult.load(tmp_path / "pem.nc")

@@ -7,6 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pem.model import DeterministicResult
+
 SMALL = ["--set", "train.n_cars=1", "--set", "bridge.n_spans=2", "--set", "analysis.approach_length=5"]
 
 
@@ -45,9 +47,9 @@ def test_deterministic_command(tmp_path):
     assert df.time.iloc[-1] == pytest.approx((5 + 2 * 32.6 + 0.1 + 20.0) / (350 / 3.6), abs=1e-3)
     assert df.bridge_disp_z.min() < -1e-4  # SI: metres (a fraction of a millimetre)
     assert df.ws1_force_z_left.iloc[0] == pytest.approx(132.4e3 / 2, rel=2e-3)  # newtons
-    with np.load(out / "deterministic.npz") as z:
-        assert z["outputs"].shape == (len(df), len(expected) - 1)
-        assert list(z["output_names"]) == expected[1:]
-        assert z["modal_coordinates"].shape[0] == len(df)
-        assert "[vehicle]" in str(z["case_toml"])
+    back = DeterministicResult.load(out / "deterministic.nc")
+    assert back.values.shape == (len(expected) - 1, len(df)) and list(back.names) == expected[1:]
+    np.testing.assert_allclose(df[expected[1]].to_numpy(), back.values[0], rtol=1e-9, atol=0)  # CSV: %.10g
+    assert back.modal_coordinates.shape[1] == len(df) and back.vehicle_dofs.shape[1] == len(df)
+    assert back.vehicle_dof_labels[0].startswith("car1.") and back.case["train"]["n_cars"] == 1
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left

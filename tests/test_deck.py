@@ -180,7 +180,7 @@ def test_deck_outputs_are_the_filtered_acceleration_under_the_track(deterministi
     case, model, res = deterministic
     o = model.outputs
     e = case["track"]["eccentricity"]
-    y = res.outputs
+    y = res.values.T
     raw = y[:, o.index("bridge_acc_z")] + e * y[:, o.index("bridge_acc_rx")]
     ref = signal.dlsim(_scipy_foh(4, 30.0, case["analysis"]["dt"]) + (case["analysis"]["dt"],), raw)[1][:, 0]
     got = y[:, o.index("bridge_deck_acc_z")]

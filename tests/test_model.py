@@ -78,7 +78,7 @@ def test_slow_crossing_follows_static_influence_line(slow_crossing):
 def test_slow_crossing_wheel_loads_sum_to_weight(slow_crossing):
     model, res = slow_crossing
     cols = [i for i, n in enumerate(res.names) if "_force_z_" in n]
-    total = res.outputs[:, cols].sum(axis=1)
+    total = res.values[cols].sum(axis=0)
     W = model.system.unit.weight * model.system.n_units
     # inertia forces of a car at 2 m/s over a 0.3 mm deflection are ~1e-6 W
     np.testing.assert_allclose(total, W, rtol=1e-4)
@@ -120,11 +120,11 @@ def test_mean_substeps_are_the_finer_run_at_the_analysis_steps():
         fine = build_model(load_case("paper", base + [f"analysis.dt={0.001 / k}", "analysis.mean_substeps=1"]))
         assert sub.mean_substeps == k and sub.mean_system.dt == fine.system.dt
         a, b = run_deterministic(sub), run_deterministic(fine)
-        assert a.outputs.shape == (sub.n_steps + 1, len(sub.outputs.names))
+        assert a.values.shape == (len(sub.outputs.names), sub.n_steps + 1)
         np.testing.assert_array_equal(a.time, sub.times)
         n = sub.n_steps + 1
-        assert np.array_equal(a.outputs, b.outputs[::k][:n])
-        assert np.array_equal(a.modal_coordinates, b.modal_coordinates[::k][:n])
+        assert np.array_equal(a.values, b.values[:, ::k][:, :n])
+        assert np.array_equal(a.modal_coordinates, b.modal_coordinates[:, ::k][:, :n])
     one = build_model(load_case("paper", base + ["analysis.mean_substeps=1"]))
     assert one.mean_system is one.system and one.mean_outputs is one.outputs
 

@@ -193,7 +193,7 @@ def test_mean_is_the_deterministic_run():
     res = run_pem(case, n_jobs=2)
     det = run_deterministic(build_model(case))
     assert res.mean.dtype == np.float64
-    assert np.array_equal(res.mean, det.outputs.T)
+    assert np.array_equal(res.mean, det.values)
 
 
 def _where(i):
