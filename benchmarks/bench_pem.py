@@ -13,6 +13,8 @@ Measures
     against the textbook trapezoidal rule with the mean at dt (``analysis.integrator =
     "average-acceleration"``, ``analysis.mean_substeps = 1``), serial and with 2 jobs,
     alternated in one process, best of two each;
+  * the discretisation error estimate (``error_estimate=True``: the run, one at dt/2 and one on
+    twice the grid points) against the run alone, with 2 jobs;
   * the cost of the fixed-shape slabs: the time stepping of the default grid's pseudo columns
     alone (no outputs or sums), in slabs of 48 columns against one slab of all columns,
     alternated in one process.
@@ -177,6 +179,11 @@ def main(argv=None):
         res[f"scheme_jobs{jobs}_default_s"] = round(min(walls["default"]), 2)
         res[f"scheme_jobs{jobs}_trapezoidal_s"] = round(min(walls["trapezoidal"]), 2)
         res[f"scheme_jobs{jobs}_cost_ratio"] = round(min(walls["default"]) / min(walls["trapezoidal"]), 3)
+    # the error estimate against the run alone (2 jobs)
+    t = time.perf_counter()
+    run_pem(case, n_jobs=2, error_estimate=True)
+    res["error_estimate_jobs2_wall_s"] = round(time.perf_counter() - t, 2)
+    res["error_estimate_cost_ratio"] = round(res["error_estimate_jobs2_wall_s"] / res["scheme_jobs2_default_s"], 2)
     # slabs of 48 columns against one slab, alternated (the host's speed drifts)
     width = 6 * SLAB_POINTS
     times = {width: [], None: []}
