@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pem.case import CaseError, ParameterError, case_hash, case_summary, load_case, render_case
+from pem.parallel import available_cores
 
 __all__ = ["main", "build_parser", "command", "COMMANDS"]
 
@@ -218,17 +219,24 @@ def _nonnegative_int(text: str) -> int:
     return _whole_number(text, 0)
 
 
+def _parallel_options(p: argparse.ArgumentParser, workers: str) -> None:
+    """--jobs (default: every core this process may use), --backend and --scheduler."""
+    n = available_cores()
+    p.add_argument("--jobs", type=_positive_int, default=n, metavar="J", help=f"{workers} (default: all {n} cores)")
+    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend (default loky)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="with --backend dask: the scheduler of a running dask.distributed cluster "
+                        "(default: a local cluster of J workers)")
+
+
 def _pem_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, metavar="KMH",
                    help="train speed in km/h (same as --set analysis.speed_kmh=KMH)")
-    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J",
-                   help="parallel workers for chunks of frequencies (default 1)")
+    _parallel_options(p, "parallel workers for chunks of frequencies")
     p.add_argument("--chunk-size", type=_positive_int, default=None, metavar="K",
                    help="grid points per integration (default: all, or split over the jobs)")
     p.add_argument("--psd-every", type=_positive_int, default=1, metavar="M",
                    help="keep S(omega, t) every M time steps (default 1)")
-    p.add_argument("--backend", choices=("loky", "dask"), default="loky",
-                   help="joblib backend for the chunks (default loky)")
     p.add_argument("--resume", action="store_true",
                    help="keep the finished pem.nc or PEM chunks of the same run in --out")
     p.add_argument("--error-estimate", action="store_true",
@@ -280,13 +288,10 @@ def _mc_options(p: argparse.ArgumentParser) -> None:
                    help="train speed in km/h (same as --set analysis.speed_kmh=KMH)")
     p.add_argument("--samples", type=_positive_int, required=True, metavar="N", help="number of samples")
     p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
-    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel workers (default 1)")
+    _parallel_options(p, "parallel workers for batches of samples")
     p.add_argument("--batch", type=_positive_int, default=None, metavar="B",
                    help="samples per integration (rounded up to a multiple of 16)")
     p.add_argument("--resume", action="store_true", help="keep the finished batches in --out")
-    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="dask scheduler address (default: a local cluster)")
     p.add_argument("--offsets", action="store_true",
                    help="random frequency offsets within the grid cells (Shinozuka & Jan)")
 
@@ -307,7 +312,7 @@ def _pem(args: argparse.Namespace) -> int:
     case, commands, out_dir = _prepare_run(args)
     commands.run_pem_command(case, out_dir, n_jobs=args.jobs, chunk_size=args.chunk_size,
                              psd_every=args.psd_every, backend=args.backend, resume=args.resume,
-                             error_estimate=args.error_estimate)
+                             error_estimate=args.error_estimate, scheduler=args.scheduler)
     return 0
 
 
@@ -317,8 +322,7 @@ def _report_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=_positive_int, default=100, metavar="N",
                    help="Monte Carlo samples per speed (default 100)")
     p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
-    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel workers (default 1)")
-    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend")
+    _parallel_options(p, "parallel workers for PEM chunks and Monte Carlo batches")
     p.add_argument("--resume", action="store_true",
                    help="reuse the finished PEM runs and Monte Carlo batches in --out")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -349,7 +353,7 @@ def _report(args: argparse.Namespace) -> int:
     if args.backend == "dask":
         from pem.parallel import dask_client
 
-        with dask_client():
+        with dask_client(args.scheduler, n_workers=args.jobs):
             rep = report.run_report(case, speeds, out_dir, backend="dask", **kw)
     else:
         rep = report.run_report(case, speeds, out_dir, **kw)
@@ -360,9 +364,7 @@ def _report(args: argparse.Namespace) -> int:
 def _sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speeds", nargs="+", required=True, metavar="KMH",
                    help="START:STOP:STEP in km/h (stop included), e.g. 200:400:10, or a list of speeds")
-    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J",
-                   help="speeds run in parallel (default 1)")
-    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="joblib backend")
+    _parallel_options(p, "speeds run in parallel")
     p.add_argument("--resume", action="store_true", help="keep the finished speeds in --out")
 
 
@@ -394,7 +396,7 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.backend == "dask":
         from pem.parallel import dask_client
 
-        with dask_client():
+        with dask_client(args.scheduler, n_workers=args.jobs):
             sweep.run_sweep(case, speeds, out_dir, n_jobs=args.jobs, backend="dask", resume=args.resume)
     else:
         sweep.run_sweep(case, speeds, out_dir, n_jobs=args.jobs, resume=args.resume)

@@ -51,12 +51,14 @@ def run_deterministic(case: dict, out_dir) -> None:
 
 
 def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, psd_every: int = 1,
-                    backend: str = "loky", resume: bool = False, error_estimate: bool = False) -> None:
+                    backend: str = "loky", resume: bool = False, error_estimate: bool = False,
+                    scheduler: str | None = None) -> None:
     """Nonstationary PEM in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): the chunk
     files while it runs, then ``pem.nc`` (xarray Dataset, h5netcdf) and ``pem_stats.csv``
     (``time``, then ``<output>_mean`` and ``<output>_std``). ``resume``: keep the verified
     ``pem.nc`` or chunks of the same plan. ``error_estimate``: also the discretisation error
-    estimate (:mod:`pem.discretisation`) in ``pem.nc``."""
+    estimate (:mod:`pem.discretisation`) in ``pem.nc``. ``scheduler``: the address of a running
+    dask.distributed cluster (backend "dask"; default a local one of ``n_jobs`` workers)."""
     from .pseudo_excitation import run_pem
 
     with runfolder.locked(out_dir, "pem") as out:
@@ -65,7 +67,7 @@ def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, ps
         if backend == "dask":
             from .parallel import dask_client
 
-            with dask_client():
+            with dask_client(scheduler, n_workers=n_jobs):
                 run_pem(case, backend="dask", **kw)
         else:
             run_pem(case, **kw)
@@ -107,7 +109,7 @@ def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs
         if backend == "dask":
             from .parallel import dask_client
 
-            with dask_client(scheduler):
+            with dask_client(scheduler, n_workers=n_jobs):
                 res = run_mc(case, n_samples, seed, backend="dask", **kw)
         else:
             res = run_mc(case, n_samples, seed, **kw)

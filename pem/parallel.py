@@ -12,10 +12,20 @@ write what has finished while the rest computes).
 
 from __future__ import annotations
 
+import os
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator
 
-__all__ = ["dask_client", "run_tasks", "runs_here"]
+__all__ = ["available_cores", "dask_client", "run_tasks", "runs_here"]
+
+
+def available_cores() -> int:
+    """The cores this process may run on: its CPU affinity where the system reports one, else
+    the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity on this platform
+        return os.cpu_count() or 1
 
 
 def runs_here(n_jobs: int, backend: str = "loky") -> bool:

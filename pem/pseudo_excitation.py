@@ -816,10 +816,13 @@ def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 
         Also estimate the discretisation errors (:mod:`pem.discretisation`) from a run at half
         the step and a run on twice the grid points (their chunks in the same queue, in
         ``out_dir/error_estimate/{time,grid}`` while they run), into ``result.errors`` and
-        ``pem.nc``. About four times the cost of the run itself.
+        ``pem.nc``. The refined runs cost about twice and twice the run itself (more with their
+        means, at half the mean's step and at its step).
     """
     serial = runs_here(n_jobs, backend)
-    here = not serial and backend == "loky"  # this process integrates the first chunk meanwhile
+    # this process integrates the first chunk meanwhile; not with the error estimate's three runs,
+    # whose chunks all jobs take as they come
+    here = not serial and backend == "loky" and not error_estimate
     share = min(1.0, 1.0 / n_jobs + PARENT_SHARE_EXTRA) if here and chunk_size is None else None
     plan = plan_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_outputs=psd_outputs,
                     psd_every=psd_every, block_columns=block_columns, first_share=share,

@@ -289,3 +289,41 @@ def test_every_command_is_registered_once():
     paths = [c.path for c in cli.COMMANDS]
     assert len(paths) == len(set(paths))
     assert {("case", "show"), ("case", "check"), ("modes",), ("deterministic",)} <= set(paths)
+
+
+@pytest.mark.parametrize("command", ["pem", "mc", "report", "sweep"])
+def test_parallel_options_default_to_every_core_and_take_a_scheduler(command, fake_modules, monkeypatch, tmp_path):
+    """--jobs defaults to the cores this process may use; --backend dask with --scheduler runs
+    on that cluster (a local one of J workers without it), for every parallel command."""
+    from contextlib import contextmanager
+
+    from pem import parallel
+
+    extra = {"mc": ["--samples", "2"], "sweep": ["--speeds", "300"], "report": [], "pem": []}[command]
+    out = ["--out", str(tmp_path / "o")]
+    args = cli.build_parser().parse_args([command, *extra, *out])
+    assert args.jobs == parallel.available_cores() >= 1 and args.backend == "loky" and args.scheduler is None
+    calls, install = fake_modules
+    install("pem.commands",
+            run_pem_command=lambda case, out, **kw: calls.append(("pem", kw)),
+            run_mc_command=lambda case, out, **kw: calls.append(("mc", kw)))
+    install("reliability.report", run_report=lambda case, speeds, out, **kw: calls.append(("report", kw))
+            or types.SimpleNamespace(timings={"total_s": 0.0}))
+    install("reliability.sweep", run_sweep=lambda case, speeds, out, **kw: calls.append(("sweep", kw)),
+            parse_speeds=lambda spec: [300.0])
+    clients = []
+
+    @contextmanager
+    def fake_client(address=None, n_workers=2):
+        clients.append((address, n_workers))
+        yield None
+
+    monkeypatch.setattr(parallel, "dask_client", fake_client)
+    argv = [command, *extra, "--jobs", "3", "--backend", "dask", "--scheduler", "tcp://10.0.0.1:8786", *out]
+    assert cli.main(argv) == 0
+    name, kw = calls[-1]
+    assert name == command and kw.get("n_jobs") == 3
+    if command in ("pem", "mc"):  # the command module opens the client
+        assert kw["backend"] == "dask" and kw["scheduler"] == "tcp://10.0.0.1:8786"
+    else:
+        assert clients == [("tcp://10.0.0.1:8786", 3)] and kw["backend"] == "dask"
