@@ -25,8 +25,9 @@ from pem.case import CaseError, load_case
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=24"]
 SETS = [x for s in SMALL for x in ("--set", s)]
 MC = ["mc", *SETS, "--speed", "300", "--samples", "64", "--batch", "16", "--seed", "3", "--jobs", "2"]
-REPORT = ["report", *SETS, "--speeds", "300", "--samples", "32", "--seed", "3"]
-SWEEP = ["sweep", *SETS, "--speeds", "250", "300", "350"]
+# one job: one PEM chunk and one MC batch per speed, which the kill-and-resume counts below assume
+REPORT = ["report", *SETS, "--speeds", "300", "--samples", "32", "--seed", "3", "--jobs", "1"]
+SWEEP = ["sweep", *SETS, "--speeds", "250", "300", "350", "--jobs", "1"]
 REPORT_TABLES = ("table6.csv", "exceedance.csv", "first_passage.csv", "agreement.csv", "gates.csv",
                  "envelopes.csv")
 TIMEOUT = 300
