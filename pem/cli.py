@@ -241,7 +241,7 @@ def _pem_options(p: argparse.ArgumentParser) -> None:
                    help="keep the finished pem.nc or PEM chunks of the same run in --out")
     p.add_argument("--error-estimate", action="store_true",
                    help="also estimate each output's discretisation error (runs at dt/2 and on twice the "
-                        "grid points: about 4 times the cost) into pem.nc")
+                        "grid points: about 5 times the cost) into pem.nc")
 
 
 def _positive_float(text: str) -> float:
@@ -329,7 +329,7 @@ def _report_options(p: argparse.ArgumentParser) -> None:
                    help="output directory (default reports/<case name>)")
     p.add_argument("--error-estimate", action="store_true",
                    help="also estimate each PEM output's discretisation error (runs at dt/2 and on twice the "
-                        "grid points: about 4 times the PEM's cost)")
+                        "grid points: about 5 times the PEM's cost)")
     p.add_argument("--sweep", nargs="+", default=None, metavar="KMH",
                    help="also run a PEM speed sweep (START:STOP:STEP or speeds) into DIR/sweep, linked from the page")
 

@@ -34,7 +34,8 @@ The scalars per output are the convergence criteria of docs/convergence.md:
 An output is flagged where either exceeds :data:`FLAG_LEVEL` (1 %).
 
 Cost: the two refined runs are two PEMs of the case, at twice the steps and at twice the grid
-points, i.e. about four times the run they check; :func:`pem.pseudo_excitation.run_pem` makes
+points, and each integrates its mean too (at half the mean's step, and at its step): about five
+times the run they check with its own cost included; :func:`pem.pseudo_excitation.run_pem` makes
 them with ``error_estimate=True`` (the chunks of all three runs in one queue).
 """
 
