@@ -78,8 +78,8 @@ EI ← EI (f_target/f_model)² (exponent ½ of an isolated span), safeguarded by
 target is bracketed.  The class frequency is piecewise continuous in s: it jumps where the lowest
 mode of the class loses its majority of strain energy to the piers.  If a bracket closes on such a
 jump, the target cannot be met on the assembled model by that definition ("infeasible"), and that
-stiffness is calibrated instead on one span on rigid bearings (same mesh and overhangs), with a
-RuntimeWarning and a record in :func:`calibration_report`.  For the paper bridge this happens for
+stiffness is calibrated instead on one span on rigid bearings (same mesh and overhangs), recorded
+in :func:`calibration_report` (and shown by ``pemvbi case check``) rather than warned about.  For the paper bridge this happens for
 the lateral class: with 15 m × 4 m piers the lowest lateral-bending mode is a coupled span–pier
 mode (≈ 40 % of its strain energy in the piers) that saturates near 22 Hz as EI_lateral grows, and
 then a pier-dominated mode takes its place.  ``basis="span"`` calibrates all three on the single
@@ -818,7 +818,7 @@ def calibrate_section(p: BridgeParameters, tol: float = 1e-8, max_iter: int = 30
 
     basis="assembled" (default): on the assembled bridge (the lowest mode of each strain-energy
     class); a class whose target cannot be reached that way is calibrated on one span on rigid
-    bearings instead, with a RuntimeWarning (see :func:`calibration_report`).  basis="span": all
+    bearings instead, recorded in :func:`calibration_report`.  basis="span": all
     three on one span on rigid bearings (the span-level reading of "frequencies are assigned to
     the span beams", Zhang et al. 2021, Section 3)."""
     return _calibrated(p, tol, max_iter, basis)[0]

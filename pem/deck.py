@@ -218,7 +218,7 @@ class FilterState:
         self._d = self.dtype.type(lowpass.d)
         self._xi = np.zeros((lowpass.order,) + self._view, self.dtype)
         self._started = False
-        # numba takes 0.15 s to import: not at module level, where the case validation reads the
+        # numba is a slow import: not at module level, where the case validation reads the
         # cut-off rule without filtering anything
         from .kernels import lowpass_step
 

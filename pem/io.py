@@ -135,7 +135,7 @@ def read_netcdf(source: str | os.PathLike | bytes, convert: Callable[[object], T
         attribute missing) or ValueError (values of the wrong shape or kind) from reading it or
         from `convert`.  Any other exception propagates.
     """
-    import xarray as xr  # 0.5 s to import: only the commands that read results back need it
+    import xarray as xr  # a slow import: only the commands that read results back need it
 
     if isinstance(source, bytes):
         shown, target = name or "netCDF data", io.BytesIO(source)
@@ -198,7 +198,7 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, np.ndarray]) -> Pat
     numeric = all(c.dtype.kind in "iuf" for c in data) and not any(
         c.dtype.kind == "f" and np.isnan(c).any() for c in data)
     if numeric:
-        # numbers only: one C-level format per row (byte for byte what pandas writes, 4 times faster)
+        # numbers only: one C-level format per row (byte for byte what pandas writes, and faster)
         fmt = ",".join(CSV_FORMAT if c.dtype.kind == "f" else "%d" for c in data)
         rows = zip(*(c.tolist() for c in data))
         text = "\n".join([",".join(names)] + [fmt % row for row in rows]) + "\n"

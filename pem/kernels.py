@@ -1,10 +1,13 @@
 """Compiled (numba) kernels for the memory-bound passes of a time step.
 
 The integrator's matrix products run in BLAS; what is left of a step is elementwise work over
-arrays of (rows x columns) that numpy can only do one pass at a time. On this class of machine
-(2 cores; about 30 GB/s from the core's cache, 9 GB/s from memory) a pass over a
-1,200-column state costs about as much as a matrix product, so the kernels here fuse such
-passes. Each has a plain numpy reference in ``tests/test_kernels.py`` that it must match.
+arrays of (rows x columns) that numpy can only do one pass at a time. A pass over a
+1,200-column state streams it through memory and costs about as much as a matrix product on it,
+so the kernels here fuse such passes. ``pem_step_sums``, ``psd_step``, ``wheel_forces``,
+``slab_moments``, ``mirror_units``, ``rail_interp`` and ``lowpass_step`` each have a plain numpy
+reference in ``tests/test_kernels.py`` that they must match; the integrator's passes
+(``predict_rows``, ``vehicle_finish``, ``bridge_finish``, ``harmonic_rows``) are checked through
+the integrator, against the dense Newmark step (``tests/test_system.py``).
 
 Layout: every array with a column axis carries the columns as slabs, ``(n_slabs, ...,
 slab_width)`` (see :mod:`pem.system`; the PEM's outputs also by column, (n_slabs, slab_width,

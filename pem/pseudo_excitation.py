@@ -684,7 +684,7 @@ class PEMPlan:
 
 def _parse_pem(data: bytes) -> PEMResult:
     """The PEMResult of the bytes of a ``pem.nc``."""
-    import xarray as xr  # 0.4 s to import (measured): only where a netCDF file is read
+    import xarray as xr  # a slow import: only where a netCDF file is read
 
     with xr.open_dataset(io.BytesIO(data), engine="h5netcdf") as ds:
         return PEMResult.from_dataset(ds.load())

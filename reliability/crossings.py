@@ -34,7 +34,7 @@ evolutionary spectrum (the PEM's ``spectral_moments``); it matters for narrow-ba
 as the car body.
 
 Extreme values: P(max_t X <= y) = 1 - P_f(y); its quantile (for example 99.85 %, the level of
-EN 14363-style assessments) by bisection on y.
+EN 14363-style assessments) by a bracketed root in y (:func:`reliability.first_passage.increasing_root`).
 """
 
 from __future__ import annotations

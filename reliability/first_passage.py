@@ -110,7 +110,8 @@ common, cruder choice.
 Maximum over the crossing
 -------------------------
 P(max_t X ≤ y) = 1 − P_f(y) with the one-sided barrier y (``two_sided=True``: max_t |X| with the
-band ±y).  :func:`maximum_quantile` inverts it by bracketing and vectorised bisection, e.g. at
+band ±y).  :func:`maximum_quantile` inverts it by bracketing and a vectorised root
+(:func:`increasing_root`: false position safeguarded by bisection), e.g. at
 p = 0.9985 (the EN 14363 estimate of a maximum).
 
 Empirical checks

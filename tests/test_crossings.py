@@ -145,12 +145,12 @@ def test_extreme_values_invert_and_match_mc(small):
 @pytest.mark.slow
 def test_first_passage_paper_case_against_2000_samples():
     """The paper case at 350 km/h with its default grid (8 cars, 5 spans): first-passage
-    probabilities of lowered barriers (MC 20 %, 5 %, 1 %) against 2000 MC maxima. Measured
-    (benchmarks/study_first_passage.py): Poisson/MC = 0.95-1.25 for DR and OL, up to 1.9 for FAY
-    at 1 % (the lateral force's 10-20 Hz peak makes its crossings clump), never unconservative;
-    the band allows +100 %. (On a 100-point grid the HSM samples are visibly lighter-tailed than
-    Gaussian -- a wheel force then has only ~20 effective harmonics -- and MC falls below the PEM
-    by up to a factor 3 at 1 %: a property of the samples, not of the estimate.)"""
+    probabilities of lowered barriers (MC 20 %, 5 %, 1 %) against 2000 MC maxima
+    (benchmarks/study_first_passage.py gives the ratios per factor). Poisson's estimate is never
+    unconservative, and the lateral force's crossings clump (its 10-20 Hz peak), so the band
+    allows +100 %. On a coarse grid the HSM samples are lighter-tailed than Gaussian (few
+    effective harmonics) and MC falls below the PEM: a property of the samples, not of the
+    estimate."""
     seen = _check_first_passage(*_runs([]), conservatism=1.0)
     assert len(seen) == 10
 
