@@ -106,10 +106,6 @@ class ErrorEstimate:
         """The outputs whose sigma or mean error estimate exceeds ``level``."""
         return tuple(n for n, w in zip(self.names, self.worst) if w > level)
 
-    def of(self, name: str) -> float:
-        """max(std_error, mean_error) of one output."""
-        return float(self.worst[self.names.index(name)])
-
     def to_dataframe(self):
         """One row per output: ``output``, ``std_error``, ``std_error_time``, ``std_error_grid``,
         ``mean_error`` (fractions) and ``flagged`` (above :data:`FLAG_LEVEL`)."""

@@ -277,7 +277,7 @@ def _error_kinds(errors) -> pd.DataFrame:
     estimated error and its estimates, in per cent."""
     df = errors.to_dataframe()
     df["kind"] = df["output"].str.replace(r"^(car|ws|span)\d+_", r"\1*_", regex=True)
-    df["worst"] = np.maximum(df["std_error"], df["mean_error"])
+    df["worst"] = errors.worst
     rows = df.loc[df.groupby("kind", sort=False)["worst"].idxmax()]
     out = pd.DataFrame({"output kind": rows["kind"], "worst output": rows["output"]})
     for col, label in (("std_error", "σ [%]"), ("std_error_time", "σ, step [%]"),
