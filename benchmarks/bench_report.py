@@ -20,7 +20,8 @@ from _results import save
 
 from pem.case import load_case
 from reliability.report import run_report
-from reliability.sweep import parse_speeds, run_sweep
+from reliability.speeds import parse_speeds
+from reliability.sweep import run_sweep
 
 
 def main(argv=None):

@@ -7,8 +7,13 @@ The public API, re-exported here: :func:`run_mc`, :func:`plan_mc`, :class:`MCRes
 :func:`accuracy_gates` and :class:`GateResult` (:mod:`montecarlo.gates`).
 """
 
-from .gates import GateResult, accuracy_gates
-from .hsm import HarmonicSuperposition
-from .runner import MCResult, plan_mc, run_mc, save_mc
+from pem.exports import lazy_exports
 
-__all__ = ["run_mc", "plan_mc", "MCResult", "save_mc", "HarmonicSuperposition", "accuracy_gates", "GateResult"]
+#: Public name -> the module that defines it, imported on first use (:mod:`pem.exports`).
+EXPORTS = {
+    "run_mc": "runner", "plan_mc": "runner", "MCResult": "runner", "save_mc": "runner",
+    "HarmonicSuperposition": "hsm", "accuracy_gates": "gates", "GateResult": "gates",
+}
+
+__all__ = list(EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, globals(), EXPORTS)

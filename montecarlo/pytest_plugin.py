@@ -11,11 +11,17 @@ kept history; see :mod:`montecarlo.gates`). A gate test of one's own is then::
     def test_pem_matches_mc(pemvbi_gates):
         failed = [g.output for g in pemvbi_gates if not g.passed]
         assert not failed, failed
+
+The fixtures import the model where they run: pytest loads this plugin in every session of an
+environment where pemvbi is installed, and a session that uses none of them should not pay for
+the model's import.
 """
 
 from __future__ import annotations
 
 import pytest
+
+from pem.parallel import available_cores
 
 
 def pytest_addoption(parser):
@@ -25,7 +31,8 @@ def pytest_addoption(parser):
                 help="case override (repeatable)")
     g.addoption("--pemvbi-samples", type=int, default=100, help="Monte Carlo samples (default 100)")
     g.addoption("--pemvbi-seed", type=int, default=0, help="Monte Carlo seed (default 0)")
-    g.addoption("--pemvbi-jobs", type=int, default=1, help="parallel workers (default 1)")
+    g.addoption("--pemvbi-jobs", type=int, default=available_cores(),
+                help="parallel workers (default: every core this process may use)")
     g.addoption("--pemvbi-alpha", type=float, default=1e-3, help="false-alarm level per output")
 
 

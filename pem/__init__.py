@@ -18,35 +18,22 @@ Example
 >>> res = pem.run_pem(model, n_jobs=2)  # doctest: +SKIP
 """
 
-import importlib
 from importlib.metadata import PackageNotFoundError, version
+
+from .exports import lazy_exports
 
 try:
     __version__ = version("pemvbi")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.1.0"
 
-#: Public name -> the module that defines it. The names are imported on first use (PEP 562), so
-#: that the command line (:mod:`pem.cli`, inside this package) starts by reading only the
-#: modules its command needs.
-_EXPORTS = {
-    "CaseError": "case", "load_case": "case", "loads_case": "case",
+#: Public name -> the module that defines it, imported on first use (:mod:`pem.exports`).
+EXPORTS = {
+    "CaseError": "case", "ParameterError": "case", "load_case": "case", "loads_case": "case",
     "Model": "model", "build_model": "model", "run_deterministic": "model", "DeterministicResult": "model",
     "PEMResult": "pseudo_excitation", "plan_pem": "pseudo_excitation", "run_pem": "pseudo_excitation",
     "FrequencyGrid": "spectra", "frequency_grid": "spectra", "track_spectra": "spectra",
 }
 
-__all__ = ["__version__", *_EXPORTS]
-
-
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'pem' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__all__ = ["__version__", *EXPORTS]
+__getattr__, __dir__ = lazy_exports(__name__, globals(), EXPORTS)

@@ -32,6 +32,8 @@ import functools
 
 import numpy as np
 
+from .kernels import rail_interp
+
 __all__ = ["RailShapes"]
 
 
@@ -92,8 +94,6 @@ class RailShapes:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Gamma at positions x (inside the table): (len(x), 3, n_modes), order [z, rx, y_rail]."""
-        from .kernels import rail_interp
-
         x = np.ascontiguousarray(x, dtype=float).reshape(-1)
         out = np.empty((x.size,) + self.table.shape[1:])
         rail_interp(self.table, self.x0, self.dx, x, out)

@@ -25,7 +25,7 @@ from .system import TimeStepError, TrainBridgeSystem, check_time_step
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
 __all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "check_case_time_step",
-           "axle_positions0", "mean_outputs", "run_deterministic", "DeterministicResult"]
+           "axle_positions0", "wheelset_windows", "wheelset_window", "mean_outputs", "run_deterministic", "DeterministicResult"]
 
 
 @dataclass(frozen=True)
@@ -134,6 +134,21 @@ def axle_positions0(case: dict) -> np.ndarray:
     building the bridge."""
     unit, unit_positions = _train(case)
     return (unit_positions[:, None] + unit.axle_offsets[None, :]).ravel()
+
+
+def wheelset_windows(case: dict, time: np.ndarray) -> np.ndarray:
+    """(n_wheelsets, n_time) bool: steps while each wheelset is on the bridge, 0 <= x <= the
+    bridge's length (every step after t = 0 on rigid track)."""
+    time = np.asarray(time)
+    if case["bridge"]["rigid"]:
+        return np.broadcast_to(time > 0, (4 * int(case["train"]["n_cars"]), len(time))).copy()
+    x = axle_positions0(case)[:, None] + case_mod.speed_ms(case) * time[None, :]
+    return (x >= 0.0) & (x <= case_mod.bridge_length(case))
+
+
+def wheelset_window(case: dict, time: np.ndarray, wheelset: int) -> np.ndarray:
+    """Steps while the wheelset (1-based) is on the bridge (every step after t = 0 on rigid track)."""
+    return wheelset_windows(case, time)[wheelset - 1]
 
 
 def build_model(case: dict) -> Model:

@@ -8,6 +8,9 @@ dask.distributed cluster through joblib's dask backend; :func:`dask_client` conn
 ``n_jobs <= 1`` on loky, else through joblib, yielding results in task order as they finish (the
 workers go on with the next tasks while the caller consumes a result, so a caller can reduce or
 write what has finished while the rest computes).
+
+joblib, tqdm and dask are imported where they are used: the command line reads
+:func:`available_cores` from this module to build its parser, before any command runs.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from __future__ import annotations
 import os
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator
+
+from .case import ParameterError
 
 __all__ = ["available_cores", "dask_client", "run_tasks", "runs_here"]
 
@@ -98,13 +103,16 @@ def _here_and_on_workers(tasks, n_workers: int) -> Iterator:
 
 @contextmanager
 def dask_client(address: str | None = None, n_workers: int = 2):
-    """A dask.distributed Client (local cluster of single-threaded workers if no address)."""
-    try:
+    """A dask.distributed Client: of the cluster at ``address``, else of the one that dask's
+    configuration names (``scheduler-address``, e.g. the environment's
+    ``DASK_SCHEDULER_ADDRESS``), else of a local cluster of ``n_workers`` single-threaded
+    workers."""
+    try:  # an optional dependency, imported where it is used
+        import dask
         from dask.distributed import Client, LocalCluster
-    except ImportError:  # optional dependency: a user-facing one-line error
-        from .case import ParameterError
-
+    except ImportError:
         raise ParameterError([("backend", "dask")], "needs dask.distributed (pip install 'pemvbi[dask]')") from None
+    address = address or dask.config.get("scheduler-address", None)
     if address:
         client = Client(address)
         cluster = None

@@ -43,6 +43,7 @@ __all__ = [
     "CONTACT_COMPONENT",
     "track_spectra",
     "frequency_grid",
+    "loglinear_coordinate",
 ]
 
 #: The three irregularity types of the model, in the order of the PEM's columns.
@@ -191,7 +192,7 @@ TBT3352 = {
 }
 
 
-def _loglinear(knee: float):
+def loglinear_coordinate(knee: float):
     """The coordinate u(n) of the log-linear grid and its inverse: u = ln n below the knee n_c,
     u = ln n_c + (n - n_c) / n_c above (continuous, with continuous slope 1/n)."""
     lk = np.log(knee)
@@ -251,7 +252,7 @@ class FrequencyGrid:
         elif spacing == "loglinear":
             if knee is None or not n_min < knee < n_max:
                 raise ValueError(f"knee = {knee}: the log-linear spacing needs n_min < knee < n_max (1/m)")
-            u, inv = _loglinear(float(knee))
+            u, inv = loglinear_coordinate(float(knee))
             ue = np.linspace(u(n_min), u(n_max), n_points + 1)
             edges = inv(ue)
             edges[0], edges[-1] = n_min, n_max

@@ -155,7 +155,9 @@ from typing import Iterator, Protocol
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.sparse.csgraph import connected_components
 from threadpoolctl import threadpool_limits
+from tqdm.auto import tqdm
 
 from . import kernels
 from .coupling import RailShapes
@@ -552,8 +554,6 @@ class _PlaneLayout:
         nf, npu = unit.n_free, unit.n_prescribed
         E = np.abs(unit.M) + np.abs(unit.C) + np.abs(unit.K)
         adj = E > tol * E.max(initial=0.0)
-        from scipy.sparse.csgraph import connected_components
-
         n_comp, label = connected_components(adj, directed=False)
         reaction = np.abs(np.asarray(unit.static_reaction, dtype=float))
         comps = [(np.nonzero(label[:nf] == c)[0], np.nonzero(label[nf:] == c)[0]) for c in range(n_comp)]
@@ -931,8 +931,6 @@ class TrainBridgeSystem:
 
         steps = range(1, n_steps + 1)
         if progress:
-            from tqdm.auto import tqdm
-
             steps = tqdm(steps, desc="time steps", unit="step", leave=False, delay=2.0)
         # the modal constants repeated over a slab's columns, for the slab-long passes of bridge_finish
         cb, w2, inv_db = (np.repeat(c, W).astype(dtype) for c in (self._cb, self._omega2, 1.0 / self._Db))

@@ -67,6 +67,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
+import scipy.linalg as sla
 
 __all__ = [
     "VehicleParameters",
@@ -335,8 +336,6 @@ def vehicle_modes(unit: VehicleUnit) -> tuple[np.ndarray, tuple[str, ...]]:
     "car body bounce", "bogie pitch", "wheelset lateral"). The zero-frequency lateral drift of
     the whole car (no lateral stiffness to the rail, assumption A3) is named as such.
     """
-    import scipy.linalg as sla
-
     nf = unit.n_free
     if nf == 0:
         return np.zeros(0), ()

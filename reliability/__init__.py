@@ -6,14 +6,17 @@ Modules, one per concept:
   and the Gaussian factor moments (Eqs. (25)-(26));
 * :mod:`reliability.factors` -- DR, OL, FAY and car-body accelerations as distributions at every
   wheelset, side and time, and their exceedance of the case's limits;
-* :mod:`reliability.table6` -- the paper's Table 6 bins with a test valid across histories;
+* :mod:`reliability.sigma_bins` -- the paper's Table 6 bins with a test valid across histories;
 * :mod:`reliability.envelopes` -- three-sigma envelopes (Figs. 19-23);
 * :mod:`reliability.first_passage` -- Rice's crossing rate, Poisson and Vanmarcke first passage,
   distribution of the maximum;
 * :mod:`reliability.crossings` -- first passage and extreme values of the safety factors;
 * :mod:`reliability.comparison` -- PEM against Monte Carlo at one speed;
 * :mod:`reliability.plots`, :mod:`reliability.report`, :mod:`reliability.sweep` -- figures, the
-  HTML report and the speed sweep.
+  HTML report and the speed sweep, with :mod:`reliability.html` (the pages' pieces) and
+  :mod:`reliability.speeds` (a case at another speed, speed lists);
+* :mod:`reliability.commands` and :mod:`reliability.cli` -- the ``pemvbi`` command line, the
+  application layer on top of the three packages.
 
 The public API, re-exported here: :func:`analyse_speed` and :class:`SpeedAnalysis` (PEM against
 Monte Carlo at one speed), :func:`run_report` and :func:`run_sweep` (the HTML report and the
@@ -21,12 +24,14 @@ speed sweep), :func:`factor_distributions` (the safety factors' distributions fr
 :func:`three_sigma_envelope` and :func:`table6`.
 """
 
-from .comparison import SpeedAnalysis, analyse_speed
-from .envelopes import three_sigma_envelope
-from .factors import factor_distributions
-from .report import run_report
-from .sweep import run_sweep
-from .table6 import table6
+from pem.exports import lazy_exports
 
-__all__ = ["analyse_speed", "SpeedAnalysis", "run_report", "run_sweep", "factor_distributions",
-           "three_sigma_envelope", "table6"]
+#: Public name -> the module that defines it, imported on first use (:mod:`pem.exports`).
+EXPORTS = {
+    "analyse_speed": "comparison", "SpeedAnalysis": "comparison", "run_report": "report",
+    "run_sweep": "sweep", "factor_distributions": "factors", "three_sigma_envelope": "envelopes",
+    "table6": "sigma_bins",
+}
+
+__all__ = list(EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, globals(), EXPORTS)

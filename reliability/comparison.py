@@ -27,13 +27,16 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from montecarlo.gates import accuracy_gates
+from montecarlo.runner import DEFAULT_HISTORY_OUTPUTS
+from pem.model import wheelset_window
+
 from .envelopes import three_sigma_envelope
 from .factors import FACTORS, acceleration_distributions, factor_distributions, sample_factors, static_loads
 from .crossings import crossing_windows, first_passage_table, maximum_comparison
-from .table6 import table6 as _table6
+from .sigma_bins import table6 as _table6
 
-__all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "wheelset_window",
-           "wheelset_windows", "history_outputs_for"]
+__all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "history_outputs_for"]
 
 SIGNIFICANT = 0.05  # sigma above this fraction of its maximum counts as significant
 
@@ -41,8 +44,6 @@ SIGNIFICANT = 0.05  # sigma above this fraction of its maximum counts as signifi
 def history_outputs_for(case: dict, base=None) -> tuple[str, ...]:
     """Monte Carlo history outputs needed by the report: ``base`` (default the runner's) plus the
     forces of the reported wheelset."""
-    from montecarlo.runner import DEFAULT_HISTORY_OUTPUTS
-
     w = int(case["outputs"]["wheelset"])
     names = list(base or DEFAULT_HISTORY_OUTPUTS)
     if case["bridge"]["rigid"]:
@@ -51,24 +52,6 @@ def history_outputs_for(case: dict, base=None) -> tuple[str, ...]:
         if f"ws{w}_{c}" not in names:
             names.append(f"ws{w}_{c}")
     return tuple(names)
-
-
-def wheelset_windows(case: dict, time: np.ndarray) -> np.ndarray:
-    """(n_wheelsets, n_time) bool: steps while each wheelset is on the bridge (all steps after t = 0
-    on rigid track)."""
-    from pem import case as case_mod
-    from pem.model import axle_positions0
-
-    time = np.asarray(time)
-    if case["bridge"]["rigid"]:
-        return np.broadcast_to(time > 0, (4 * int(case["train"]["n_cars"]), len(time))).copy()
-    x = axle_positions0(case)[:, None] + case_mod.speed_ms(case) * time[None, :]
-    return (x >= 0.0) & (x <= case_mod.bridge_length(case))
-
-
-def wheelset_window(case: dict, time: np.ndarray, wheelset: int) -> np.ndarray:
-    """Steps while the wheelset (1-based) is on the bridge (all steps after t = 0 on rigid track)."""
-    return wheelset_windows(case, time)[wheelset - 1]
 
 
 def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
@@ -165,8 +148,6 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
 
     ``sigma_scale`` multiplies every PEM sigma of the factor distributions and the gates (1.1 for
     a power check: Table 6 and the gates must then fail)."""
-    from montecarlo.gates import accuracy_gates
-
     w = int(case["outputs"]["wheelset"])
     need = [f"ws{w}_force_z_left", f"ws{w}_force_z_right", f"ws{w}_force_y"]
     missing = [h for h in need if h not in mc.history_names]

@@ -34,7 +34,7 @@ evolutionary spectrum (the PEM's ``spectral_moments``); it matters for narrow-ba
 as the car body.
 
 Extreme values: P(max_t X <= y) = 1 - P_f(y); its quantile (for example 99.85 %, the level of
-EN 14363-style assessments) by a bracketed root in y (:func:`reliability.first_passage.increasing_root`).
+EN 14363-style assessments) by a bracketed root in y (:func:`reliability.roots.increasing_root`).
 """
 
 from __future__ import annotations
@@ -44,8 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from pem.model import wheelset_windows
+
 from . import first_passage as fp
-from .factors import (acceleration_distributions, deck_outputs, factor_distributions, factor_limits,
+from .roots import gumbel_gap, increasing_root
+from .factors import (FACTORS, acceleration_distributions, deck_outputs, factor_distributions, factor_limits,
                       sample_factors, static_loads)
 
 __all__ = ["ProcessStats", "output_process", "factor_processes", "derailment_margin",
@@ -114,11 +117,8 @@ def output_process(pem, names) -> ProcessStats:
     """Statistics of named outputs, stacked in the order given (leading axis of ``names``' shape)."""
     names = np.asarray(names)
     idx = np.vectorize(pem.index, otypes=[int])(names)
-    lam0 = pem.std[idx] ** 2
-    lam1, lam2 = pem.spectral_moments[idx, 0], pem.spectral_moments[idx, 1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q2 = np.where((lam0 > 0) & (lam2 > 0), 1.0 - lam1**2 / (lam0 * lam2), 1.0)
-    q = np.sqrt(np.clip(q2, 0.0, 1.0))  # Vanmarcke's bandwidth of the evolutionary spectrum
+    # Vanmarcke's bandwidth of the evolutionary spectrum
+    q = fp.bandwidth_factor(pem.std[idx] ** 2, pem.spectral_moments[idx, 0], pem.spectral_moments[idx, 1])
     return ProcessStats(pem.time, pem.mean[idx], pem.std[idx], pem.mean_rate[idx], pem.std_rate[idx],
                         pem.cov_rate[idx], q)
 
@@ -263,7 +263,7 @@ def derailment_first_passage(pem, case, level, window=None, method: str = "poiss
 def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, window=None,
                                 rtol: float = 1e-6) -> np.ndarray:
     """Level y of every wheel with P(max_t |DR| <= y) = probability, (n_ws, 2): bracketed by
-    doubling from the largest pointwise quantile, then :func:`reliability.first_passage.increasing_root`
+    doubling from the largest pointwise quantile, then :func:`reliability.roots.increasing_root`
     to ``rtol`` of the level."""
     win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
     dist = factor_distributions(pem, case)["derailment_coefficient"]
@@ -278,17 +278,15 @@ def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, wind
             break
         hi = np.where(short, 2.0 * hi, hi)
     def gap(y):  # the maximum's CDF is 1 - P_f
-        return fp.gumbel_gap(1.0 - derailment_first_passage(pem, case, y, forces=forces), probability)
+        return gumbel_gap(1.0 - derailment_first_passage(pem, case, y, forces=forces), probability)
 
-    return fp.increasing_root(gap, lo, hi, rtol * hi, 60)
+    return increasing_root(gap, lo, hi, rtol * hi, 60)
 
 
 def crossing_windows(case, time) -> dict[str, np.ndarray]:
     """Bool masks (n, n_t): ``"wheelset"`` while each wheelset is on the bridge, ``"car"`` while any
     wheelset of each car is (every step after t = 0 on rigid track), ``"span"`` every step after
     t = 0 for each span (its deck vibrates before the train arrives and after it has left)."""
-    from .comparison import wheelset_windows
-
     time = np.asarray(time)
     ws = wheelset_windows(case, time)
     car = ws.reshape(-1, 4, len(time)).any(axis=1)
@@ -359,8 +357,6 @@ class MaximumComparison:
 def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 40) -> dict:
     """For the reported wheelset: P(max over its crossing of |DR|, OL, |FAY| <= y), PEM against the
     Monte Carlo maxima of ``samples`` (:func:`reliability.factors.sample_factors`)."""
-    from .factors import FACTORS
-
     w = crossing_windows(case, pem.time)["wheelset"]
     win = w[wheelset - 1]
     procs = factor_processes(pem, case)

@@ -98,6 +98,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import erf, ndtr, ndtri, owens_t
 
+from .validation import correlation, nonnegative, positive, probability, real
+
 __all__ = [
     "bivariate_normal_cdf",
     "lateral_axle_force_moments",
@@ -119,54 +121,6 @@ _U_MAX = 300.0           # ppf bracket in u = asinh((x - x_c)/s): |x - x_c| < 1e
 _MAX_ITER = 100
 _RTOL_PPF = 1e-13        # Newton step tolerance, relative to |x| ...
 _STOL_PPF = 1e-14        # ... plus this fraction of the scale of the ratio
-
-
-# --------------------------------------------------------------------------- validation
-
-
-def _fmt(value) -> str:
-    return repr(float(value))
-
-
-def _array(name, value):
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be real numbers; got {value!r}") from None
-
-
-def _finite(name, value):
-    a = _array(name, value)
-    bad = ~np.isfinite(a)
-    if bad.any():
-        raise ValueError(f"{name} must be finite; got {_fmt(a[bad].flat[0])}")
-    return a
-
-
-def _positive(name, value, *, allow_zero=False):
-    a = _array(name, value)
-    bad = ~np.isfinite(a) | ((a < 0) if allow_zero else (a <= 0))
-    if bad.any():
-        rule = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {rule}; got {_fmt(a[bad].flat[0])}")
-    return a
-
-
-def _correlation(name, value, *, closed=False):
-    a = _array(name, value)
-    bad = ~np.isfinite(a) | ((np.abs(a) > 1) if closed else (np.abs(a) >= 1))
-    if bad.any():
-        rule = "-1 <= rho <= 1" if closed else "-1 < rho < 1"
-        raise ValueError(f"{name} must satisfy {rule}; got {_fmt(a[bad].flat[0])}")
-    return a
-
-
-def _not_nan(name, value):
-    a = _array(name, value)
-    bad = np.isnan(a)
-    if bad.any():
-        raise ValueError(f"{name} must not be NaN (+-inf is allowed); got nan")
-    return a
 
 
 def _out(a):
@@ -193,13 +147,13 @@ class _Ratio:
     broadcast shape of the parameters alone (e.g. once per time step, not per quantile).
     """
 
-    def __init__(self, x, mean_num, std_num, mean_den, std_den, rho, *, x_name="x", x_check=None):
-        x = (x_check or _not_nan)(x_name, x)
-        mq = _finite("mean_num", mean_num)
-        sq = _positive("std_num", std_num)
-        mp = _finite("mean_den", mean_den)
-        sp = _positive("std_den", std_den)
-        r = _correlation("rho", rho)
+    def __init__(self, x, mean_num, std_num, mean_den, std_den, rho, *, x_name="x"):
+        x = real(x_name, x, allow_inf=True)
+        mq = real("mean_num", mean_num)
+        sq = positive("std_num", std_num)
+        mp = real("mean_den", mean_den)
+        sp = positive("std_den", std_den)
+        r = correlation("rho", rho)
         mq, sq, mp, sp, r = np.broadcast_arrays(mq, sq, mp, sp, r)
         mq = np.where(mp < 0, -mq, mq)      # (Q, P) -> (-Q, -P) leaves Q/P unchanged
         mp = np.abs(mp)
@@ -473,14 +427,6 @@ def ratio_normal_exceedance(limit, mean_num, std_num, mean_den, std_den, rho=0.0
     return _out(np.where(limit < 0, 1.0, np.minimum(upper + lower, 1.0)))
 
 
-def _probability(name, value):
-    a = _array(name, value)
-    bad = ~((a >= 0) & (a <= 1))
-    if bad.any():
-        raise ValueError(f"{name} must be a probability in [0, 1]; got {_fmt(a[bad].flat[0])}")
-    return a
-
-
 def ratio_normal_ppf(q, mean_num, std_num, mean_den, std_den, rho=0.0):
     """Quantile function (inverse of :func:`ratio_normal_cdf`) of Q/P for jointly normal (Q, P).
 
@@ -511,7 +457,7 @@ def ratio_normal_ppf(q, mean_num, std_num, mean_den, std_den, rho=0.0):
         If q is outside [0, 1] or NaN, a standard deviation is not > 0, |rho| >= 1 or a
         parameter is not finite.
     """
-    R = _Ratio(q, mean_num, std_num, mean_den, std_den, rho, x_name="q", x_check=_probability)
+    R = _Ratio(probability("q", q, open_interval=False), mean_num, std_num, mean_den, std_den, rho, x_name="q")
     shape, q = R.shape, R.x
     x = np.where(q > 0.5, np.inf, -np.inf)
     inner = np.flatnonzero((q > 0) & (q < 1))
@@ -626,9 +572,9 @@ def bivariate_normal_cdf(h, k, rho):
     ValueError
         If h or k is NaN, or rho is not finite or |rho| > 1.
     """
-    h = _not_nan("h", h)
-    k = _not_nan("k", k)
-    r = _correlation("rho", rho, closed=True)
+    h = real("h", h, allow_inf=True)
+    k = real("k", k, allow_inf=True)
+    r = correlation("rho", rho, closed=True)
     h, k, r = (np.array(a, dtype=float) for a in np.broadcast_arrays(h, k, r))
     shape = h.shape
     h, k, r = h.ravel(), k.ravel(), r.ravel()
@@ -734,9 +680,9 @@ def unloading_rate_moments(mean_P, std_P, static_wheel_load):
     ValueError
         If a value is not finite, std_P < 0 or static_wheel_load <= 0.
     """
-    mu = _finite("mean_P", mean_P)
-    sd = _positive("std_P", std_P, allow_zero=True)
-    p0 = _positive("static_wheel_load", static_wheel_load)
+    mu = real("mean_P", mean_P)
+    sd = nonnegative("std_P", std_P)
+    p0 = positive("static_wheel_load", static_wheel_load)
     return _out(1.0 - mu / p0), _out(sd / p0 + np.zeros_like(mu))
 
 
@@ -760,8 +706,8 @@ def lateral_axle_force_moments(mean_Q, std_Q):
     ValueError
         If a value is not finite or std_Q < 0.
     """
-    mu = _finite("mean_Q", mean_Q)
-    sd = _positive("std_Q", std_Q, allow_zero=True)
+    mu = real("mean_Q", mean_Q)
+    sd = nonnegative("std_Q", std_Q)
     return _out(2.0 * mu), _out(2.0 * sd)
 
 
@@ -792,9 +738,9 @@ def normal_exceedance(limit, mean, std, two_sided=False):
     ValueError
         If a value is not finite or std < 0.
     """
-    lim = _finite("limit", limit)
-    mu = _finite("mean", mean)
-    sd = _positive("std", std, allow_zero=True)
+    lim = real("limit", limit)
+    mu = real("mean", mean)
+    sd = nonnegative("std", std)
     lim, mu, sd = np.broadcast_arrays(lim, mu, sd)
     zero = sd == 0
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from scipy import special
 
 __all__ = ["Envelope", "three_sigma_envelope", "THREE_SIGMA_OUTSIDE"]
@@ -45,8 +46,6 @@ class Envelope:
         return THREE_SIGMA_OUTSIDE
 
     def to_dataframe(self):
-        import pandas as pd
-
         return pd.DataFrame({
             "time": self.time, "pem_mean": self.pem_mean, "pem_lower": self.pem_lower,
             "pem_upper": self.pem_upper, "mc_min": self.mc_min, "mc_max": self.mc_max,

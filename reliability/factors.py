@@ -37,7 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
+from pem import case as case_mod
 from pem.outputs import deck_output_names
+from pem.vehicle import VehicleParameters, car_unit
 
 from . import distributions as dist
 
@@ -158,9 +160,6 @@ class FactorDistribution:
 
 def static_loads(case: dict) -> tuple[np.ndarray, np.ndarray]:
     """Static wheel load P0 and static axle load P_st of every wheelset (N), from the car model."""
-    from pem import case as case_mod
-    from pem.vehicle import VehicleParameters, car_unit
-
     unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
                     gravity=float(case["analysis"]["gravity"]))
     axle = np.tile(unit.static_reaction.reshape(-1, 3)[:, 0], int(case["train"]["n_cars"]))

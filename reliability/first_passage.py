@@ -111,7 +111,7 @@ Maximum over the crossing
 -------------------------
 P(max_t X ≤ y) = 1 − P_f(y) with the one-sided barrier y (``two_sided=True``: max_t |X| with the
 band ±y).  :func:`maximum_quantile` inverts it by bracketing and a vectorised root
-(:func:`increasing_root`: false position safeguarded by bisection), e.g. at
+(:func:`reliability.roots.increasing_root`: false position safeguarded by bisection), e.g. at
 p = 0.9985 (the EN 14363 estimate of a maximum).
 
 Empirical checks
@@ -134,6 +134,10 @@ from typing import NamedTuple
 import numpy as np
 from scipy import special, stats
 
+from .roots import gumbel_gap, increasing_root
+from . import validation
+from .validation import at_index, correlation, first_bad, nonnegative, number, real
+
 __all__ = [
     "upcrossing_rate",
     "downcrossing_rate",
@@ -143,8 +147,6 @@ __all__ = [
     "first_passage_probability",
     "maximum_cdf",
     "maximum_quantile",
-    "increasing_root",
-    "gumbel_gap",
     "EmpiricalCDF",
     "QuantileInterval",
     "empirical_maximum_cdf",
@@ -160,68 +162,23 @@ _CORR_SLACK = 1e-9  # |ρ| up to 1 + this (round-off of cov/(σ σ̇)) is clippe
 # validation
 # --------------------------------------------------------------------------------------------
 
-def _first_bad(mask):
-    """Index (tuple, or () for a scalar) of the first True in ``mask``."""
-    flat = int(np.flatnonzero(mask.ravel())[0])
-    return np.unravel_index(flat, mask.shape) if mask.ndim else ()
-
-
-def _fmt(v):
-    """A numpy scalar as plain Python text (0.5, nan, inf)."""
-    return repr(float(v))
-
-
-def _where(a, idx):
-    return f" (at index {tuple(int(i) for i in idx)})" if a.ndim else ""
-
-
-def _as_float(name, value, *, allow_inf=False):
-    """``value`` as a float array; ValueError naming ``name`` if empty, NaN or (unless allowed)
-    infinite."""
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}: must be a real number or an array of real "
-                         "numbers") from None
-    if a.size == 0:
-        raise ValueError(f"{name} is empty (shape {a.shape}): must hold at least one value")
-    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
-    if bad.any():
-        i = _first_bad(bad)
-        allowed = "a number or ±inf (no NaN)" if allow_inf else "finite (no NaN or inf)"
-        raise ValueError(f"{name} = {_fmt(a[i])}{_where(a, i)}: must be {allowed}")
-    return a
-
-
-def _nonnegative(name, a, what):
-    if (a < 0).any():
-        i = _first_bad(a < 0)
-        raise ValueError(f"{name} = {_fmt(a[i])}{_where(a, i)}: must be >= 0 ({what})")
-    return a
-
-
 def _statistics(mean, std, mean_rate, std_rate, corr_rate):
     """Validated float arrays (μ, σ, μ̇, σ̇, ρ), not yet broadcast."""
-    mu = _as_float("mean", mean)
-    sd = _nonnegative("std", _as_float("std", std), "a standard deviation")
-    mu_dot = _as_float("mean_rate", mean_rate)
-    sd_dot = _nonnegative("std_rate", _as_float("std_rate", std_rate),
-                          "the standard deviation of dX/dt")
-    rho = _as_float("corr_rate", corr_rate)
-    if (np.abs(rho) > 1 + _CORR_SLACK).any():
-        i = _first_bad(np.abs(rho) > 1 + _CORR_SLACK)
-        raise ValueError(f"corr_rate = {_fmt(rho[i])}{_where(rho, i)}: must be in [-1, 1] "
-                         "(a correlation coefficient)")
+    mu = real("mean", mean)
+    sd = nonnegative("std", std, "a standard deviation")
+    mu_dot = real("mean_rate", mean_rate)
+    sd_dot = nonnegative("std_rate", std_rate, "the standard deviation of dX/dt")
+    rho = correlation("corr_rate", corr_rate, closed=True, slack=_CORR_SLACK)
     return mu, sd, mu_dot, sd_dot, np.clip(rho, -1.0, 1.0)
 
 
 def _time_grid(time):
-    t = _as_float("time", time)
+    t = real("time", time)
     if t.ndim != 1:
         raise ValueError(f"time has shape {t.shape}: must be a 1-D array of instants (s)")
     if t.size > 1 and not (np.diff(t) > 0).all():
         i = int(np.flatnonzero(np.diff(t) <= 0)[0])
-        raise ValueError(f"time[{i + 1}] = {_fmt(t[i + 1])} after time[{i}] = {_fmt(t[i])}: "
+        raise ValueError(f"time[{i + 1}] = {number(t[i + 1])} after time[{i}] = {number(t[i])}: "
                          "must be strictly increasing (s)")
     return t
 
@@ -249,11 +206,11 @@ def _band(barrier, two_sided, lower, upper):
         if lower is not None or upper is not None:
             raise ValueError("barrier and lower=/upper= were both given: give either barrier "
                              "(with two_sided) or the band lower=/upper=, not both")
-        b = _as_float("barrier", barrier, allow_inf=True)
+        b = real("barrier", barrier, allow_inf=True)
         if two_sided:
             if (b < 0).any():
-                i = _first_bad(b < 0)
-                raise ValueError(f"barrier = {_fmt(b[i])}{_where(b, i)}: must be >= 0 when "
+                i = first_bad(b < 0)
+                raise ValueError(f"barrier = {number(b[i])}{at_index(b, i)}: must be >= 0 when "
                                  "two_sided=True (the band is -barrier < X < barrier)")
             return -b, b
         return np.full_like(b, -np.inf), b
@@ -262,24 +219,14 @@ def _band(barrier, two_sided, lower, upper):
     if two_sided:
         raise ValueError("two_sided=True with lower=/upper=: the band is already given; "
                          "leave two_sided=False")
-    lo = np.asarray(-np.inf) if lower is None else _as_float("lower", lower, allow_inf=True)
-    up = np.asarray(np.inf) if upper is None else _as_float("upper", upper, allow_inf=True)
+    lo = np.asarray(-np.inf) if lower is None else real("lower", lower, allow_inf=True)
+    up = np.asarray(np.inf) if upper is None else real("upper", upper, allow_inf=True)
     lo, up = np.broadcast_arrays(lo, up)
     if (lo >= up).any():
-        i = _first_bad(lo >= up)
-        raise ValueError(f"lower = {_fmt(lo[i])} >= upper = {_fmt(up[i])}{_where(lo, i)}: "
+        i = first_bad(lo >= up)
+        raise ValueError(f"lower = {number(lo[i])} >= upper = {number(up[i])}{at_index(lo, i)}: "
                          "must be lower < upper")
     return lo, up
-
-
-def _probability(name, p, *, open_interval=True):
-    a = _as_float(name, p)
-    bad = (a <= 0) | (a >= 1) if open_interval else (a < 0) | (a > 1)
-    if bad.any():
-        i = _first_bad(bad)
-        allowed = "in (0, 1)" if open_interval else "in [0, 1]"
-        raise ValueError(f"{name} = {_fmt(a[i])}{_where(a, i)}: must be {allowed}")
-    return a
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,7 +283,7 @@ def upcrossing_rate(barrier, mean, std, mean_rate, std_rate, corr_rate):
         For empty or non-finite statistics, NaN barriers, negative ``std``/``std_rate`` or
         |``corr_rate``| > 1.
     """
-    b = _as_float("barrier", barrier, allow_inf=True)
+    b = real("barrier", barrier, allow_inf=True)
     return _upcrossing(b, *_statistics(mean, std, mean_rate, std_rate, corr_rate))
 
 
@@ -345,7 +292,7 @@ def downcrossing_rate(barrier, mean, std, mean_rate, std_rate, corr_rate):
 
     Same parameters and units as :func:`upcrossing_rate`; −inf gives 0.
     """
-    b = _as_float("barrier", barrier, allow_inf=True)
+    b = real("barrier", barrier, allow_inf=True)
     mu, sd, mu_dot, sd_dot, rho = _statistics(mean, std, mean_rate, std_rate, corr_rate)
     return _upcrossing(-b, -mu, sd, -mu_dot, sd_dot, rho)
 
@@ -385,10 +332,9 @@ def rate_correlation(cov_rate, std, std_rate):
     numpy.ndarray
         ρ clipped to [−1, 1] (round-off of the PEM sums can give |ρ| slightly above 1).
     """
-    c = _as_float("cov_rate", cov_rate)
-    sd = _nonnegative("std", _as_float("std", std), "a standard deviation")
-    sd_dot = _nonnegative("std_rate", _as_float("std_rate", std_rate),
-                          "the standard deviation of dX/dt")
+    c = real("cov_rate", cov_rate)
+    sd = nonnegative("std", std, "a standard deviation")
+    sd_dot = nonnegative("std_rate", std_rate, "the standard deviation of dX/dt")
     den = sd * sd_dot
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = np.where(den > 0, c / np.where(den > 0, den, 1.0), 0.0)
@@ -409,14 +355,15 @@ def bandwidth_factor(lambda0, lambda1, lambda2):
     -------
     numpy.ndarray
         q in [0, 1] (0: pure sine, ≈ √(4ζ/π) for an oscillator of damping ratio ζ ≪ 1, 0.5 for
-        ideal low-pass white noise).  Where λ0 λ2 = 0 (no response yet) q = 0.
+        ideal low-pass white noise).  Where λ0 λ2 = 0 (no response yet, or no velocity: no
+        crossings) q = 1, the end at which Vanmarcke's correction of the crossing rate is least.
     """
-    l0 = _nonnegative("lambda0", _as_float("lambda0", lambda0), "a spectral moment of order 0")
-    l1 = _as_float("lambda1", lambda1)
-    l2 = _nonnegative("lambda2", _as_float("lambda2", lambda2), "a spectral moment of order 2")
+    l0 = nonnegative("lambda0", lambda0, "a spectral moment of order 0")
+    l1 = real("lambda1", lambda1)
+    l2 = nonnegative("lambda2", lambda2, "a spectral moment of order 2")
     den = l0 * l2
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(den > 0, l1**2 / np.where(den > 0, den, 1.0), 1.0)
+        ratio = np.where(den > 0, l1**2 / np.where(den > 0, den, 1.0), 0.0)
     return np.sqrt(np.clip(1.0 - ratio, 0.0, 1.0))
 
 
@@ -518,8 +465,8 @@ def first_passage_probability(barrier, time, mean, std, mean_rate, std_rate, cor
         if bandwidth is None:
             raise ValueError("bandwidth = None: method='vanmarcke' needs the bandwidth factor q "
                              "in [0, 1] (see bandwidth_factor)")
-        q = _probability("bandwidth", bandwidth, open_interval=False)
-        e = _as_float("bandwidth_exponent", bandwidth_exponent)
+        q = validation.probability("bandwidth", bandwidth, open_interval=False)
+        e = real("bandwidth_exponent", bandwidth_exponent)
         if e.ndim or e <= 0:
             raise ValueError(f"bandwidth_exponent = {bandwidth_exponent!r}: must be a number > 0")
         try:
@@ -553,7 +500,7 @@ def maximum_cdf(level, time, mean, std, mean_rate, std_rate, corr_rate, *, two_s
     numpy.ndarray
         CDF values, shape broadcast(level shape, statistics shape without time).
     """
-    y = _as_float("level", level, allow_inf=True)
+    y = real("level", level, allow_inf=True)
     if two_sided:
         neg = y < 0
         p_f = first_passage_probability(np.where(neg, 0.0, y), time, mean, std, mean_rate,
@@ -570,7 +517,7 @@ def maximum_quantile(probability, time, mean, std, mean_rate, std_rate, corr_rat
                      rtol=1e-10, max_iter=200):
     r"""Level y with P(max_t X <= y) = ``probability`` (e.g. 0.9985), for many outputs at once.
 
-    Bracketing then a vectorised bracketed root (:func:`increasing_root`) of y ↦
+    Bracketing then a vectorised bracketed root (:func:`reliability.roots.increasing_root`) of y ↦
     :func:`maximum_cdf` (y) − p: the bracket starts at [max_t μ, max_t μ + max_t σ] (two-sided:
     [0, max_t |μ| + max_t σ]) and is widened by doubling until the CDF changes sign across it;
     it is then narrowed for every output at once until its width is below ``rtol`` · max_t σ.
@@ -596,7 +543,7 @@ def maximum_quantile(probability, time, mean, std, mean_rate, std_rate, corr_rat
         The quantile of the maximum (unit of X), shape broadcast(p shape, statistics shape
         without time).
     """
-    p = _probability("probability", probability)
+    p = validation.probability("probability", probability)
     t, (mu, sd, mu_dot, sd_dot, rho) = _time_statistics(time, mean, std, mean_rate, std_rate,
                                                         corr_rate)
     shape = np.broadcast_shapes(p.shape, mu.shape[:-1])
@@ -621,7 +568,7 @@ def maximum_quantile(probability, time, mean, std, mean_rate, std_rate, corr_rat
         step = np.where(short, 2 * step, step)
         hi = np.where(short, centre + step, hi)
     else:
-        raise ValueError(f"probability = {_fmt(p.max())}: no level found with a CDF that high "
+        raise ValueError(f"probability = {number(p.max())}: no level found with a CDF that high "
                          f"within {max_iter} doublings")
     step = scale.copy()
     for _ in range(max_iter):                      # widen downwards until cdf(lo) < p
@@ -633,57 +580,11 @@ def maximum_quantile(probability, time, mean, std, mean_rate, std_rate, corr_rat
         lo = np.where(over, np.maximum(centre - step, 0.0) if two_sided else centre - step, lo)
         step = np.where(over, 2 * step, step)
     else:
-        raise ValueError(f"probability = {_fmt(p.min())}: no level found with a CDF that low "
+        raise ValueError(f"probability = {number(p.min())}: no level found with a CDF that low "
                          f"within {max_iter} doublings")
     if two_sided:
         hi = np.where((lo == 0) & (cdf(lo) >= p), 0.0, hi)   # the root is 0: a closed bracket
     return increasing_root(lambda y: gumbel_gap(cdf(y), p), lo, hi, rtol * scale, max_iter)
-
-
-def gumbel_gap(cdf, p):
-    """ln(-ln p) - ln(-ln cdf): increasing in cdf, zero at cdf = p, and for a maximum's CDF
-    exp(-E(y)) (E the expected exceedances) the difference of ln E, nearly quadratic in the level
-    where cdf itself is a double exponential: the scale on which :func:`increasing_root` finds
-    quantiles of a maximum in a few steps. -inf at cdf = 0, +inf at cdf = 1."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.log(-np.log(p)) - np.log(-np.log(cdf))
-
-
-def increasing_root(g, lo, hi, tol, max_iter=200):
-    """Vectorised bracketed root of a function increasing in y: a y with g(y) = 0 per element.
-
-    ``g(lo) < 0 <= g(hi)`` elementwise on entry. Illinois false position (the end kept twice
-    in a row has its value halved), with a bisection step wherever a bracket has not halved in
-    three iterations, so the work is at most three times bisection's; the new point stays tol/4
-    inside the bracket, so a converged estimate closes it. Returns ``hi`` once every bracket is
-    at most ``tol`` wide: g(hi) >= 0 and the root lies in [hi - tol, hi].
-    """
-    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
-    tol = np.broadcast_to(np.asarray(tol, dtype=float), lo.shape)
-    glo, ghi = g(lo), g(hi)
-    side = np.zeros(lo.shape, dtype=np.int8)  # -1: lo moved last, +1: hi moved last
-    width = hi - lo
-    for it in range(max_iter):
-        open_ = (hi - lo) > tol
-        if not open_.any():
-            break
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = hi - ghi * (hi - lo) / (ghi - glo)
-        x = np.where(np.isfinite(x) & np.isfinite(glo) & np.isfinite(ghi), x, 0.5 * (lo + hi))
-        if it % 3 == 2:  # bisect where three steps did not halve the bracket
-            slow = (hi - lo) > 0.5 * width
-            x = np.where(slow, 0.5 * (lo + hi), x)
-            width = hi - lo
-        x = np.minimum(np.maximum(x, lo + 0.25 * tol), hi - 0.25 * tol)
-        gx = g(x)
-        below = open_ & (gx < 0)
-        above = open_ & ~(gx < 0)
-        ghi = np.where(below & (side == -1), 0.5 * ghi, ghi)
-        glo = np.where(above & (side == 1), 0.5 * glo, glo)
-        lo, glo = np.where(below, x, lo), np.where(below, gx, glo)
-        hi, ghi = np.where(above, x, hi), np.where(above, gx, ghi)
-        side = np.where(below, -1, np.where(above, 1, side)).astype(np.int8)
-    return hi
 
 
 # --------------------------------------------------------------------------------------------
@@ -707,7 +608,7 @@ class QuantileInterval(NamedTuple):
 
 
 def _samples(sample_maxima, axis):
-    x = _as_float("sample_maxima", sample_maxima)
+    x = real("sample_maxima", sample_maxima)
     if x.ndim == 0:
         x = x[None]
     try:
@@ -718,7 +619,7 @@ def _samples(sample_maxima, axis):
 
 
 def _confidence(confidence):
-    c = _probability("confidence", confidence)
+    c = validation.probability("confidence", confidence)
     if c.ndim:
         raise ValueError(f"confidence = {confidence!r}: must be a single number in (0, 1)")
     return float(c)
@@ -757,7 +658,7 @@ def empirical_maximum_cdf(sample_maxima, levels, *, confidence=0.95, band="point
     if band not in ("pointwise", "simultaneous"):
         raise ValueError(f"band = {band!r}: must be 'pointwise' or 'simultaneous'")
     x = np.sort(_samples(sample_maxima, axis), axis=0)
-    y = _as_float("levels", levels, allow_inf=True)
+    y = real("levels", levels, allow_inf=True)
     alpha = 1.0 - _confidence(confidence)
     n = x.shape[0]
     rest = x.shape[1:]
@@ -803,7 +704,7 @@ def empirical_quantile_ci(sample_maxima, p, confidence=0.95, *, axis=0):
         shape p.shape + (other axes of the sample).
     """
     x = np.sort(_samples(sample_maxima, axis), axis=0)
-    pr = _probability("p", p)
+    pr = validation.probability("p", p)
     alpha = 1.0 - _confidence(confidence)
     n = x.shape[0]
     ks = np.arange(n + 1)

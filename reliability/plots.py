@@ -7,9 +7,15 @@ SI inside; labels use engineering units (mm, kN, m/s^2, km/h).
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedLocator, FuncFormatter
+
+from pem.io import atomic_write_bytes
+from pem.spectra import loglinear_coordinate
 
 __all__ = ["plot_statistics", "plot_psd", "plot_table6", "plot_envelopes", "plot_exceedance",
            "plot_sweep", "plot_maxima", "label_of", "save_figure"]
@@ -90,10 +96,6 @@ def _frequency_map(ax, t, f, values, grid, speed: float):
     The cells are equal in the grid's coordinate (log f, f, or the log-linear u(f)), so the map
     is an image with equal pixels on that axis (``imshow``, several times faster to draw than a
     mesh of quadrilaterals), labelled in Hz at 1, 2, 5 x 10^k (log and log-linear grids)."""
-    from matplotlib.ticker import FixedLocator, FuncFormatter
-
-    from pem.spectra import _loglinear
-
     if len(f) < 2 or len(t) < 2 or grid.spacing not in ("log", "uniform", "loglinear"):
         m = ax.pcolormesh(t, f, values, shading="nearest", cmap="viridis", rasterized=True)
         ax.set_yscale("log")
@@ -103,7 +105,7 @@ def _frequency_map(ax, t, f, values, grid, speed: float):
     elif grid.spacing == "log":
         coord, inv = np.log10, lambda y: 10.0**y
     else:
-        u, u_inv = _loglinear(grid.knee * speed)  # the same coordinate in f (Hz)
+        u, u_inv = loglinear_coordinate(grid.knee * speed)  # the same coordinate in f (Hz)
         coord, inv = u, u_inv
     y = np.asarray(f, float) if coord is None else coord(f)
     dt = (t[-1] - t[0]) / (len(t) - 1)
@@ -254,10 +256,6 @@ def plot_maxima(comparisons, title: str = ""):
 
 def save_figure(fig, path) -> None:
     """Write a figure as PNG atomically."""
-    import io
-
-    from pem.io import atomic_write_bytes
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     atomic_write_bytes(path, buf.getvalue())

@@ -32,7 +32,6 @@ figures. Results do not depend on the order (each task is deterministic).
 
 from __future__ import annotations
 
-import copy
 import html
 import json
 import time
@@ -42,32 +41,26 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from montecarlo.runner import save_mc
+from montecarlo.runner import plan_mc, save_mc
+from pem import __version__
 from pem import case as case_mod
 from pem import runfolder
 from pem.discretisation import FLAG_LEVEL, estimate_errors
+from pem.io import atomic_write_text, ensure_dir
+from pem.parallel import run_tasks, runs_here
+from pem.pseudo_excitation import DEFAULT_PSD_OUTPUTS, error_plans, plan_pem
+from pem.spectra import frequency_grid
 
 from . import plots
 from .comparison import SpeedAnalysis, analyse_speed, history_outputs_for
 from .envelopes import THREE_SIGMA_OUTSIDE
 from .factors import FACTORS
-from .table6 import theoretical_counts
+from .html import html_table, page
+from .speeds import case_at_speed, speed_folder
+from .sweep import run_sweep
+from .sigma_bins import theoretical_counts
 
-__all__ = ["run_report", "Report", "case_at_speed", "speed_folder"]
-
-
-def case_at_speed(case: dict, speed_kmh: float) -> dict:
-    """A validated copy of ``case`` at another speed (the dt check applies)."""
-    c = copy.deepcopy(case)
-    c["analysis"]["speed_kmh"] = float(speed_kmh)
-    try:
-        return case_mod.validate_case(c)
-    except case_mod.CaseError as exc:
-        raise case_mod.ParameterError([("speeds_kmh", f"{speed_kmh:g}")], str(exc)) from None
-
-
-def speed_folder(speed_kmh: float) -> str:
-    return f"v{speed_kmh:g}".replace(".", "p")
+__all__ = ["run_report", "Report"]
 
 
 @dataclass
@@ -82,7 +75,6 @@ class Report:
 
 
 def _psd_outputs(case):
-    from pem.pseudo_excitation import DEFAULT_PSD_OUTPUTS
 
     w = int(case["outputs"]["wheelset"])
     c = (w - 1) // 4 + 1
@@ -111,9 +103,6 @@ class _SpeedRun:
 
 
 def _plan_speed(i, v, cv, out: Path, n_samples, seed, n_jobs, resume, error_estimate) -> _SpeedRun:
-    from montecarlo.runner import plan_mc
-    from pem.io import ensure_dir
-    from pem.pseudo_excitation import error_plans, plan_pem
 
     folder = Path(ensure_dir(out / speed_folder(v)))
     pem_plan = plan_pem(cv, n_jobs=n_jobs, psd_outputs=_psd_outputs(cv), out_dir=folder, resume=resume)
@@ -152,8 +141,6 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
 def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, backend, resume, progress,
                 case_name, sweep_speeds, error_estimate) -> Report:
     """:func:`run_report` in the locked run folder ``out``, the speeds' cases validated."""
-    from pem.io import ensure_dir
-    from pem.parallel import run_tasks, runs_here
 
     fig_dir = Path(ensure_dir(out / "figures"))
     t_start = time.perf_counter()
@@ -207,7 +194,6 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
     tables = _write_tables(analyses, out)
     sweep_dir = None
     if sweep_speeds is not None:
-        from .sweep import run_sweep
 
         t_sw = time.perf_counter()
         run_sweep(case, sweep_speeds, out / "sweep", n_jobs=n_jobs, backend=backend, resume=resume,
@@ -223,9 +209,6 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
 
 def _write_provenance(rep: Report, case, case_name, n_samples, seed, n_jobs) -> None:
     """``provenance.json``: what was run, with which code and settings, and how long it took."""
-    from pem import __version__
-    from pem.io import atomic_write_text
-    from pem.spectra import frequency_grid
 
     grid = frequency_grid(case)
     info = {
@@ -249,7 +232,6 @@ def _with_speed(df: pd.DataFrame, a: SpeedAnalysis) -> pd.DataFrame:
 
 
 def _write_tables(analyses, out: Path) -> dict:
-    from pem.io import atomic_write_text
 
     tables = {
         "table6": pd.concat([_with_speed(a.table6, a) for a in analyses], ignore_index=True),
@@ -390,17 +372,6 @@ def _figure_order(per_speed: dict, final: dict, n_speeds: int) -> list[tuple[str
 
 # --------------------------------------------------------------------------- HTML
 
-_CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}
-table{border-collapse:collapse;font-size:12px;margin:0.5em 0 1.5em}
-td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}th{background:#eee}
-.fail{color:#b00;font-weight:bold}.pass{color:#070}img{max-width:100%;border:1px solid #ddd}
-figure{margin:1em 0}figcaption{font-size:13px;color:#444}code{background:#f4f4f4}"""
-
-
-def _html_table(df: pd.DataFrame, floatfmt="{:.4g}") -> str:
-    return df.to_html(index=False, float_format=lambda x: floatfmt.format(x), border=0, na_rep="")
-
-
 def _gate_summary(a: SpeedAnalysis) -> pd.DataFrame:
     rows = []
     for g in a.gates:
@@ -430,16 +401,11 @@ def _table6_side_by_side(a: SpeedAnalysis) -> pd.DataFrame:
 
 
 def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) -> None:
-    from pem import __version__
-    from pem.io import atomic_write_text
-    from pem.spectra import frequency_grid
 
     an = rep.analyses
     grid = frequency_grid(case)
     tr = case["track"]
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>pemvbi report: {html.escape(case_name)}</title>"
-             f"<style>{_CSS}</style></head><body>",
-             "<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
+    parts = [             "<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
              "<p>Method: Zhang, Zhou, Wu (2021), <i>Railway Engineering Science</i> 30(1):41-56, with the "
              "corrections of docs/paper_corrections.md in the pemvbi repository. Every figure and table is computed from the runs of this report.</p>"]
     # provenance
@@ -469,7 +435,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                  "wheelset (car) is on the bridge, over the whole run for a span's deck, largest over wheelsets (cars, spans) and sides; "
                  "per wheelset in <code>exceedance.csv</code>. "
                  "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
-    parts.append(_html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "probability",
+    parts.append(html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "probability",
                                  "time"]]))
     fpt = rep.tables["first_passage"]
     fpm = fpt[fpt["scope"] == "max"].copy()
@@ -480,7 +446,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                  "spectrum beside it for the Gaussian factors), beside the largest pointwise probability; and the 99.85 % "
                  "value of the maximum over the crossing. Largest over wheelsets (cars; for the deck, the worst span); all in "
                  "<code>first_passage.csv</code>.</p>")
-    parts.append(_html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "pointwise_max",
+    parts.append(html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "pointwise_max",
                                   "first_passage", "first_passage_vanmarcke", "extreme_value"]]))
     if rep.sweep_dir is not None:
         parts.append(f"<p>Speed sweep: <a href='{rep.sweep_dir}/index.html'>{rep.sweep_dir}/index.html</a> "
@@ -503,7 +469,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
             parts.append(f"<p><b>{a.speed_kmh:g} km/h</b>: " + (
                 f"{len(flagged)} outputs above {100 * FLAG_LEVEL:g} %: " + html.escape(", ".join(flagged))
                 if flagged else f"no output above {100 * FLAG_LEVEL:g} %") + ".</p>")
-            parts.append(_html_table(_error_kinds(a.pem.errors)).replace(">FLAG<", " class='fail'>FLAG<"))
+            parts.append(html_table(_error_kinds(a.pem.errors)).replace(">FLAG<", " class='fail'>FLAG<"))
     # agreement
     parts.append("<h2>PEM against Monte Carlo</h2><p>Over the steps where the PEM σ exceeds 5 % of its maximum: "
                  "largest relative σ difference, mean σ ratio, fraction of steps inside the pointwise 95 % χ² band "
@@ -512,7 +478,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     keep = set(an[0].mc.history_names)
     sel = ag[ag["output"].isin(keep)].copy()
     sel["speed [km/h]"] = sel["speed"] * 3.6
-    parts.append(_html_table(sel[["speed [km/h]", "output", "n_steps", "max_rel_std_diff", "mean_std_ratio",
+    parts.append(html_table(sel[["speed [km/h]", "output", "n_steps", "max_rel_std_diff", "mean_std_ratio",
                                   "frac_in_chi2_band"]]))
     parts.append("<h3>Accuracy gates</h3><p>Pointwise mean (z) and variance (χ²) tests, Bonferroni over the "
                  "significant steps, and history tests across independent samples (<code>montecarlo.gates</code>).</p>")
@@ -520,22 +486,22 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
         gs = _gate_summary(a)
         n_pass = int((gs["verdict"] == "pass").sum())
         parts.append(f"<p><b>{a.speed_kmh:g} km/h</b>: {n_pass} of {len(gs)} outputs pass.</p>")
-        parts.append(_html_table(gs).replace(">FAIL<", " class='fail'>FAIL<"))
+        parts.append(html_table(gs).replace(">FAIL<", " class='fail'>FAIL<"))
     # table 6
     parts.append("<h2>Table 6: distributions of the safety factors</h2>"
                  f"<p>Each cell: Monte Carlo count / PEM expected count over the steps while wheelset {an[0].wheelset} "
                  "is on the bridge. The paper's pooled comparison treats autocorrelated steps as independent (its χ² "
                  "p-value is shown, but it is not a valid test); the valid test compares per-history counts across "
-                 "independent histories (Bonferroni over the bins with enough data; <code>reliability.table6</code>). "
+                 "independent histories (Bonferroni over the bins with enough data; <code>reliability.sigma_bins</code>). "
                  f"Paper's theoretical counts for 300,000 values: "
                  + ", ".join(f"{x:.0f}" for x in theoretical_counts(300_000)[:5]) + ", ... (symmetric).</p>")
     for a in an:
-        parts.append(f"<h3>{a.speed_kmh:g} km/h</h3>" + _html_table(_table6_side_by_side(a)))
+        parts.append(f"<h3>{a.speed_kmh:g} km/h</h3>" + html_table(_table6_side_by_side(a)))
     env = rep.tables["envelopes"].copy()
     env["speed [km/h]"] = env["speed"] * 3.6
     parts.append("<h2>Three-sigma envelopes</h2><p>Fraction of Monte Carlo values outside the PEM band "
                  f"(expected {100 * THREE_SIGMA_OUTSIDE:.2f} %), with its standard error across histories.</p>")
-    parts.append(_html_table(env[["speed [km/h]", "factor", "side", "outside_fraction", "outside_stderr", "expected"]]))
+    parts.append(html_table(env[["speed [km/h]", "factor", "side", "outside_fraction", "outside_stderr", "expected"]]))
     parts.append("<h2>Figures</h2>")
     for src, cap in figures:
         parts.append(f"<figure><img src='{html.escape(src)}' alt='{html.escape(cap)}'>"
@@ -545,5 +511,4 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                  + "<li><a href='provenance.json'>provenance.json</a></li>"
                  + "".join(f"<li><a href='{speed_folder(a.speed_kmh)}/pem.nc'>{speed_folder(a.speed_kmh)}/pem.nc</a>, "
                            f"<a href='{speed_folder(a.speed_kmh)}/mc.nc'>mc.nc</a></li>" for a in an) + "</ul>")
-    parts.append("</body></html>\n")
-    atomic_write_text(rep.out_dir / "index.html", "\n".join(parts))
+    atomic_write_text(rep.out_dir / "index.html", page(f"pemvbi report: {case_name}", "\n".join(parts)))

@@ -22,7 +22,6 @@ import html
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from pem import case as case_mod
@@ -31,28 +30,12 @@ from pem.io import atomic_write_text, ensure_dir
 from pem.parallel import run_tasks
 from pem.pseudo_excitation import plan_pem
 
+from . import plots
 from .crossings import first_passage_table
-from .report import case_at_speed, speed_folder
+from .html import html_table, page
+from .speeds import case_at_speed, parse_speeds, speed_folder
 
-__all__ = ["parse_speeds", "resonance_speeds", "run_sweep", "sweep_speed"]
-
-
-def parse_speeds(spec) -> list[float]:
-    """Speeds in km/h from ``"200:400:10"`` (start:stop:step, stop included) or numbers."""
-    if isinstance(spec, str):
-        parts = spec.split(":")
-        try:
-            nums = [float(p) for p in parts]
-        except ValueError:
-            raise case_mod.ParameterError([("speeds_kmh", repr(spec))], "must be START:STOP:STEP in km/h, or numbers") from None
-        if len(nums) != 3:
-            raise case_mod.ParameterError([("speeds_kmh", repr(spec))], "must be START:STOP:STEP in km/h, or numbers")
-        a, b, s = nums
-        if not (a > 0 and b >= a and s > 0):
-            raise case_mod.ParameterError([("speeds_kmh", repr(spec))], "need 0 < START <= STOP and STEP > 0 (km/h)")
-        n = int(np.floor((b - a) / s + 1e-9)) + 1
-        return [round(a + i * s, 9) for i in range(n)]
-    return [float(v) for v in spec]
+__all__ = ["resonance_speeds", "run_sweep", "sweep_speed"]
 
 
 def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float]]:
@@ -109,8 +92,6 @@ def _run_sweep(case, cases, speeds_kmh, out: Path, n_jobs, backend, resume, prog
     atomic_write_text(out / "sweep.csv", summary.to_csv(index=False))
     atomic_write_text(out / "sweep_all.csv", full.to_csv(index=False))
     wall = time.perf_counter() - t0
-    from . import plots
-
     res = resonance_speeds(case, speeds_kmh)
     plots.save_figure(plots.plot_sweep(summary, res), out / "sweep.png")
     _write_html(out, summary, res, case, speeds_kmh, wall)
@@ -118,13 +99,10 @@ def _run_sweep(case, cases, speeds_kmh, out: Path, n_jobs, backend, resume, prog
 
 
 def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -> None:
-    from .report import _CSS, _html_table
-
     df = summary.copy()
     df.insert(1, "speed [km/h]", df["speed"] * 3.6)
     res_txt = ", ".join(f"{v:.1f} km/h (i = {i})" for i, v in res) or "none in the range"
-    text = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>pemvbi speed sweep</title>"
-            f"<style>{_CSS}</style></head><body><h1>Speed sweep</h1>"
+    body = ("<h1>Speed sweep</h1>"
             f"<p>{len(speeds_kmh)} speeds, {min(speeds_kmh):g}-{max(speeds_kmh):g} km/h, case hash "
             f"{case_mod.case_hash(case)}, limits {html.escape(case['limits']['name'])}, "
             f"{wall:.1f} s. Resonance speeds v = f d / i (f = {case['bridge']['vertical_frequency']:g} Hz, "
@@ -133,5 +111,5 @@ def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -
             "probability over the crossing (Rice, Poisson) and the 99.85 % extreme value; all rows in "
             "<a href='sweep_all.csv'>sweep_all.csv</a>, this table in <a href='sweep.csv'>sweep.csv</a>.</p>"
             "<figure><img src='sweep.png' alt='sweep'></figure>"
-            + _html_table(df.drop(columns=["speed"])) + "</body></html>\n")
-    atomic_write_text(out / "index.html", text)
+            + html_table(df.drop(columns=["speed"])))
+    atomic_write_text(out / "index.html", page("pemvbi speed sweep", body))

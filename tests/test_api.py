@@ -110,10 +110,10 @@ def test_library_errors_name_parameters_and_the_cli_its_options(tmp_path):
 
 
 def test_no_library_error_message_names_a_command_line_option():
-    """Messages raised outside the command line (pem/cli.py, pem/commands.py) name parameters:
+    """Messages raised outside the command line (reliability/cli.py, reliability/commands.py) name parameters:
     none starts with an option's "--"."""
     root = Path(__file__).resolve().parents[1]
-    allowed = {root / "pem" / "cli.py", root / "pem" / "commands.py"}
+    allowed = {root / "reliability" / "cli.py", root / "reliability" / "commands.py"}
     pattern = re.compile(r"""(?:Error|raise)\w*\(\s*f?["']--""")
     found = [f"{p.relative_to(root)}:{i}" for pkg in ("pem", "montecarlo", "reliability")
              for p in sorted((root / pkg).glob("*.py")) if p not in allowed

@@ -6,23 +6,25 @@ import os
 import subprocess
 import sys
 import types
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
-from pem import cli
 from pem.case import CaseError, load_case
+from pem.parallel import available_cores
+from reliability import cli
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def run_cli(args, cwd, files=None):
-    """Run ``python -m pem.cli ARGS`` in `cwd` (after writing `files` there)."""
+    """Run ``python -m reliability.cli ARGS`` in `cwd` (after writing `files` there)."""
     for name, text in (files or {}).items():
         (Path(cwd) / name).write_text(text, encoding="utf-8")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
-    return subprocess.run([sys.executable, "-m", "pem.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "reliability.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -211,21 +213,21 @@ def test_case_show_paper_is_paper_toml(tmp_path):
 
 @pytest.fixture
 def fake_modules(monkeypatch):
-    """Install fake pem.commands / pem.summary modules; return the call log."""
+    """Replace functions of the command line's computing modules (reliability.commands,
+    pem.summary) for one test; return the call log and the installer."""
     calls = []
 
     def install(name, **functions):
-        mod = types.ModuleType(name)
+        mod = cli.computing_module(name)
         for fname, f in functions.items():
-            setattr(mod, fname, f)
-        monkeypatch.setitem(sys.modules, name, mod)
+            monkeypatch.setattr(mod, fname, f)
 
     return calls, install
 
 
 def test_modes_and_deterministic_call_commands(fake_modules, tmp_path):
     calls, install = fake_modules
-    install("pem.commands",
+    install("reliability.commands",
             run_modes=lambda case, out: calls.append(("modes", case, out)),
             run_deterministic=lambda case, out: calls.append(("det", case, out)))
     assert cli.main(["modes", "--out", str(tmp_path / "m"), "--set", "bridge.n_spans=3"]) == 0
@@ -242,7 +244,7 @@ def test_case_error_from_command_is_one_line(fake_modules, tmp_path, capsys):
     def run_modes(case, out):
         raise CaseError("bridge.mode_cutoff = 1.0: no bridge mode below the cutoff")
 
-    install("pem.commands", run_modes=run_modes)
+    install("reliability.commands", run_modes=run_modes)
     assert cli.main(["modes", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err == "pemvbi: error: bridge.mode_cutoff = 1.0: no bridge mode below the cutoff\n"
@@ -250,7 +252,7 @@ def test_case_error_from_command_is_one_line(fake_modules, tmp_path, capsys):
 
 def test_out_is_a_file_is_a_user_error(fake_modules, tmp_path, capsys):
     _, install = fake_modules
-    install("pem.commands", run_modes=lambda case, out: None)
+    install("reliability.commands", run_modes=lambda case, out: None)
     f = tmp_path / "file"
     f.write_text("x")
     assert cli.main(["modes", "--out", str(f)]) == 2
@@ -266,12 +268,6 @@ def test_case_check_prints_model_summary_when_available(fake_modules, capsys):
     out = capsys.readouterr().out
     assert "bridge DOFs:" in out and "1234" in out and "7.00 Hz" in out
     assert out.index("limits:") < out.index("bridge DOFs:")
-
-
-def test_case_check_skips_absent_model_summary(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "pem.summary", None)  # import of pem.summary fails
-    assert cli.main(["case", "check", "paper"]) == 0
-    assert "wheelsets:" in capsys.readouterr().out
 
 
 def test_case_check_propagates_other_errors_of_model_summary(fake_modules):
@@ -292,25 +288,14 @@ def test_every_command_is_registered_once():
 
 
 @pytest.mark.parametrize("command", ["pem", "mc", "report", "sweep"])
-def test_parallel_options_default_to_every_core_and_take_a_scheduler(command, fake_modules, monkeypatch, tmp_path):
+def test_parallel_options_default_to_every_core_and_take_a_scheduler(command, fake_modules, tmp_path):
     """--jobs defaults to the cores this process may use; --backend dask with --scheduler runs
     on that cluster (a local one of J workers without it), for every parallel command."""
-    from contextlib import contextmanager
-
-    from pem import parallel
-
     extra = {"mc": ["--samples", "2"], "sweep": ["--speeds", "300"], "report": [], "pem": []}[command]
     out = ["--out", str(tmp_path / "o")]
     args = cli.build_parser().parse_args([command, *extra, *out])
-    assert args.jobs == parallel.available_cores() >= 1 and args.backend == "loky" and args.scheduler is None
+    assert args.jobs == available_cores() >= 1 and args.backend == "loky" and args.scheduler is None
     calls, install = fake_modules
-    install("pem.commands",
-            run_pem_command=lambda case, out, **kw: calls.append(("pem", kw)),
-            run_mc_command=lambda case, out, **kw: calls.append(("mc", kw)))
-    install("reliability.report", run_report=lambda case, speeds, out, **kw: calls.append(("report", kw))
-            or types.SimpleNamespace(timings={"total_s": 0.0}))
-    install("reliability.sweep", run_sweep=lambda case, speeds, out, **kw: calls.append(("sweep", kw)),
-            parse_speeds=lambda spec: [300.0])
     clients = []
 
     @contextmanager
@@ -318,12 +303,14 @@ def test_parallel_options_default_to_every_core_and_take_a_scheduler(command, fa
         clients.append((address, n_workers))
         yield None
 
-    monkeypatch.setattr(parallel, "dask_client", fake_client)
+    def fake(name, result=None):
+        return lambda *a, **kw: calls.append((name, kw)) or result
+
+    install("reliability.commands", dask_client=fake_client, run_pem=fake("pem"), run_mc=fake("mc"),
+            save_mc=fake("save_mc"), run_report=fake("report", types.SimpleNamespace(timings={"total_s": 0.0})),
+            run_sweep=fake("sweep"))
     argv = [command, *extra, "--jobs", "3", "--backend", "dask", "--scheduler", "tcp://10.0.0.1:8786", *out]
     assert cli.main(argv) == 0
-    name, kw = calls[-1]
-    assert name == command and kw.get("n_jobs") == 3
-    if command in ("pem", "mc"):  # the command module opens the client
-        assert kw["backend"] == "dask" and kw["scheduler"] == "tcp://10.0.0.1:8786"
-    else:
-        assert clients == [("tcp://10.0.0.1:8786", 3)] and kw["backend"] == "dask"
+    name, kw = next(c for c in calls if c[0] == command)
+    assert kw.get("n_jobs") == 3 and kw["backend"] == "dask"
+    assert clients == [("tcp://10.0.0.1:8786", 3)]

@@ -13,7 +13,7 @@ SMALL = ["--set", "train.n_cars=1", "--set", "bridge.n_spans=2", "--set", "analy
 
 
 def _run(args, tmp_path):
-    return subprocess.run([sys.executable, "-m", "pem.cli", *args], cwd=tmp_path,
+    return subprocess.run([sys.executable, "-m", "reliability.cli", *args], cwd=tmp_path,
                           capture_output=True, text=True, timeout=600)
 
 

@@ -157,10 +157,10 @@ def test_first_passage_paper_case_against_2000_samples():
 
 def test_sweep_pem_equals_direct_pem_run(tmp_path):
     sets = [x for s in SMALL[:3] + ["track.n_frequencies=30"] for x in ("--set", s)]
-    r = subprocess.run([sys.executable, "-m", "pem.cli", "sweep", *sets, "--speeds", "250:300:50", "--jobs", "2",
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", *sets, "--speeds", "250:300:50", "--jobs", "2",
                         "--out", str(tmp_path / "sw")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    r = subprocess.run([sys.executable, "-m", "pem.cli", "pem", *sets, "--speed", "300", "--out",
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", "pem", *sets, "--speed", "300", "--out",
                         str(tmp_path / "direct")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     with xr.open_dataset(tmp_path / "sw" / "v300" / "pem.nc") as a, \
@@ -177,7 +177,7 @@ def test_sweep_pem_equals_direct_pem_run(tmp_path):
     for name in ("index.html", "sweep.png", "sweep_all.csv"):
         assert (tmp_path / "sw" / name).stat().st_size > 0
     # resume keeps the finished speeds
-    r = subprocess.run([sys.executable, "-m", "pem.cli", "sweep", *sets, "--speeds", "250", "300", "--out",
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", *sets, "--speeds", "250", "300", "--out",
                         str(tmp_path / "sw"), "--resume"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert pd.read_csv(tmp_path / "sw" / "sweep.csv").equals(sw)
@@ -186,6 +186,6 @@ def test_sweep_pem_equals_direct_pem_run(tmp_path):
 @pytest.mark.parametrize("spec, needle", [("400:200:10", "START <= STOP"), ("a:b:c", "START:STOP:STEP"),
                                           ("0:100:10", "0 < START")])
 def test_sweep_bad_speeds(tmp_path, spec, needle):
-    r = subprocess.run([sys.executable, "-m", "pem.cli", "sweep", "--speeds", spec, "--out", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", "--speeds", spec, "--out", str(tmp_path)],
                        capture_output=True, text=True)
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr

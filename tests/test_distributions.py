@@ -459,17 +459,17 @@ def test_bad_ratio_parameters_raise(func, arg, value):
 
 def test_bad_x_q_and_helper_inputs_raise():
     pars = CASES["low_snr"]
-    with pytest.raises(ValueError, match=r"x must not be NaN"):
+    with pytest.raises(ValueError, match=r"x = nan: must be a number or ±inf"):
         ratio_normal_cdf(np.nan, *pars)
-    with pytest.raises(ValueError, match=r"q must be a probability in \[0, 1\]; got 1.5"):
+    with pytest.raises(ValueError, match=r"q = 1\.5 \(at index \(1,\)\): must be in \[0, 1\]"):
         ratio_normal_ppf([0.5, 1.5], *pars)
-    with pytest.raises(ValueError, match=r"limit must not be NaN"):
+    with pytest.raises(ValueError, match=r"limit = nan: must be a number or ±inf"):
         ratio_normal_exceedance(np.nan, *pars)
-    with pytest.raises(ValueError, match=r"rho must satisfy -1 <= rho <= 1; got 1.5"):
+    with pytest.raises(ValueError, match=r"rho = 1\.5: must be in \[-1, 1\]"):
         bivariate_normal_cdf(0.0, 0.0, 1.5)
-    with pytest.raises(ValueError, match=r"std must be finite and >= 0; got -1.0"):
+    with pytest.raises(ValueError, match=r"std = -1\.0: must be >= 0"):
         normal_exceedance(1.0, 0.0, -1.0)
-    with pytest.raises(ValueError, match=r"static_wheel_load must be finite and > 0; got 0.0"):
+    with pytest.raises(ValueError, match=r"static_wheel_load = 0\.0: must be > 0"):
         unloading_rate_moments(66e3, 5e3, 0.0)
-    with pytest.raises(ValueError, match=r"std_Q must be finite and >= 0"):
+    with pytest.raises(ValueError, match=r"std_Q = -2\.0: must be >= 0"):
         lateral_axle_force_moments(1.0, -2.0)

@@ -35,12 +35,12 @@ TIMEOUT = 300
 
 def _start(args, out: Path) -> subprocess.Popen:
     """``pemvbi ARGS --out OUT`` in a process group of its own (its workers included)."""
-    return subprocess.Popen([sys.executable, "-m", "pem.cli", *args, "--out", str(out)], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "reliability.cli", *args, "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
 def _run(args, out: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pem.cli", *args, "--out", str(out)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "reliability.cli", *args, "--out", str(out)], capture_output=True,
                           text=True, timeout=TIMEOUT)
 
 

@@ -20,13 +20,12 @@ from reliability.first_passage import (
     empirical_maximum_cdf,
     empirical_quantile_ci,
     first_passage_probability,
-    gumbel_gap,
-    increasing_root,
     maximum_cdf,
     maximum_quantile,
     rate_correlation,
     upcrossing_rate,
 )
+from reliability.roots import gumbel_gap, increasing_root
 
 Z = 4.0          # width of every Monte Carlo band, in standard errors
 N_PATHS = 4000   # Monte Carlo histories per process: binomial se <= 0.008 for any P_f
@@ -204,9 +203,10 @@ def test_bandwidth_factor_known_values():
     assert abs(q - np.sqrt(4 * zeta / np.pi)) < zeta
     # ideal low-pass white noise on [0, ωc]: q² = 1 − (ωc²/2)²/(ωc · ωc³/3) = 1/4
     np.testing.assert_allclose(bandwidth_factor(1.0, 1 / 2, 1 / 3), 0.5, rtol=1e-14)
-    # pure sine (λk = ω^k σ²) has q = 0; no response (λ0 = 0) gives 0, not NaN
-    np.testing.assert_allclose(bandwidth_factor([2.0, 0.0], [2.0 * 5, 0.0], [2.0 * 25, 0.0]), 0.0,
-                               atol=1e-7)
+    # pure sine (λk = ω^k σ²) has q = 0; no response (λ0 = 0) or no velocity (λ2 = 0) gives 1,
+    # the end at which Vanmarcke's correction of the crossing rate is least
+    np.testing.assert_allclose(bandwidth_factor([2.0, 0.0, 1.0], [2.0 * 5, 0.0, 0.0], [2.0 * 25, 0.0, 0.0]),
+                               [0.0, 1.0, 1.0], atol=1e-7)
 
 
 PARAMS = [  # (b, μ, σX, μ̇, σẊ, ρ): nonstationary-looking, including b below the mean

@@ -6,7 +6,7 @@ that is not TOML, the key's own bounds and the numbers just outside and inside t
 ``pemvbi case check paper --set KEY=VALUE``, in-process.  ``case check`` builds what the case's
 values can make fail (the calibrated bridge modes, the PSD tables), so each draw must end in
 exit status 0, or in exit status 2 with exactly one stderr line ``pemvbi: error: ...``; any
-exception escaping :func:`pem.cli.main` fails the test.  Pairs of keys that are checked against
+exception escaping :func:`reliability.cli.main` fails the test.  Pairs of keys that are checked against
 each other are drawn together.
 
 The draws are reproducible (``derandomize``) and bounded in number.  Every draw that changes the
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from pem import cli
+from reliability import cli
 from pem.case import SCHEMA, Field, format_value as toml
 
 #: Overrides that make the bridge cheap to calibrate (two spans, a coarse mesh); the key under

@@ -90,7 +90,7 @@ def test_welch_psd_of_a_long_sample_matches_the_spectrum():
 
 
 def test_irregularity_command(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "pem.cli", "irregularity", "--case", "paper",
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", "irregularity", "--case", "paper",
                         "--length", "2000", "--seed", "4", "--out", str(tmp_path / "i")],
                        capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -96,7 +96,7 @@ def test_mc_command_writes_stats_and_dataset(tmp_path):
     args = ["mc", "--case", "paper", "--samples", "20", "--seed", "2", "--jobs", "1", "--out", str(tmp_path / "m")]
     for s in SMALL:
         args += ["--set", s]
-    r = subprocess.run([sys.executable, "-m", "pem.cli", *args], capture_output=True, text=True, timeout=600,
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", *args], capture_output=True, text=True, timeout=600,
                        cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     df = pd.read_csv(tmp_path / "m" / "mc_stats.csv")
@@ -108,7 +108,7 @@ def test_mc_command_writes_stats_and_dataset(tmp_path):
         np.testing.assert_allclose(ds["std"].sel(output="car1_acc_z").values, df["car1_acc_z_std"])
     # resuming with another seed is a one-line user error
     other = [("3" if a == "2" and args[i - 1] == "--seed" else a) for i, a in enumerate(args)]
-    r = subprocess.run([sys.executable, "-m", "pem.cli", *other, "--resume"],
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", *other, "--resume"],
                        capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "another run" in r.stderr
 

@@ -234,7 +234,7 @@ def test_pem_command_writes_dataset_and_stats(tmp_path):
     args = ["pem", "--case", "paper", "--speed", "300", "--out", str(tmp_path / "p")]
     for s in SMALL:
         args += ["--set", s]
-    r = subprocess.run([sys.executable, "-m", "pem.cli", *args], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", *args], capture_output=True, text=True,
                        timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     df = pd.read_csv(tmp_path / "p" / "pem_stats.csv")

@@ -6,10 +6,11 @@ import pytest
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
-from reliability.comparison import analyse_speed, history_outputs_for, wheelset_window
+from pem.model import wheelset_window
+from reliability.comparison import analyse_speed, history_outputs_for
 from reliability.envelopes import THREE_SIGMA_OUTSIDE
 from reliability.factors import factor_distributions, factor_limits, sample_factors, static_loads
-from reliability.table6 import bin_counts, bin_probabilities, theoretical_counts
+from reliability.sigma_bins import bin_counts, bin_probabilities, theoretical_counts
 
 # 200 grid points: with fewer the HSM marginal is visibly non-Gaussian in the far bins
 SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=200"]

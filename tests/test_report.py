@@ -22,7 +22,7 @@ SETS = [x for s in SMALL for x in ("--set", s)]
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    cmd = [sys.executable, "-m", "pem.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
+    cmd = [sys.executable, "-m", "reliability.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
            "--seed", "4", "--jobs", "2", "--out", str(out)]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -66,7 +66,7 @@ def test_html_references_only_existing_files(report_dir):
 
 
 def test_resume_reuses_finished_runs(report_dir):
-    cmd = [sys.executable, "-m", "pem.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
+    cmd = [sys.executable, "-m", "reliability.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
            "--seed", "4", "--jobs", "2", "--out", str(report_dir), "--resume"]
     before = (report_dir / "table6.csv").read_text()
     r = subprocess.run(cmd, capture_output=True, text=True)
@@ -108,7 +108,7 @@ def test_psd_map_cells_are_the_grid_cells(spacing):
     """The PSD map is an image whose pixels are the grid's cells: its frequency axis is the
     grid's coordinate (log10 f, f, or the log-linear u(f)) with the band's edges at the ends,
     labelled in Hz."""
-    from pem.spectra import _loglinear
+    from pem.spectra import loglinear_coordinate
 
     pem = run_pem(load_case("paper", SMALL + [f"track.frequency_spacing={spacing}"]))
     fig = plots.plot_psd(pem, ["ws1_force_z_left"])
@@ -118,7 +118,7 @@ def test_psd_map_cells_are_the_grid_cells(spacing):
     if spacing == "uniform":
         np.testing.assert_allclose([y0, y1], [lo, hi], rtol=1e-12)
     else:
-        inv = (lambda y: 10.0**y) if spacing == "log" else _loglinear(pem.grid.knee * pem.speed)[1]
+        inv = (lambda y: 10.0**y) if spacing == "log" else loglinear_coordinate(pem.grid.knee * pem.speed)[1]
         np.testing.assert_allclose([inv(y0), inv(y1)], [lo, hi], rtol=1e-12)
         fig.canvas.draw()
         labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
@@ -137,7 +137,7 @@ def test_psd_map_cells_are_the_grid_cells(spacing):
     (["--speeds", "300", "300"], "distinct"),
 ])
 def test_report_bad_input(tmp_path, args, needle):
-    r = subprocess.run([sys.executable, "-m", "pem.cli", "report", *SETS, *args, "--out", str(tmp_path / "x")],
+    r = subprocess.run([sys.executable, "-m", "reliability.cli", "report", *SETS, *args, "--out", str(tmp_path / "x")],
                        capture_output=True, text=True)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
@@ -152,7 +152,7 @@ def test_error_estimate_added_to_a_finished_report(report_dir):
     the HTML table and the figures' captions show it."""
     text = (report_dir / "index.html").read_text()
     assert "Discretisation error of the PEM" in text and "Not estimated" in text
-    cmd = [sys.executable, "-m", "pem.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
+    cmd = [sys.executable, "-m", "reliability.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
            "--seed", "4", "--jobs", "2", "--out", str(report_dir), "--resume", "--error-estimate"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

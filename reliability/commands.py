@@ -1,20 +1,39 @@
-"""Command implementations behind the CLI (:mod:`pem.cli`): they take a validated case and an
-output folder, and write their files atomically (:mod:`pem.io`). SI units in every file."""
+"""The commands of the command line (:mod:`reliability.cli`): each takes a validated case and an
+output folder, and writes its files atomically (:mod:`pem.io`). SI units in every file.
+
+With ``backend="dask"`` a command runs on the dask.distributed cluster at ``scheduler``, else
+on the one that dask's configuration names (``DASK_SCHEDULER_ADDRESS``), else on a local
+cluster of ``n_jobs`` workers (:func:`pem.parallel.dask_client`).
+"""
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 
-from . import case as case_mod
-from . import runfolder
-from .io import ensure_dir, write_csv
-from .model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
-from .vehicle import vehicle_modes
+from montecarlo.hsm import HarmonicSuperposition
+from montecarlo.runner import run_mc, save_mc
+from pem import case as case_mod
+from pem import runfolder
+from pem.io import ensure_dir, write_csv
+from pem.model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
+from pem.parallel import dask_client
+from pem.pseudo_excitation import run_pem
+from pem.spectra import frequency_grid, track_spectra
+from pem.vehicle import vehicle_modes
+
+from .report import Report, run_report
+from .sweep import run_sweep
 
 __all__ = ["run_modes", "run_deterministic", "modes_table", "run_pem_command", "run_irregularity",
-           "run_mc_command"]
+           "run_mc_command", "run_report_command", "run_sweep_command"]
+
+
+def _cluster(backend: str, scheduler: str | None, n_jobs: int):
+    """The dask client of a command on ``backend="dask"``; nothing to open on loky."""
+    return dask_client(scheduler, n_workers=n_jobs) if backend == "dask" else nullcontext()
 
 
 def modes_table(case: dict) -> tuple[np.ndarray, list[str]]:
@@ -59,28 +78,15 @@ def run_pem_command(case: dict, out_dir, *, n_jobs: int = 1, chunk_size=None, ps
     ``pem.nc`` or chunks of the same plan. ``error_estimate``: also the discretisation error
     estimate (:mod:`pem.discretisation`) in ``pem.nc``. ``scheduler``: the address of a running
     dask.distributed cluster (backend "dask"; default a local one of ``n_jobs`` workers)."""
-    from .pseudo_excitation import run_pem
-
-    with runfolder.locked(out_dir, "pem") as out:
-        kw = dict(chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every, progress=True, out_dir=out,
-                  resume=resume, error_estimate=error_estimate)
-        if backend == "dask":
-            from .parallel import dask_client
-
-            with dask_client(scheduler, n_workers=n_jobs):
-                run_pem(case, backend="dask", **kw)
-        else:
-            run_pem(case, **kw)
+    with runfolder.locked(out_dir, "pem") as out, _cluster(backend, scheduler, n_jobs):
+        run_pem(case, chunk_size=chunk_size, n_jobs=n_jobs, psd_every=psd_every, progress=True, out_dir=out,
+                resume=resume, error_estimate=error_estimate, backend=backend)
 
 
 def run_irregularity(case: dict, out_dir, *, length: float, seed: int = 0, index: int = 0,
                      dx: float | None = None) -> None:
     """``irregularity.csv``: columns x, profile, alignment, cross_level (m), one HSM sample on the
     case's frequency grid (:mod:`montecarlo.hsm`); cross-level is the rails' height difference."""
-    from montecarlo.hsm import HarmonicSuperposition
-
-    from .spectra import frequency_grid, track_spectra
-
     out = Path(ensure_dir(out_dir))
     dx = float(dx) if dx else float(case["track"]["wavelength_min"]) / 20
     n_points = int(np.floor(length / dx)) + 1
@@ -101,16 +107,25 @@ def run_mc_command(case: dict, out_dir, *, n_samples: int, seed: int = 0, n_jobs
     """Monte Carlo in the run folder ``out_dir`` (locked, :mod:`pem.runfolder`): batch files and
     manifest, ``mc_stats.csv`` (``time``, ``<output>_mean``, ``<output>_std``) and ``mc.nc``
     (statistics, per-sample extremes and histories)."""
-    from montecarlo.runner import run_mc, save_mc
-
-    with runfolder.locked(out_dir, "mc") as out:
-        kw = dict(batch_size=batch_size, n_jobs=n_jobs, out_dir=out, resume=resume,
-                  random_offsets=random_offsets, progress=True)
-        if backend == "dask":
-            from .parallel import dask_client
-
-            with dask_client(scheduler, n_workers=n_jobs):
-                res = run_mc(case, n_samples, seed, backend="dask", **kw)
-        else:
-            res = run_mc(case, n_samples, seed, **kw)
+    with runfolder.locked(out_dir, "mc") as out, _cluster(backend, scheduler, n_jobs):
+        res = run_mc(case, n_samples, seed, batch_size=batch_size, n_jobs=n_jobs, out_dir=out, resume=resume,
+                     random_offsets=random_offsets, progress=True, backend=backend)
         save_mc(res, out)
+
+
+def run_report_command(case: dict, out_dir, speeds_kmh, *, n_samples: int = 100, seed: int = 0,
+                       n_jobs: int = 1, resume: bool = False, case_name: str = "", sweep_speeds=None,
+                       error_estimate: bool = False, backend: str = "loky", scheduler=None) -> Report:
+    """The report (:func:`reliability.report.run_report`) in ``out_dir``: PEM and Monte Carlo at
+    each speed (km/h), ``index.html`` and its tables."""
+    with _cluster(backend, scheduler, n_jobs):
+        return run_report(case, speeds_kmh, out_dir, n_samples=n_samples, seed=seed, n_jobs=n_jobs,
+                          resume=resume, case_name=case_name, sweep_speeds=sweep_speeds,
+                          error_estimate=error_estimate, backend=backend)
+
+
+def run_sweep_command(case: dict, out_dir, speeds_kmh, *, n_jobs: int = 1, resume: bool = False,
+                      backend: str = "loky", scheduler=None) -> None:
+    """The speed sweep (:func:`reliability.sweep.run_sweep`) in ``out_dir``."""
+    with _cluster(backend, scheduler, n_jobs):
+        run_sweep(case, speeds_kmh, out_dir, n_jobs=n_jobs, resume=resume, backend=backend)

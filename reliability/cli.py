@@ -20,12 +20,18 @@ Exit status: 0 on success; 2 for an error in the user's input (invalid case, a b
 frequency targets the calibration cannot reach, missing or damaged input file, bad argument
 value, unwritable output, an output folder another run holds: :mod:`pem.runfolder`), reported
 as one line ``pemvbi: error: <message>`` on stderr with no traceback; argparse's own usage
-errors also exit with 2; 1 if a command is not available in this installation.  The commands
-that compute build the bridge and read the PSD tables (:func:`pem.model.check_inputs`) before
-they create the output folder.
+errors also exit with 2; 130 when interrupted.  The commands that compute build the bridge and
+read the PSD tables (:func:`pem.model.check_inputs`) before they create the output folder.
+
+This module is the application layer: it parses the arguments, calls
+:mod:`reliability.commands` and maps the library's errors to one line each (a
+:class:`pem.case.ParameterError` names this command line's option, :data:`OPTION_OF`). It
+imports the computing modules only when a command runs (:func:`computing_module`), so that
+``--help``, ``--version`` and ``case show`` start without loading numba, matplotlib or the
+model.
 
 Adding a subcommand: write ``run(args) -> int | None`` and register it with :func:`command`
-(or :func:`_case_runner` for "load a case, call ``pem.commands.<func>(case, out_dir)``").
+(or :func:`_case_runner` for "load a case, call ``reliability.commands.<func>(case, out_dir)``").
 """
 
 from __future__ import annotations
@@ -38,10 +44,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from pem import __version__
 from pem.case import CaseError, ParameterError, case_hash, case_summary, load_case, render_case
+from pem.io import ensure_dir
 from pem.parallel import available_cores
 
-__all__ = ["main", "build_parser", "command", "COMMANDS"]
+from .speeds import parse_speeds
+
+__all__ = ["main", "build_parser", "command", "COMMANDS", "OPTION_OF", "computing_module"]
 
 PROG = "pemvbi"
 
@@ -115,27 +125,19 @@ def _load(source, overrides) -> dict:
     return load_case(source, overrides or ())
 
 
+def computing_module(name: str):
+    """The module ``name`` (:mod:`reliability.commands`, :mod:`pem.model`, :mod:`pem.summary`),
+    imported when a command that computes runs: the parser and the case commands do without
+    numba, matplotlib and the model (``tests/test_layers.py`` checks which modules the command
+    line's start loads)."""
+    return importlib.import_module(name)
+
+
 def _checked(case: dict) -> dict:
     """The case, once what its model reads besides the case is built and checked
     (:func:`pem.model.check_inputs`): a failure shows before an output folder is created."""
-    _lazy_module("pem.model").check_inputs(case)
+    computing_module("pem.model").check_inputs(case)
     return case
-
-
-def _lazy_module(name: str, *, optional: bool = False):
-    """Import `name`; None if it is absent and optional (other import errors propagate)."""
-    try:
-        return importlib.import_module(name)
-    except ModuleNotFoundError as exc:
-        if exc.name != name:
-            raise
-        if optional:
-            return None
-        raise _Unavailable(f"{name} is not available in this installation") from None
-
-
-class _Unavailable(Exception):
-    """A command's implementation module is missing (exit status 1)."""
 
 
 # --------------------------------------------------------------------------- commands
@@ -169,30 +171,20 @@ def _case_check(args: argparse.Namespace) -> int:
     if args.set:
         lines.append(("overrides", " ".join(args.set)))
     lines += case_summary(case)
-    summary = _lazy_module("pem.summary", optional=True)
-    if summary is not None:
-        lines += list(summary.model_summary(case))
+    lines += list(computing_module("pem.summary").model_summary(case))
     sys.stdout.write(_aligned(lines))
     return 0
 
 
 def _case_runner(name: str, function: str, help: str) -> None:
-    """Register ``pemvbi <name> --case CASE [--set ...] --out DIR`` -> pem.commands.<function>."""
+    """Register ``pemvbi <name> --case CASE [--set ...] --out DIR`` -> reliability.commands.<function>."""
 
     def run(args: argparse.Namespace) -> int:
         case = _checked(_load(args.case, args.set))
-        commands = _lazy_module("pem.commands")
-        out_dir = _ensure_out(args.out)
-        getattr(commands, function)(case, out_dir)
+        getattr(computing_module("reliability.commands"), function)(case, ensure_dir(args.out))
         return 0
 
     command(name, help=help, parents=(CASE_OPTIONS, OUT_OPTIONS))(run)
-
-
-def _ensure_out(path: Path) -> Path:
-    from pem.io import ensure_dir  # numpy is imported only by commands that write results
-
-    return ensure_dir(path)
 
 
 _case_runner("modes", "run_modes", "compute and write the bridge modes")
@@ -267,10 +259,8 @@ def _irregularity_options(p: argparse.ArgumentParser) -> None:
          parents=(CASE_OPTIONS, OUT_OPTIONS), configure=_irregularity_options)
 def _irregularity(args: argparse.Namespace) -> int:
     case = _checked(_load(args.case, args.set))
-    commands = _lazy_module("pem.commands")
-    out_dir = _ensure_out(args.out)
-    commands.run_irregularity(case, out_dir, length=args.length, seed=args.seed,
-                              index=args.sample, dx=args.dx)
+    computing_module("reliability.commands").run_irregularity(
+        case, ensure_dir(args.out), length=args.length, seed=args.seed, index=args.sample, dx=args.dx)
     return 0
 
 
@@ -280,7 +270,7 @@ def _prepare_run(args: argparse.Namespace):
     if getattr(args, "speed", None) is not None:
         sets.append(f"analysis.speed_kmh={args.speed!r}")
     case = _checked(_load(args.case, sets))
-    return case, _lazy_module("pem.commands"), _ensure_out(args.out)
+    return case, computing_module("reliability.commands"), ensure_dir(args.out)
 
 
 def _mc_options(p: argparse.ArgumentParser) -> None:
@@ -345,18 +335,11 @@ def _report(args: argparse.Namespace) -> int:
     sweep = _speed_list(args.sweep) if args.sweep else None
     _checked(case)
     name = _case_name(args.case)
-    out_dir = _ensure_out(args.out if args.out is not None else Path("reports") / name)
-    report = _lazy_module("reliability.report")
-    speeds = args.speeds or [case["analysis"]["speed_kmh"]]
-    kw = dict(n_samples=args.samples, seed=args.seed, n_jobs=args.jobs, resume=args.resume, case_name=name,
-              sweep_speeds=sweep, error_estimate=args.error_estimate)
-    if args.backend == "dask":
-        from pem.parallel import dask_client
-
-        with dask_client(args.scheduler, n_workers=args.jobs):
-            rep = report.run_report(case, speeds, out_dir, backend="dask", **kw)
-    else:
-        rep = report.run_report(case, speeds, out_dir, **kw)
+    out_dir = ensure_dir(args.out if args.out is not None else Path("reports") / name)
+    rep = computing_module("reliability.commands").run_report_command(
+        case, out_dir, args.speeds or [case["analysis"]["speed_kmh"]], n_samples=args.samples, seed=args.seed,
+        n_jobs=args.jobs, resume=args.resume, case_name=name, sweep_speeds=sweep,
+        error_estimate=args.error_estimate, backend=args.backend, scheduler=args.scheduler)
     print(f"report: {out_dir / 'index.html'} ({rep.timings['total_s']:.1f} s)")
     return 0
 
@@ -369,8 +352,6 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
 
 
 def _speed_list(items):
-    from reliability.sweep import parse_speeds
-
     if len(items) == 1 and ":" in items[0]:
         return parse_speeds(items[0])
     speeds = []
@@ -391,15 +372,9 @@ def _sweep(args: argparse.Namespace) -> int:
     case = _load(args.case, args.set)
     speeds = _speed_list(args.speeds)
     _checked(case)
-    sweep = _lazy_module("reliability.sweep")
-    out_dir = _ensure_out(args.out)
-    if args.backend == "dask":
-        from pem.parallel import dask_client
-
-        with dask_client(args.scheduler, n_workers=args.jobs):
-            sweep.run_sweep(case, speeds, out_dir, n_jobs=args.jobs, backend="dask", resume=args.resume)
-    else:
-        sweep.run_sweep(case, speeds, out_dir, n_jobs=args.jobs, resume=args.resume)
+    out_dir = ensure_dir(args.out)
+    computing_module("reliability.commands").run_sweep_command(
+        case, out_dir, speeds, n_jobs=args.jobs, resume=args.resume, backend=args.backend, scheduler=args.scheduler)
     print(f"sweep: {out_dir / 'index.html'}")
     return 0
 
@@ -407,33 +382,12 @@ def _sweep(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- parser and main
 
 
-def _version() -> str:
-    import pem
-
-    version = getattr(pem, "__version__", None)
-    if version:
-        return str(version)
-    try:
-        from importlib.metadata import PackageNotFoundError, version as dist_version
-
-        return dist_version("pemvbi")
-    except PackageNotFoundError:
-        pass
-    import tomllib
-
-    try:
-        pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
-        return str(tomllib.loads(pyproject.read_text(encoding="utf-8"))["project"]["version"])
-    except (OSError, KeyError, tomllib.TOMLDecodeError):
-        return "unknown"
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argparse parser of every registered command."""
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Random vibration of a train crossing a bridge by the pseudo-excitation method.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     groups = {(): parser.add_subparsers(dest="command_0", metavar="COMMAND", required=True)}
     for cmd in COMMANDS:
         for depth in range(1, len(cmd.path)):
@@ -491,9 +445,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         _error(_os_message(exc))
         return 2
-    except _Unavailable as exc:
-        _error(str(exc))
-        return 1
     except KeyboardInterrupt:
         _error("interrupted")
         return 130
