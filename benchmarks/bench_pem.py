@@ -34,7 +34,7 @@ from _results import save
 from threadpoolctl import threadpool_limits
 
 from pem.case import load_case
-from pem.model import build_model
+from pem.model import build_model, clear_caches
 from pem.pseudo_excitation import SLAB_POINTS, PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
@@ -53,15 +53,15 @@ def gemm_rate(threads, n=2000, reps=3, dtype=np.float64):
 def loop_flops(model, n_columns):
     """Floating-point operations of the matrix products of all steps (Eqs. S.3-S.4, V.3):
     per column and unit the vehicle products L and B (per plane group) and the predictors; per
-    column the bridge's gathers Gamma x~, Gamma v~ and the solve, in the form the step takes (TrainBridgeSystem._step_operators): full, [S^-1 D | S^-1 Gamma^T] and
+    column the bridge's gathers Gamma x~, Gamma v~ and the solve, in the form the step takes (pem.bridge_solve): full, [S^-1 D | S^-1 Gamma^T] and
     Gamma a (2 n_m^2 + 4 r n_m), or low rank, Gamma d0, [I - MH | -M], D^-1 Gamma^T and H
     (4 r n_m + 6 r^2); per step the operators (Schur complement and inverse, or H and the
     r x r solve). The vehicle's work counts the units the step advances (the others, not yet
     on the bridge, mirror one: TrainBridgeSystem.mirror_units)."""
     s, u = model.system, model.system.unit
     nf, nm, U = u.n_free, s.n_modes, s.n_units
-    # the vehicle products L and B, per plane group of the unit (pem.system._PlaneLayout)
-    per_col_unit = 2 * sum(g["L"].size + g["B"].size for g in s._layout.groups) + 12 * nf
+    # the vehicle products L and B, per plane group of the unit (pem.system.PlaneLayout)
+    per_col_unit = 2 * sum(g["L"].size + g["B"].size for g in s.layout.groups) + 12 * nf
     total = 0.0
     n_act = 1 if s.mirror_units else U
     for n in range(1, model.n_steps + 1):
@@ -140,11 +140,7 @@ def main(argv=None):
     t = time.perf_counter()
     run_pem(case, n_jobs=2)
     res["jobs2_wall_s"] = round(time.perf_counter() - t, 2)  # the bridge's modes computed above
-    from pem import bridge, coupling
-
-    bridge._calibrate_cached.cache_clear()  # the model built from nothing: calibration, modes, rail table
-    bridge.bridge_modes.cache_clear()
-    coupling._table.cache_clear()
+    clear_caches()  # the model built from nothing: calibration, modes, rail table
     t = time.perf_counter()
     run_pem(case, n_jobs=2)
     res["jobs2_with_model_build_wall_s"] = round(time.perf_counter() - t, 2)

@@ -28,7 +28,7 @@ __all__ = ["SampleColumns"]
 
 
 class SampleColumns:
-    """Excitation (``pem.system.Excitation``) of a batch of :class:`IrregularitySample`.
+    """Excitation (``pem.columns.Excitation``) of a batch of :class:`IrregularitySample`.
 
     Parameters
     ----------

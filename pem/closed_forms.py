@@ -78,6 +78,7 @@ class SimplySupportedModes:
 
     phi_n(x) = sqrt(2 / (m L)) sin(n pi x / L) (mass-normalised), w_n = (n pi / L)^2 sqrt(EI/m).
     Lateral and roll shapes are zero. ``damping_ratio`` gives modal damping c_n = 2 zeta w_n.
+    A :class:`pem.bridge.ModalBridge`: the integrator runs on it as on the FE bridge.
     """
 
     length: float

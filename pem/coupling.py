@@ -34,7 +34,7 @@ import numpy as np
 
 from .kernels import rail_interp
 
-__all__ = ["RailShapes"]
+__all__ = ["RailShapes", "clear_cache"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -98,3 +98,8 @@ class RailShapes:
         out = np.empty((x.size,) + self.table.shape[1:])
         rail_interp(self.table, self.x0, self.dx, x, out)
         return out
+
+
+def clear_cache() -> None:
+    """Forget the rail tables made so far (for timing a model built from nothing)."""
+    _table.cache_clear()

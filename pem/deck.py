@@ -98,7 +98,7 @@ def span_cutoff(vertical: float, lateral: float, torsional: float) -> float:
 
 def bridge_cutoff(bridge) -> float:
     """:func:`code_cutoff` of a bridge's span: from its span parameters where it has them
-    (:class:`pem.bridge.BridgeParameters`, :func:`span_cutoff`), else from its own modes (f_1 and
+    (:class:`pem.bridge_fe.BridgeParameters`, :func:`span_cutoff`), else from its own modes (f_1 and
     f_3 its first and third natural frequencies, or its highest where it has fewer: a bridge of
     one member)."""
     p = getattr(bridge, "parameters", None)

@@ -16,16 +16,19 @@ from typing import ClassVar
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from . import bridge_calibration, coupling
 from . import case as case_mod
-from .bridge import BridgeModelError, BridgeModes, BridgeParameters, bridge_modes
+from .bridge import BridgeModes, bridge_modes
+from .bridge_fe import BridgeModelError, BridgeParameters
 from .outputs import OutputSet, build_outputs
 from .results import Result, case_attrs, case_of
 from .spectra import track_spectra
-from .system import TimeStepError, TrainBridgeSystem, check_time_step
+from .newmark import TimeStepError, check_time_step
+from .system import TrainBridgeSystem
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
 __all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "check_case_time_step",
-           "axle_positions0", "wheelset_windows", "wheelset_window", "mean_outputs", "run_deterministic", "DeterministicResult"]
+           "axle_positions0", "clear_caches", "wheelset_windows", "wheelset_window", "mean_outputs", "run_deterministic", "DeterministicResult"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,7 @@ def case_bridge(case: dict) -> BridgeModes | None:
     """The bridge modes of a validated case, calibrated and cached (:func:`pem.bridge.bridge_modes`);
     None on rigid track.
 
-    A bridge that the model cannot realise (:class:`pem.bridge.BridgeModelError`: a span frequency
+    A bridge that the model cannot realise (:class:`pem.bridge_fe.BridgeModelError`: a span frequency
     target that the calibration cannot reach, no mode below the cutoff) is a failure of the case's
     input: it is raised as a :class:`pem.case.CaseError` naming the bridge keys that decide it, with
     their values.  Any other exception is a fault of the code and propagates.
@@ -98,7 +101,7 @@ def check_inputs(case: dict) -> None:
 def check_case_time_step(case: dict, bridge: BridgeModes | None) -> None:
     """Raise :class:`pem.case.CaseError` if ``analysis.dt`` is beyond the step limit of
     ``analysis.integrator`` for the case's train on ``bridge`` (:func:`case_bridge`;
-    :func:`pem.system.max_time_step`)."""
+    :func:`pem.newmark.max_time_step`)."""
     try:
         check_time_step(case_car(case), bridge, len(axle_positions0(case)), float(case["analysis"]["dt"]),
                         case["analysis"]["integrator"])
@@ -134,6 +137,14 @@ def axle_positions0(case: dict) -> np.ndarray:
     building the bridge."""
     unit, unit_positions = _train(case)
     return (unit_positions[:, None] + unit.axle_offsets[None, :]).ravel()
+
+
+def clear_caches() -> None:
+    """Forget the cached bridge calibrations, bridge modes and rail tables, so that the next
+    model is built from nothing (for timing the model's build)."""
+    bridge_calibration.clear_cache()
+    bridge_modes.cache_clear()
+    coupling.clear_cache()
 
 
 def wheelset_windows(case: dict, time: np.ndarray) -> np.ndarray:
@@ -241,7 +252,7 @@ def mean_outputs(model: Model, progress: bool = False, blas_threads: int | None 
     double precision at the mean's step, ``analysis.dt / analysis.mean_substeps``.
 
     Yields ``(i, y, state)`` at every analysis step t_i = i dt, i = 0 .. n_steps: the outputs y
-    (n_outputs,) and the :class:`pem.system.StepState` of that instant (reused by the next step:
+    (n_outputs,) and the :class:`pem.columns.StepState` of that instant (reused by the next step:
     copy what you keep). Every substep is evaluated, so that the deck filter's state
     (:mod:`pem.deck`) advances at the finer step too."""
     k = model.mean_substeps

@@ -1,6 +1,6 @@
 """Named outputs of a train–bridge run (SI units).
 
-Each output is a linear function of the state of a column (:class:`pem.system.StepState`):
+Each output is a linear function of the state of a column (:class:`pem.columns.StepState`):
 
 * ``bridge_disp_z``, ``bridge_disp_y`` (m), ``bridge_rot_x`` (rad) and the accelerations
   ``bridge_acc_z``, ``bridge_acc_y`` (m/s^2), ``bridge_acc_rx`` (rad/s^2): the section centre at
@@ -23,7 +23,8 @@ import numpy as np
 
 from .deck import DEFAULT_ORDER, LowPassFilter, bridge_cutoff
 from .kernels import wheel_forces
-from .system import StepState, TrainBridgeSystem, to_columns
+from .columns import StepState, to_columns
+from .system import TrainBridgeSystem
 
 __all__ = ["OutputSet", "OutputStream", "build_outputs", "deck_output_names", "stats_dataframe"]
 
@@ -101,7 +102,7 @@ class OutputSet:
         return (n_slabs, slab_width, self.n_other), (n_slabs, slab_width, 3, self.n_wheelsets)
 
     def projection(self, dtype) -> np.ndarray | None:
-        """The bridge rows' shapes for :meth:`pem.system.StepState.project_q`, in ``dtype``: the
+        """The bridge rows' shapes for :meth:`pem.columns.StepState.project_q`, in ``dtype``: the
         section-centre shapes (uz, uy, rx), whose displacements and accelerations are outputs,
         then the spans' deck shapes, whose accelerations are (None without a bridge)."""
         if self.bridge_shapes is None:
@@ -128,7 +129,7 @@ class OutputStream:
 
     def evaluate(self, st: StepState) -> np.ndarray:
         """Outputs of every column, shape (n_outputs, n_columns), float64 (a view of the slab
-        layout for one slab, see :func:`pem.system.to_columns`)."""
+        layout for one slab, see :func:`pem.columns.to_columns`)."""
         return to_columns(self.evaluate_slabs(st))
 
     def evaluate_slabs(self, st: StepState, out: np.ndarray | None = None,

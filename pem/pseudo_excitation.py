@@ -89,7 +89,7 @@ from .model import Model, build_model, mean_outputs
 from .outputs import stats_dataframe
 from .results import Result, case_attrs, case_of
 from .parallel import run_tasks, runs_here
-from .system import HarmonicColumns
+from .columns import HarmonicColumns
 from .spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, FrequencyGrid, frequency_grid, track_spectra
 
 __all__ = ["PseudoExcitation", "PEMResult", "PEMPlan", "plan_pem", "run_pem", "DEFAULT_PSD_OUTPUTS",

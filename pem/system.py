@@ -32,38 +32,9 @@ every wheelset through its own coupling (Eqs. (5)-(8)).
 
 Time integration
 ----------------
-Newmark's rule with gamma = 1/2 in its acceleration form, with the matrices evaluated at
-t_{n+1}: with the predictors
-
-    x~ = x_n + dt v_n + (1/2 - beta) dt^2 a_n,    v~ = v_n + dt/2 a_n,
-    (M + dt/2 C + beta dt^2 K) a_{n+1} = F_{n+1} - C v~ - K x~,                              (S.3)
-    x_{n+1} = x~ + beta dt^2 a_{n+1},     v_{n+1} = v~ + dt/2 a_{n+1}.
-
-The scheme (``scheme``, the case key ``analysis.integrator``) sets beta:
-
-* ``"fox-goodwin"`` (the default), beta = 1/12. For gamma = 1/2 Newmark's rule is the
-  three-term recurrence x_{n+1} - 2 x_n + x_{n-1} = dt^2 (beta a_{n+1} + (1 - 2 beta) a_n +
-  beta a_{n-1}). So a harmonic of circular frequency W has, in its discrete steady state,
-  a = -W_e^2 x and v = i W_v x, with
-
-      W_e^2 = (4/dt^2) sin^2(W dt/2) / (1 - 4 beta sin^2(W dt/2)),
-      W_v = W_e^2 / ((2/dt) tan(W dt/2)).                                                  (S.5)
-
-  With beta = 1/12, W_e = W (1 + O((W dt)^4)): the period error is fourth order, against
-  (W dt)^2/12 for beta = 1/4. The velocity relation stays second order, W_v = W (1 - (W dt)^2/12
-  + ...). Each bridge mode is therefore given the modal stiffness and damping of the scheme,
-  w'^2 = W_e^2(w) and c' = c w / W_v(w) (:func:`prewarped_modes`). Its discrete response
-  1/(w'^2 - W_e^2 + i c' W_v) then equals the continuous one, 1/(w^2 - W^2 + i c W), at W = w:
-  the resonance lies where it should, with its peak and half-power width, and near it the
-  error is of fourth order (the peak and width are exact only as w dt -> 0: at w dt = 2.3 the
-  width is 60 % too large, which is why the step is limited). Newmark's rule with beta = 1/12
-  is conditionally stable, for w_max dt < sqrt(6); a pre-warped mode stays within it for any
-  w dt < pi, and the system limits the step so that a bound on the coupled system's highest
-  frequency stays within 90 % of it (:func:`max_time_step`: about 2.5 ms for the paper bridge).
-* ``"average-acceleration"``, beta = 1/4: the trapezoidal rule, unconditionally stable and of
-  second order. It has no modal pre-warping: it is the textbook scheme, kept as a reference.
-
-It is algebraically the displacement form K^ x_{n+1} = F + M u + C w (K^ = M^ / (beta dt^2)) but
+Newmark's rule with gamma = 1/2 (:mod:`pem.newmark`: the schemes, Eqs. (S.3) and (S.5), the
+bridge modes' pre-warping and the step limit), in its acceleration form. It is
+algebraically the displacement form K^ x_{n+1} = F + M u + C w (K^ = M^ / (beta dt^2)) but
 solves for the acceleration directly, so no acceleration is recovered as the small difference
 a0 x_{n+1} - u_n of two large numbers: the state keeps its relative precision, which makes
 single precision (``dtype=np.float32``) usable (see :meth:`TrainBridgeSystem.integrate`).
@@ -82,7 +53,7 @@ eliminating the vehicle's accelerations leaves the bridge Schur complement
 whose inner matrix is constant per unit. Per step either S (n_modes square) is inverted
 (Cholesky, in double precision), or, when few wheels are on the bridge (r prescribed rows,
 r^2 < 0.6 n_modes^2), the Woodbury identity turns the solve into products with Gamma and an
-r x r solve (:meth:`TrainBridgeSystem._step_operators`). Per column and step the work is a few
+r x r solve (:mod:`pem.bridge_solve`). Per column and step the work is a few
 products with Gamma and with the units' small constant matrices.
 
 Column slabs
@@ -107,7 +78,7 @@ passes over the slabs' rows are fused in compiled kernels, :mod:`pem.kernels`):
   step before (see the last item);
 * the right-hand side and the elimination of a_f are one product, [R_p; y_f] = L z, per group
   of uncoupled planes of the unit (vertical; lateral and roll: L and [Shat; -W] are
-  block-diagonal over them, so the rows are kept grouped, :class:`_PlaneLayout`);
+  block-diagonal over them, so the rows are kept grouped, :class:`PlaneLayout`);
 * the bridge solve gives a_q = S^-1 D d0 + S^-1 Gamma^T R_p, with d0 = -D^-1 (c v~_q + w^2 x~_q)
   from the step before, and A = Gamma a_q;
 * one product [Shat; -W] A, then one pass (kernels.vehicle_finish) gives a_f = y_f - W A, the
@@ -130,7 +101,7 @@ x_u the units' positions, so its complex response is unit v's times that phase. 
 therefore advances only the units up to the last one on the bridge and one more (the front-most
 unit still off it, :meth:`TrainBridgeSystem.units_needed`); the rows of the units behind are the
 mirror image of that one (:func:`pem.kernels.mirror_units`: a complex product per column pair,
-copies on the other columns), written when a reader asks for them (:class:`_Mirror`), and a unit
+copies on the other columns), written when a reader asks for them (:class:`pem.columns.MirroredUnits`), and a unit
 starts to be advanced from its mirrored predictors. For the paper case a third of the vehicle's
 unit-steps are mirrored. A reader that needs only phase-invariant sums (the PEM's) can skip the
 mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact up to round-off
@@ -146,12 +117,8 @@ dtype, so each step is factorised once.
 
 from __future__ import annotations
 
-import functools
-import threading
-from collections import OrderedDict
 from contextlib import nullcontext
-from dataclasses import dataclass
-from typing import Iterator, Protocol
+from typing import Iterator
 
 import numpy as np
 import scipy.linalg as sla
@@ -160,373 +127,16 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from . import kernels
+from .bridge_solve import LOW_RANK_LIMIT, BridgeSolve
+from .columns import Excitation, HarmonicColumns, MirroredUnits, StepState
 from .coupling import RailShapes
+from .newmark import DEFAULT_SCHEME, SCHEMES, check_time_step, prewarped_modes
 from .vehicle import VehicleUnit
 
-__all__ = ["TrainBridgeSystem", "Excitation", "HarmonicColumns", "StepState", "to_columns", "to_slabs",
-           "LOW_RANK_LIMIT", "SCHEMES", "DEFAULT_SCHEME", "TimeStepError", "newmark_harmonic",
-           "prewarped_modes", "frequency_bound", "max_time_step", "check_time_step"]
+__all__ = ["TrainBridgeSystem", "PlaneLayout"]
 
 
-def _spd_inverse(S: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive definite matrix by Cholesky (LAPACK potrf + potri).
-
-    For many right-hand sides one explicit inverse and a matrix product is several times faster
-    than triangular solves; S here is well conditioned (its diagonal carries 1/(beta dt^2)).
-    """
-    # S is symmetric: its transpose is the Fortran-ordered array LAPACK works on in place
-    c, info = sla.lapack.dpotrf(S.T, lower=False, overwrite_a=True)
-    if info:
-        raise np.linalg.LinAlgError(f"Schur complement not positive definite (potrf info {info})")
-    inv, info = sla.lapack.dpotri(c, lower=False, overwrite_c=True)
-    if info:
-        raise np.linalg.LinAlgError(f"Schur complement singular (potri info {info})")
-    lower = _strict_lower(inv.shape[0])
-    inv[lower] = inv.T[lower]  # potri leaves the upper triangle: mirror it
-    return inv
-
-
-#: Default of ``TrainBridgeSystem.low_rank_limit`` (see there).
-LOW_RANK_LIMIT = 0.6
-
-#: Newmark's beta of each time-integration scheme (gamma = 1/2 in both; module docstring).
-SCHEMES = {"fox-goodwin": 1.0 / 12.0, "average-acceleration": 0.25}
-DEFAULT_SCHEME = "fox-goodwin"
-#: Share of Newmark's stability limit w_max dt < 1 / sqrt(gamma/2 - beta) that the time step may
-#: use (:func:`max_time_step`): the bound of :func:`frequency_bound` holds for the system frozen
-#: at each time, and the margin covers its variation in time and the pre-warping's distortion of
-#: the highest modes.
-STABILITY_SHARE = 0.9
-
-
-class TimeStepError(ValueError):
-    """The time step exceeds the step limit of a conditionally stable scheme
-    (:func:`max_time_step`); ``f_top``: the highest mode it is set by (Hz)."""
-
-    def __init__(self, dt: float, dt_max: float, f_top: float, scheme: str):
-        self.dt, self.dt_max, self.f_top, self.scheme = dt, dt_max, f_top, scheme
-        super().__init__(f"dt = {dt:g} s: beyond the {scheme} scheme's step limit {dt_max:.6g} s "
-                         f"for the highest mode ({f_top:.6g} Hz)")
-
-
-def newmark_harmonic(omega, dt: float, beta: float):
-    """(W_e^2, W_v) of Newmark's rule (gamma = 1/2, ``beta``) for a harmonic of circular frequency
-    ``omega`` (rad/s) advanced at step ``dt``: in the discrete steady state a = -W_e^2 x and
-    v = i W_v x (module docstring, Eq. (S.5)). Requires 0 < omega dt < pi."""
-    w = np.asarray(omega, dtype=float)
-    s2 = np.sin(w * dt / 2) ** 2
-    we2 = (4.0 / dt**2) * s2 / (1.0 - 4.0 * beta * s2)
-    return we2, we2 / ((2.0 / dt) * np.tan(w * dt / 2))
-
-
-def prewarped_modes(omega, damping, dt: float, beta: float):
-    """Modal stiffness w'^2 (rad^2/s^2) and damping c' (1/s) that Newmark's rule (gamma = 1/2,
-    ``beta``) at step ``dt`` integrates so that each mode q'' + c q' + w^2 q = f responds at its
-    natural frequency w exactly as the continuous mode: w'^2 = W_e^2(w), c' = c w / W_v(w)
-    (Eq. (S.5)). ``omega`` (rad/s, > 0) and ``damping`` c = 2 zeta w (1/s) per mode."""
-    w = np.asarray(omega, dtype=float)
-    if not np.all((w > 0) & (w * dt < np.pi)):
-        raise ValueError(f"prewarped_modes: every omega must be in (0, pi / dt) = (0, {np.pi / dt:.6g}) rad/s")
-    we2, wv = newmark_harmonic(w, dt, beta)
-    return we2, np.asarray(damping, dtype=float) * w / wv
-
-
-def frequency_bound(unit: VehicleUnit, omega2_max: float, shape_sq_max: float, n_axles: int) -> float:
-    """Upper bound of the highest natural frequency (rad/s) of the coupled undamped system frozen
-    at any time.
-
-    With lumped masses, M(t) >= M0 = diag(M_ff, I) (the wheelsets only add mass to the modes)
-    and K(t) = P^T K_u P + diag(0, w^2), P = diag(I, Gamma) (Eq. (S.2)). Rayleigh's quotient and
-    Weyl's inequality give w_max^2 <= max w_i^2 + lambda_max(K_u, diag(M_ff, I / g^2)), where
-    g^2 >= ||Gamma||^2 is bounded by n_axles * max_x sum over modes and contact components of
-    phi^2 (``shape_sq_max``; the Frobenius norm of Gamma with every axle at the worst point).
-    """
-    nf = unit.n_free
-    d = np.concatenate([1.0 / np.diag(unit.M)[:nf], np.full(unit.n_prescribed, n_axles * shape_sq_max)])
-    lam = np.abs(np.linalg.eigvals(d[:, None] * unit.K)).max(initial=0.0)
-    return float(np.sqrt(omega2_max + lam))
-
-
-def max_time_step(unit: VehicleUnit, bridge, n_axles: int, scheme: str) -> float:
-    """The largest step (s) that ``scheme`` accepts for a train of ``n_axles`` wheelsets of
-    ``unit`` on ``bridge`` (modes with ``frequencies_hz`` and ``track_shapes``, or None for
-    rigid track); inf for the trapezoidal rule.
-
-    For the Fox-Goodwin scheme the bound of :func:`frequency_bound` on the modes as the scheme
-    integrates them (:func:`prewarped_modes`) may reach :data:`STABILITY_SHARE` of the stability
-    limit 1 / sqrt(1/4 - beta) = sqrt(6). A pre-warped mode alone stays within sqrt(6) for any
-    w dt < pi, but as w dt grows towards pi its integrated stiffness W_e^2 departs from w^2 (its
-    static flexibility 2 % off at w dt = 1.5, 15 % at 2.3) and the suspension's share takes it
-    over the limit, so the rule limits how coarsely the bridge's highest mode may be stepped
-    (w dt <= 2.39 without the suspension's share). dt * bound grows with dt, so the limit is
-    found by bisection. The shapes are sampled every 5 cm along the deck."""
-    beta = SCHEMES[scheme]
-    if beta >= 0.25:
-        return np.inf  # unconditionally stable
-    limit = STABILITY_SHARE / np.sqrt(0.25 - beta)  # the largest admissible w_bound dt
-    w_top = _top_mode(unit, bridge, n_axles)
-    if bridge is None or not len(bridge.frequencies_hz):
-        return limit / w_top if w_top > 0 else np.inf
-    x = np.arange(bridge.deck_start, bridge.deck_end + 0.05, 0.05)
-    share = frequency_bound(unit, 0.0, float((bridge.track_shapes(x) ** 2).sum(axis=(0, 2)).max()), n_axles) ** 2
-
-    def excess(dt):
-        return dt * np.sqrt(newmark_harmonic(w_top, dt, beta)[0] + share) - limit
-
-    lo, hi = 0.0, np.pi / w_top * (1 - 1e-12)  # beyond the Nyquist frequency the pre-warping aliases
-    if excess(hi) <= 0:  # pragma: no cover (W_e dt -> sqrt(6) as w dt -> pi)
-        return hi
-    for _ in range(64):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if excess(mid) <= 0 else (lo, mid)
-    return lo
-
-
-def _top_mode(unit: VehicleUnit, bridge, n_axles: int) -> float:
-    """The highest mode that sets the step limit (rad/s): the bridge's, or on rigid track the
-    bound of the vehicle's (:func:`frequency_bound`)."""
-    if bridge is not None and len(bridge.frequencies_hz):
-        return 2 * np.pi * float(np.max(bridge.frequencies_hz))
-    return frequency_bound(unit, 0.0, 0.0, n_axles)
-
-
-def check_time_step(unit: VehicleUnit, bridge, n_axles: int, dt: float, scheme: str) -> None:
-    """Raise :class:`TimeStepError` if ``dt`` exceeds :func:`max_time_step`."""
-    dt_max = max_time_step(unit, bridge, n_axles, scheme)
-    if dt > dt_max:
-        raise TimeStepError(dt, dt_max, _top_mode(unit, bridge, n_axles) / (2 * np.pi), scheme)
-
-
-#: Steps whose operators a system keeps, and the lock that guards them: integrations of column
-#: chunks in threads share the system and reuse each other's operators while they stay within
-#: this many steps of each other.
-_OPS_KEPT = 32
-_OPS_BATCH = 16
-_OPS_LOCK = threading.Lock()
-
-
-@functools.lru_cache(maxsize=8)
-def _strict_lower(n: int):
-    return np.tril_indices(n, -1)
-
-
-class Excitation(Protocol):
-    """Irregularity seen by every wheelset, one column per right-hand side.
-
-    ``excitation(t, x)`` takes the time (s) and the wheelsets' positions x (m, shape
-    (n_axles,)) and returns ``(s, s_dot, s_ddot)``, each of shape (n_axles, 3, n_columns):
-    the [vertical (m), roll (rad), lateral (m)] irregularity at each wheelset and its first and
-    second time derivatives.
-
-    An excitation may also have an attribute ``harmonic`` (a :class:`HarmonicColumns`, or
-    None): then the integrator uses it instead of calling the excitation at every step.
-    """
-
-    def __call__(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
-
-
-@dataclass(frozen=True)
-class HarmonicColumns:
-    """Columns excited by track-fixed complex harmonics (the PEM's pseudo-excitations, Eq. (P.1)).
-
-    Column pair k is columns ``columns[k]`` (real part) and ``columns[k] + 1`` (imaginary part)
-    of s_j(t) = amplitude_k exp(i kappa_k (x_j(t) - x_ref)) in contact component
-    ``component_k`` (0 vertical, 1 roll, 2 lateral) at every wheelset j; the other columns have
-    no irregularity. A pair lies within one slab (``columns[k] % slab_width < slab_width - 1``).
-
-    kappa : (K,) wavenumbers 2 pi n (rad/m); amplitude : (K,) m or rad; component : (K,) int;
-    x_ref : phase reference (m); columns : (K,) int, the column of each pair's real part.
-    """
-
-    kappa: np.ndarray
-    amplitude: np.ndarray
-    component: np.ndarray
-    x_ref: float
-    columns: np.ndarray
-
-
-def to_columns(a: np.ndarray) -> np.ndarray:
-    """An array in the slab layout (n_slabs, ..., slab_width) with the columns last,
-    (..., n_slabs * slab_width), column c = s * slab_width + w: a view for one slab, else a copy."""
-    if a.shape[0] == 1:
-        return a[0]
-    return np.moveaxis(a, 0, -2).reshape(a.shape[1:-1] + (-1,))
-
-
-def to_slabs(a: np.ndarray, slab_width: int) -> np.ndarray:
-    """The inverse of :func:`to_columns`: (..., n_columns) -> (n_slabs, ..., slab_width) (a copy)."""
-    a = np.asarray(a)
-    shape = a.shape[:-1] + (a.shape[-1] // slab_width, slab_width)
-    return np.ascontiguousarray(np.moveaxis(a.reshape(shape), -2, 0))
-
-
-class StepState:
-    """State of all columns at one time.
-
-    The integrator keeps the columns as slabs (:class:`TrainBridgeSystem`): arrays of shape
-    (n_slabs, ..., slab_width), column c = s * slab_width + w. The properties give them with the
-    columns last:
-
-    xf, vf, af: (n_free, n_units, n_columns) vehicle free coordinates, velocities, accelerations
-    (component-major, so that each unit-level product is one matrix product over all units);
-    xq, vq, aq: (n_modes, n_columns) bridge modal coordinates; lam: (n_axles, 3, n_columns)
-    generalized contact forces [P_L + P_R (N), (g0/2)(P_L - P_R) (N m), 2 Q (N)] of Eq. (V.3).
-    They are views for one slab (lam: a copy) and copies for several; :meth:`af_slabs`,
-    :meth:`lam_slabs`, :attr:`aq_slabs` and :meth:`project_q` give the slab layout itself
-    (lam's component-major: (n_slabs, n_prescribed, n_units, slab_width), prescribed
-    coordinate 3 a + component of axle a of each unit).
-
-    The integrator keeps the Newmark predictors (x~, v~) and the accelerations; displacements
-    and velocities, x = x~ + beta dt^2 a and v = v~ + dt/2 a, are formed when first asked for
-    (the vehicle's from its work rows, ``pred_f = (Z, (rows of x~, rows of v~))``).
-    The arrays are reused by the next step: copy what you keep.
-    """
-
-    def __init__(self, step, t, af, Q, lam, pred_f, beta_dt2, gamma_dt, mirror=None):
-        self.step, self.t = step, t
-        self._af, self._lam = af, lam
-        self._Q = Q  # (n_slabs, 3, n_modes, W): [a_q; x~_q; v~_q]
-        self.aq_slabs = Q[:, 0]
-        pred_q = (Q[:, 1], Q[:, 2])
-        self._pred = {"f": pred_f, "q": pred_q}  # (x~, v~) per part
-        self._coef = (beta_dt2, gamma_dt)
-        self._cache = {}
-        self._mirror = mirror  # fills the mirrored units' rows when first asked for (_Mirror)
-        #: first unit whose rows are the mirror image of the unit before it (None: every unit
-        #: advanced); readers that only need rotation-invariant sums may skip those units
-        self.mirrored_from = None if mirror is None else mirror.first
-
-    @property
-    def n_slabs(self) -> int:
-        return self.aq_slabs.shape[0]
-
-    def advanced(self) -> tuple[np.ndarray, np.ndarray]:
-        """(af, lam) in the slab layout as the integrator left them: exact for the units before
-        ``mirrored_from``, the mirrored units' rows not written."""
-        return self._af, self._lam
-
-    def af_slabs(self, rows=None) -> np.ndarray:
-        """af in the slab layout (n_slabs, n_free, n_units, slab_width); ``rows``: at least these
-        free coordinates (of a unit) complete, the cheaper read when a few are needed."""
-        if self._mirror is not None:
-            self._mirror("af", rows)
-        return self._af
-
-    def lam_slabs(self) -> np.ndarray:
-        """lam in the slab layout (n_slabs, n_prescribed, n_units, slab_width)."""
-        if self._mirror is not None:
-            self._mirror("lam")
-        return self._lam
-
-    @property
-    def af(self) -> np.ndarray:
-        return to_columns(self.af_slabs())
-
-    @property
-    def lam(self) -> np.ndarray:
-        lam = self.lam_slabs()
-        S, npu, U, W = lam.shape  # wheelset u * n_axles_unit + a, component c <- row 3 a + c of unit u
-        return lam.reshape(S, npu // 3, 3, U, W).transpose(3, 1, 2, 0, 4).reshape(U * npu // 3, 3, S * W)
-
-    @property
-    def aq(self) -> np.ndarray:
-        return to_columns(self.aq_slabs)
-
-    def _corrected(self, part: str, which: int) -> np.ndarray:
-        key = (part, which)
-        if key not in self._cache:
-            if part == "f":  # (work rows, (rows of x~, rows of v~)): see _PlaneLayout
-                if self._mirror is not None:
-                    self._mirror("pred")
-                Z, rows = self._pred["f"]
-                base = Z[:, rows[which]]
-                acc = self.af_slabs()
-            else:
-                base = self._pred[part][which]
-                acc = self.aq_slabs
-            self._cache[key] = base + self._coef[which] * acc
-        return self._cache[key]
-
-    def project_q(self, shapes: np.ndarray, n_displaced: int) -> tuple[np.ndarray, np.ndarray]:
-        """(M @ xq, shapes @ aq) in the slab layout (n_slabs, rows, slab_width), M the first
-        ``n_displaced`` rows of ``shapes`` (rows, n_modes), from two products per slab (on a_q and
-        on x~_q) without forming xq = x~_q + beta dt^2 a_q."""
-        acc = shapes @ self._Q[:, 0]
-        m = int(n_displaced)
-        return shapes[:m] @ self._Q[:, 1] + self._coef[0] * acc[:, :m], acc
-
-    @property
-    def xf(self) -> np.ndarray:
-        return to_columns(self._corrected("f", 0))
-
-    @property
-    def vf(self) -> np.ndarray:
-        return to_columns(self._corrected("f", 1))
-
-    @property
-    def xq(self) -> np.ndarray:
-        return to_columns(self._corrected("q", 0))
-
-    @property
-    def vq(self) -> np.ndarray:
-        return to_columns(self._corrected("q", 1))
-
-
-class _Mirror:
-    """The rows of the units ``first`` .. U - 1 of one step, as the mirror image of unit
-    ``first - 1`` (:func:`pem.kernels.mirror_units`), written when a reader first asks for them:
-    "af" (accelerations: all, or the given free coordinates), "lam" (contact forces) or "pred"
-    (predictors)."""
-
-    def __init__(self, first, Z, rows_f, lam, U, phase, pairs, other):
-        self.first, self.Z, self.rows_f, self.lam, self.U = first, Z, rows_f, lam, U
-        self.phase, self.pairs, self.other = phase, pairs, other
-        self.done = set()  # parts, and ("af", row) for the rows of af written
-
-    def __call__(self, part: str, rows=None) -> None:
-        if part in self.done:
-            return
-        if part == "af":
-            want = range(len(self.rows_f[0])) if rows is None else (int(i) for i in rows)
-            todo = [i for i in want if ("af", i) not in self.done]
-            if not todo:
-                return
-            self.done.update(("af", i) for i in todo)
-            if rows is None:
-                self.done.add(part)
-            A, rows = self.Z, self.rows_f[0][todo]
-        elif part == "pred":
-            A, rows = self.Z, self.rows_f[1]
-            self.done.add(part)
-        else:  # (S, n_prescribed, U, W)
-            A = self.lam
-            rows = np.arange(A.shape[1])
-            self.done.add(part)
-        kernels.mirror_units(A, rows, self.first - 1, self.first, self.U, self.phase, self.pairs, self.other)
-
-
-@dataclass(frozen=True)
-class _StepOps:
-    """Operators of one step (:meth:`TrainBridgeSystem._step_operators`): ``rows`` of the wheels on
-    the bridge (unit-major), ``idx`` the same rows component-major (sorted), G = Gamma (r x
-    n_modes) in that order; then either SG (the full solve) or H, W1 = [I - M H | -M] and
-    GtD = D^-1 Gamma^T (the low-rank solve)."""
-
-    rows: np.ndarray
-    idx: np.ndarray
-    G: np.ndarray | None = None
-    SG: np.ndarray | None = None
-    H: np.ndarray | None = None
-    W1: np.ndarray | None = None
-    GtD: np.ndarray | None = None
-
-    def astype(self, dtype) -> "_StepOps":
-        """The same operators in ``dtype`` (computed in double precision, then rounded)."""
-        cast = {k: getattr(self, k) for k in ("G", "SG", "H", "W1", "GtD")}
-        return _StepOps(self.rows, self.idx, **{k: None if v is None else v.astype(dtype) for k, v in cast.items()})
-
-
-class _PlaneLayout:
+class PlaneLayout:
     """The work rows of a unit grouped by uncoupled planes (vertical; lateral and roll).
 
     A unit whose coordinates split into groups that no mass, damping or stiffness term couples
@@ -620,9 +230,7 @@ class TrainBridgeSystem:
 
     ``low_rank_limit``: the bridge solve of a step takes the low-rank (Woodbury) form when
     r^2 < low_rank_limit * n_modes^2, r the number of prescribed rows on the bridge
-    (:meth:`_step_operators`). Per column the two forms cost the same at r^2 = n_modes^2 / 3;
-    the full form's per-step inverse moves the balance up, and 0.6 is the faster of 0.6 and 1/3
-    for a 1200-column chunk of the paper case in alternating runs.
+    (:mod:`pem.bridge_solve`).
 
     Parameters
     ----------
@@ -634,19 +242,21 @@ class TrainBridgeSystem:
         Train speed V, m/s.
     dt : float
         Time step, s.
-    bridge : BridgeModes or None
-        The bridge modes; None for rigid track everywhere.
+    bridge : pem.bridge.ModalBridge or None
+        The bridge's modes (:class:`pem.bridge.BridgeModes`, or any other
+        :class:`pem.bridge.ModalBridge`); None for rigid track everywhere.
     load_spread : float
         Half-width of the rail's longitudinal load distribution, m (:mod:`pem.coupling`);
         0 for the paper's point load.
     mirror_units : bool
-        See above (attribute of the same name).
+        See above (a read-only attribute of the same name).
     low_rank_limit : float
-        See above (attribute of the same name).
+        See above (a read-only attribute of the same name).
     scheme : {"fox-goodwin", "average-acceleration"}
         Time-integration scheme (module docstring): Newmark's beta = 1/12 with the bridge's
-        modes pre-warped (default), or the trapezoidal rule. Raises :class:`TimeStepError` if
-        ``dt`` is beyond the Fox-Goodwin scheme's step limit (:func:`max_time_step`).
+        modes pre-warped (default), or the trapezoidal rule (:mod:`pem.newmark`). Raises
+        :class:`pem.newmark.TimeStepError` if ``dt`` is beyond the Fox-Goodwin scheme's step
+        limit (:func:`pem.newmark.max_time_step`).
     """
 
     def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
@@ -655,8 +265,11 @@ class TrainBridgeSystem:
         if scheme not in SCHEMES:
             raise ValueError(f"scheme = {scheme!r}: must be one of {', '.join(map(repr, SCHEMES))}")
         self.scheme = scheme
-        self.mirror_units = bool(mirror_units)
-        self.low_rank_limit = float(low_rank_limit)
+        self._mirror_units = bool(mirror_units)
+        self._low_rank_limit = float(low_rank_limit)
+        self._arguments = dict(unit=unit, unit_positions=unit_positions, speed=speed, dt=dt, bridge=bridge,
+                               load_spread=load_spread, mirror_units=mirror_units, low_rank_limit=low_rank_limit,
+                               scheme=scheme)
         if speed <= 0:
             raise ValueError(f"speed = {speed}: must be > 0 (m/s)")
         if dt <= 0:
@@ -681,6 +294,20 @@ class TrainBridgeSystem:
                 self._omega2, self._cb = prewarped_modes(w, self._cb, self.dt, SCHEMES[scheme])
         check_time_step(unit, bridge, len(self.axle_positions0), self.dt, scheme)
         self._prepare()
+
+    def replaced(self, **changes) -> "TrainBridgeSystem":
+        """A new system with the same arguments but ``changes`` (e.g. ``mirror_units=False``)."""
+        return TrainBridgeSystem(**{**self._arguments, **changes})
+
+    @property
+    def mirror_units(self) -> bool:
+        """Whether harmonic columns advance only the units that have met the bridge (and one more)."""
+        return self._mirror_units
+
+    @property
+    def low_rank_limit(self) -> float:
+        """The bridge solve's switch to the low-rank form (:mod:`pem.bridge_solve`)."""
+        return self._low_rank_limit
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -735,13 +362,12 @@ class TrainBridgeSystem:
         Mff_inv = np.linalg.inv(Mhff) if nf else np.zeros((0, 0))
         W = Mff_inv @ Mhfp
         Shat = Mhpp - Mhpf @ W
-        self._Shat = sla.block_diag(*([Shat] * self.n_units)) if self.n_units else np.zeros((0, 0))
         if np.abs(u.M - np.diag(np.diag(u.M))).max(initial=0.0) > 0:
             raise ValueError("the unit mass matrix must be diagonal (lumped rigid bodies)")
         self._m = np.diag(u.M).copy()
-        self._op_cache = OrderedDict()  # the recent steps' operators (_step_operators)
-        self._rows_cache = {}  # per set of wheels on the bridge (_wheel_rows)
         self._Db = 1.0 + gamma * dt * self._cb + beta * dt**2 * self._omega2
+        inner = sla.block_diag(*([Shat] * self.n_units)) if self.n_units else np.zeros((0, 0))
+        self._solve = BridgeSolve(self.rail_map, dt, self._Db, inner, npu, self.n_units, self._low_rank_limit)
         # Work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] per unit and column (X~ = Gamma x~_q + s,
         # V~ = Gamma v~_q + s' at the wheelsets, g the gravity weight). The right-hand side of
         # the extended coordinates is h = A z = -K [x~_f; X~] - C [v~_f; V~] - M_:p s''
@@ -763,7 +389,7 @@ class TrainBridgeSystem:
         Yf = Mff_inv @ A[:nf]
         L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])[:, nf:]  # over the logical rows after a_f
         B = np.vstack([Shat, -W])
-        self._layout = _PlaneLayout.of(u, L, B)
+        self.layout = PlaneLayout.of(u, L, B)
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
         p = np.arange(self.n_units * npu)
         self._p_row, self._p_unit = p % npu, p // npu
@@ -788,7 +414,7 @@ class TrainBridgeSystem:
         if np.any(col >= W - 1):
             raise ValueError(f"harmonic column pairs must lie within slabs of {W} columns")
         pairs = np.ascontiguousarray(np.stack([slab, col], axis=1))
-        offset = np.ascontiguousarray(slab * (self._layout.n_rows * self.n_units * W) + col)
+        offset = np.ascontiguousarray(slab * (self.layout.n_rows * self.n_units * W) + col)
         cut = np.flatnonzero(np.diff(comp) != 0) + 1  # runs of pairs exciting one component
         k0 = np.concatenate([[0], cut]).astype(np.int64)
         k1 = np.concatenate([cut, [kappa.size]]).astype(np.int64)
@@ -912,12 +538,12 @@ class TrainBridgeSystem:
         # ---- start-up (double precision): M(0) a = F(0) - C(0) v - K(0) x with the dense matrices
         xf, vf, af, xq, vq, aq, lam_start = self._start(S, W, excitation, gw, x0, v0)
 
-        # ---- work arrays, slab-major (see the module docstring and _PlaneLayout for the layout)
-        lay = self._layout
+        # ---- work arrays, slab-major (see the module docstring and PlaneLayout for the layout)
+        lay = self.layout
         plain = excitation is None
         groups = [(g["L_plain" if plain else "L"].astype(dtype), g["z_plain" if plain else "z"], g["o"],
                    g["B"].astype(dtype), g["a"]) for g in lay.groups]
-        Zb = [np.zeros((S, lay.n_rows, U, W), dtype) for _ in range(2)]  # see _PlaneLayout
+        Zb = [np.zeros((S, lay.n_rows, U, W), dtype) for _ in range(2)]  # see PlaneLayout
         for Z in Zb:
             Z[:, lay.zg] = gw.reshape(S, 1, W)
         Qb = [np.zeros((S, 3, nm, W), dtype) for _ in range(2)]  # [a_q; x~_q; v~_q]
@@ -951,8 +577,8 @@ class TrainBridgeSystem:
             on_mask = np.zeros((u.n_axles, U), dtype)  # 1 where the wheelset is on the bridge
         # Units that have not reached the bridge yet, from rest, under harmonic columns, differ by
         # a phase only: they are integrated as one (the first of them, "ref"); the others' rows
-        # are its mirror image (_Mirror). Units 0 .. n_act - 1 are advanced.
-        mirror = (self.mirror_units and harmonic is not None and x0 is None and v0 is None and U > 1)
+        # are its mirror image (MirroredUnits). Units 0 .. n_act - 1 are advanced.
+        mirror = (self._mirror_units and harmonic is not None and x0 is None and v0 is None and U > 1)
         n_act = 1 if mirror else U
         if mirror:
             unit_phase = self.unit_phases(harmonic)
@@ -974,7 +600,7 @@ class TrainBridgeSystem:
             cur = Zb[n % 2]
             curf = cur.reshape(S, lay.n_rows * U, W)
             qcur = Qb[n % 2]
-            ops = self._step_operators(n, dtype)
+            ops = self._solve.operators(n, dtype)
             rows, idx, Gc = ops.rows, ops.idx, ops.G
             r = rows.size
             if n_act < U:
@@ -1017,7 +643,7 @@ class TrainBridgeSystem:
             for Lg, zr, orows, _, _ in groups:
                 np.matmul(Lg, zcur[:, zr, :nW], out=Oflat[:, orows, :nW])
             a_mode = 0  # how kernels.bridge_finish completes a_q (0: done here)
-            if nm:  # bridge: a_q = S^-1 D d0 + S^-1 Gamma^T R_p (_step_operators)
+            if nm:  # bridge: a_q = S^-1 D d0 + S^-1 Gamma^T R_p (pem.bridge_solve)
                 Ar = P2[:, 0, :r]
                 if r and ops.SG is not None:
                     np.take(Of, oR_on, axis=1, out=RQ[:, nm:nm + r])
@@ -1045,97 +671,8 @@ class TrainBridgeSystem:
             kernels.vehicle_finish(Oflat, Tflat, lay.oR, lay.oy, zcur, Zflat[(n + 1) % 2], lay.zx, lay.zv, lamflat,
                                    sdt, sdt2, nW)
             kernels.bridge_finish(Qflat[n % 2], Qflat[(n + 1) % 2], cb, w2, inv_db, RQflat, tqflat, a_mode, sdt, sdt2)
-            fill = None if n_act == U else _Mirror(n_act, cur, rows_mirror, lam, U, unit_phase, pairs, other)
+            fill = None if n_act == U else MirroredUnits(n_act, cur, rows_mirror, lam, U, unit_phase, pairs, other)
             yield StepState(n, t, cur[:, :nf], qcur, lam, (cur, rows_f), bdt2, gdt, fill)
-
-    def _step_operators(self, n: int, dtype) -> "_StepOps":
-        """The bridge solve of step n for the wheels on the bridge (:class:`_StepOps`).
-
-        With D = diag(1 + dt/2 c + beta dt^2 omega^2), d0 = -D^-1 (c v~_q + omega^2 x~_q) and
-        S = D + Gamma^T Shat Gamma (Eq. (S.4)), the modal accelerations are
-        a_q = S^-1 D d0 + S^-1 Gamma^T R_p. Two equivalent forms, whichever costs fewer
-        operations per column:
-
-        * full: SG = [S^-1 D | S^-1 Gamma^T] (n_modes x (n_modes + r)), one product;
-        * low rank (r^2 < ``low_rank_limit`` n_modes^2, few wheels on the bridge): by the Woodbury identity,
-          with H = Gamma D^-1 Gamma^T and M = (Shat^-1 + H)^-1 (r x r, by Cholesky; Shat^-1 is
-          kept per set of wheels; M = (I + Shat H)^-1 Shat where Shat is singular),
-          u = Gamma d0 and E = (I - M H) R_p - M u, a_q = d0 + D^-1 Gamma^T E and
-          Gamma a_q = u + H E: 8 r n_modes + 6 r^2 operations per column instead of
-          2 n_modes^2 + 8 r n_modes, and an r x r solve per step instead of the n_modes x
-          n_modes inverse.
-
-        The operators are computed in double precision and rounded to ``dtype`` per request.
-        Those of the last few steps are kept (thread-safe), so that integrations advanced in
-        lockstep (the PEM's pseudo columns in single precision beside its mean in double,
-        pem.pseudo_excitation), or in threads of one process (a dask worker with several
-        threads), factorise once per step. They are computed ``_OPS_BATCH`` steps at a time:
-        between two steps' passes over the columns their small matrices would be evicted from
-        the cache, computed together they stay in it.
-        """
-        dtype = np.dtype(dtype)
-        with _OPS_LOCK:  # integrations in threads of one process may share one system
-            entry = self._op_cache.get(n)
-            if entry is None:  # this step and the next few (see above)
-                for m in range(n, n + _OPS_BATCH):
-                    if m not in self._op_cache:
-                        self._op_cache[m] = {np.dtype(np.float64): self._make_step_operators(m)}
-                while len(self._op_cache) > _OPS_KEPT:
-                    self._op_cache.popitem(last=False)
-                entry = self._op_cache[n]
-            out = entry.get(dtype)
-            if out is None:
-                out = entry[dtype] = entry[np.dtype(np.float64)].astype(dtype)
-        return out
-
-    def _make_step_operators(self, n: int) -> "_StepOps":
-        nm = self.n_modes
-        G, rows = self.rail_map(n * self.dt)
-        r = rows.size
-        if r:
-            order, idx, Shat, Shat_inv = self._wheel_rows(rows)
-            G64 = G[order]
-            if r * r < self.low_rank_limit * nm * nm:
-                GtD = G64.T / self._Db[:, None]
-                H = G64 @ GtD
-                if Shat_inv is not None:  # (Shat^-1 + H)^-1, both SPD
-                    M = _spd_inverse(Shat_inv + H)
-                else:
-                    M = np.linalg.solve(np.eye(r) + Shat @ H, Shat)
-                W1 = np.hstack([np.eye(r) - M @ H, -M])
-                out = _StepOps(rows, idx, G64, H=H, W1=W1, GtD=GtD)
-            else:
-                S = G64.T @ Shat @ G64
-                S[np.diag_indices(nm)] += self._Db
-                Si = _spd_inverse(S)
-                SG = np.empty((nm, nm + r))
-                np.multiply(Si, self._Db[None, :], out=SG[:, :nm])
-                np.matmul(Si, G64.T, out=SG[:, nm:])
-                out = _StepOps(rows, idx, G64, SG=SG)
-        else:
-            out = _StepOps(rows, np.zeros(0, dtype=int))
-        return out
-
-    def _wheel_rows(self, rows: np.ndarray):
-        """For the prescribed rows of the wheels on the bridge (unit-major, from :meth:`rail_map`):
-        their order by the component-major numbering, that numbering (p U + u), the inner
-        matrix Shat of (S.4) over them and its inverse (Shat is a principal block of the Schur
-        complement of M^, SPD when the wheels have mass; None when not, e.g. moving loads); kept
-        per set of wheels (a few dozen sets per crossing)."""
-        key = rows.tobytes()
-        hit = self._rows_cache.get(key)
-        if hit is None:
-            U = self.n_units
-            cm = self._p_row[rows] * U + self._p_unit[rows]
-            order = np.argsort(cm, kind="stable")
-            Shat = self._Shat[np.ix_(rows[order], rows[order])]
-            try:
-                Shat_inv = _spd_inverse(Shat.copy())
-            except np.linalg.LinAlgError:  # a massless moving load: Shat = 0
-                Shat_inv = None
-            hit = (order, cm[order], Shat, Shat_inv)
-            self._rows_cache[key] = hit
-        return hit
 
     def _start(self, S, W, excitation, gw, x0, v0):
         """Initial state (double precision, slab layout): x, v from x0, v0, the accelerations from

@@ -19,22 +19,21 @@ import numpy as np
 import pytest
 
 from pem import beam
-from pem import bridge as bridge_module
-from pem.bridge import (
+from pem import bridge_calibration
+from pem.bridge import BridgeModes, ModalBridge, bridge_modes
+from pem.bridge_calibration import calibrate_section, calibration_report
+from pem.bridge_fe import (
     CLASSES,
     BridgeModelError,
-    BridgeModes,
     BridgeParameters,
     SpanSection,
     build_fe,
-    bridge_modes,
-    calibrate_section,
-    calibration_report,
+    eigenmodes,
     rayleigh_coefficients,
     span_closed_form_section,
     strain_energy_fractions,
 )
-from pem.bridge import _eig  # dense generalized eigen-solution with Rayleigh-quotient refinement
+from pem.closed_forms import SimplySupportedModes
 
 CASE_FILE = Path(__file__).resolve().parents[1] / "pem" / "data" / "paper.toml"
 
@@ -88,7 +87,7 @@ def _single_span_errors(n_el: int):
     p = BridgeParameters(n_spans=1, overhang=0.0, elements_per_span=n_el)
     sec = span_closed_form_section(p)
     fe = build_fe(p, sec)
-    f, phi = _eig(fe.K, fe.M, None)
+    f, phi = eigenmodes(fe.K, fe.M, None)
     fr = strain_energy_fractions(fe.K_components, phi)
     h = p.span_length / n_el
     out = {}
@@ -147,7 +146,7 @@ def test_paper_bridge_calibrated_span_modes(paper):
     # the span-level lateral frequency is the target
     p1 = dataclasses.replace(p, n_spans=1)
     fe1 = build_fe(p1, paper.section)
-    f1, phi1 = _eig(fe1.K, fe1.M, 60.0)
+    f1, phi1 = eigenmodes(fe1.K, fe1.M, 60.0)
     fr1 = strain_energy_fractions(fe1.K_components, phi1)
     j = CLASSES.index("span_lateral")
     i = np.nonzero(fr1[:, j] > 0.5)[0][0]
@@ -401,8 +400,8 @@ def test_target_out_of_reach_names_the_target_first_and_is_cached(monkeypatch):
     with pytest.raises(BridgeModelError):
         bridge_modes(p)
     builds = []
-    real = bridge_module.build_fe
-    monkeypatch.setattr(bridge_module, "build_fe", lambda *a, **k: builds.append(1) or real(*a, **k))
+    real = bridge_calibration.build_fe
+    monkeypatch.setattr(bridge_calibration, "build_fe", lambda *a, **k: builds.append(1) or real(*a, **k))
     with pytest.raises(BridgeModelError) as info:
         bridge_modes(p)
     assert builds == []  # the failure, too, is remembered: no model is built again
@@ -418,3 +417,23 @@ def test_one_span_names_no_pier():
     with pytest.raises(BridgeModelError) as info:
         bridge_modes(BridgeParameters(n_spans=1, overhang=0.1, torsional_frequency=0.3))
     assert not any(k.startswith("pier_") for k in info.value.keys)
+
+
+@pytest.mark.parametrize("kind", ["fe", "closed-form"])
+def test_both_bridges_implement_the_modal_bridge_protocol(kind, paper):
+    """The FE bridge's modes and the closed-form simply supported span are ModalBridges: the
+    attributes the integrator reads, with the documented shapes, zero off the deck."""
+    if kind == "fe":
+        b = paper
+    else:
+        b = SimplySupportedModes(length=31.5, EI=3.1e11, m=4.2e4, n_modes=6, damping_ratio=0.01)
+    assert isinstance(b, ModalBridge)
+    f, c = np.asarray(b.frequencies_hz), np.asarray(b.damping)
+    n = f.size
+    assert n > 0 and c.shape == (n,) and (np.diff(f) > 0).all() and (c >= 0).all()
+    x = np.array([b.deck_start - 1.0, 0.5 * (b.deck_start + b.deck_end), b.deck_end + 1.0])
+    track, section = b.track_shapes(x), b.section_shapes(x)
+    assert track.shape == (3, 3, n) and section.shape == (6, 3, n)
+    assert not track[:, [0, 2]].any() and np.abs(track[:, 1]).max() > 0
+    assert b.deck_start < b.midspan(1) < b.deck_end
+    assert not isinstance(object(), ModalBridge)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from pem import model as model_mod
-from pem.bridge import BridgeModelError, BridgeParameters, bridge_modes
+from pem.bridge import bridge_modes
+from pem.bridge_fe import BridgeModelError, BridgeParameters
 from pem.case import CaseError, load_case
 from pem.closed_forms import fryba_midspan
 from pem.coupling import RailShapes

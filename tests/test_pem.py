@@ -1,5 +1,6 @@
 """Nonstationary PEM: identities, stationary limit, symmetry, chunking, CLI."""
 
+import dataclasses
 import subprocess
 import sys
 
@@ -353,9 +354,8 @@ def test_units_before_the_bridge_are_integrated_as_one(rigid):
     gw[0] = 1.0
 
     def states(mirror):
-        sys_.mirror_units = mirror
         return [(st.mirrored_from is not None, [np.array(a) for a in (st.af, st.lam, st.xf, st.vf, st.aq, st.xq)])
-                for st in sys_.integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe,
+                for st in sys_.replaced(mirror_units=mirror).integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe,
                                          gravity_weights=gw)]
 
     mirrored = []
@@ -384,9 +384,10 @@ def test_pem_statistics_with_mirrored_units_equal_the_full_integration(rigid, ch
                                f"bridge.rigid={str(rigid).lower()}"])
     psd = ["car3_acc_y", "car2_acc_z", "ws12_force_y", "ws5_force_z_left", "car1_acc_z"]
     res = {}
+    model = build_model(case)
     for mirror in (True, False):
-        plan = plan_pem(case, psd_outputs=psd, block_columns=48, chunk_size=chunk_size)  # blocks of 1 slab
-        plan.model.system.mirror_units = mirror  # this plan's own model
+        m = dataclasses.replace(model, system=model.system.replaced(mirror_units=mirror))
+        plan = plan_pem(m, psd_outputs=psd, block_columns=48, chunk_size=chunk_size)  # blocks of 1 slab
         res[mirror] = plan.combine(fn(*args) for fn, args in plan.tasks())
     for a in ("mean", "std", "std_rate", "cov_rate", "mean_rate", "pq_cov", "pq_rate_cov", "spectral_moments",
               "psd"):

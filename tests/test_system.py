@@ -11,8 +11,9 @@ import pytest
 
 from pem.closed_forms import SimplySupportedModes, fryba_midspan, ss_beam_frequency
 from pem.outputs import build_outputs
-from pem.system import (LOW_RANK_LIMIT, SCHEMES, TimeStepError, TrainBridgeSystem, check_time_step,
-                        max_time_step, newmark_harmonic, prewarped_modes)
+from pem.bridge_solve import LOW_RANK_LIMIT
+from pem.newmark import SCHEMES, TimeStepError, check_time_step, max_time_step, newmark_harmonic, prewarped_modes
+from pem.system import TrainBridgeSystem
 from pem.vehicle import VehicleParameters, car_unit, moving_load_unit
 
 L, EI, M_BAR = 31.5, 1.0e11, 42000.0
@@ -372,7 +373,7 @@ def test_car_work_rows_split_into_vertical_and_lateral_planes():
     blocks apart (the dense-Newmark test above checks the result)."""
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
-    lay = TrainBridgeSystem(unit, [0.0], V, 2e-3, _beam(8, 0.02))._layout
+    lay = TrainBridgeSystem(unit, [0.0], V, 2e-3, _beam(8, 0.02)).layout
     shapes = sorted((g["L"].shape, g["B"].shape) for g in lay.groups)
     assert shapes == [((10, 25), (10, 4)), ((21, 50), (21, 8))]
     # every logical work row has exactly one place (the a_f rows first)
