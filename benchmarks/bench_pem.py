@@ -30,24 +30,12 @@ import resource
 import time
 
 import numpy as np
-from _results import save
-from threadpoolctl import threadpool_limits
+from _results import gemm_rate, machine, save
 
 from pem.case import load_case
-from pem.model import build_model, clear_caches
+from pem.model import build_model, clear_caches, run_deterministic
 from pem.pseudo_excitation import SLAB_POINTS, PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
-
-
-def gemm_rate(threads, n=2000, reps=3, dtype=np.float64):
-    a = np.random.default_rng(0).normal(size=(n, n)).astype(dtype)
-    with threadpool_limits(threads, "blas"):
-        a @ a
-        t = time.perf_counter()
-        for _ in range(reps):
-            a @ a
-        dt = (time.perf_counter() - t) / reps
-    return 2 * n**3 / dt / 1e9
 
 
 def loop_flops(model, n_columns):
@@ -120,17 +108,22 @@ def main(argv=None):
     ap.add_argument("--reduced", type=int, default=6, help="grid points of the reduced comparison")
     ap.add_argument("--skip-serial", action="store_true", help="only the n_jobs = 2 run")
     args = ap.parse_args(argv)
-    res = {"gemm_gflops_1_thread": round(gemm_rate(1), 1), "gemm_gflops_all_threads": round(gemm_rate(None), 1),
+    info = machine()
+    res = {"gemm_gflops_1_thread": round(gemm_rate(1, dtype=np.float64), 1),
+           "gemm_gflops_all_threads": round(gemm_rate(None, dtype=np.float64), 1),
            "sgemm_gflops_1_thread": round(gemm_rate(1, dtype=np.float32), 1),
            "sgemm_gflops_all_threads": round(gemm_rate(None, dtype=np.float32), 1)}
     case = load_case("paper")
     model = build_model(case)
     N = len(frequency_grid(case))
     cols = 1 + 6 * (-(-N // SLAB_POINTS) * SLAB_POINTS)
-    res.update({"n_steps": model.n_steps, "n_frequencies": N, "columns": cols,
+    res.update({"speed_kmh": case["analysis"]["speed_kmh"], "n_steps": model.n_steps, "n_frequencies": N, "columns": cols,
                 "precision": case["analysis"]["precision"],
                 "n_dofs": model.system.n_dofs, "n_modes": model.system.n_modes})
     flops = loop_flops(model, cols)
+    t = time.perf_counter()
+    run_deterministic(model)  # one column: the mean, as the PEM integrates it (its substeps)
+    res["deterministic_s"] = round(time.perf_counter() - t, 2)
     if not args.skip_serial:
         r1 = run_pem(case, n_jobs=1)
         res["serial_wall_s"] = r1.timings["wall_s"]
@@ -193,7 +186,7 @@ def main(argv=None):
     for key in ("serial_wall_s", "jobs2_wall_s"):
         if key in res:
             res[key.replace("wall_s", "speedup_vs_loop")] = round(loop / res[key], 1)
-    save("pem", res)
+    save("pem", res, info)
 
 if __name__ == "__main__":
     main()

@@ -16,7 +16,7 @@ For a span element (along global x, y' = global y, z' = global z) bending about 
 
 Stiffness (Przemieniecki, "Theory of Matrix Structural Analysis", McGraw-Hill 1968, Ch. 5,
 stiffness of the 3D beam element; also Cook, Malkus, Plesha & Witt, "Concepts and Applications of
-Finite Element Analysis", 4th ed., Wiley 2002), L = element length:
+Finite Element Analysis", 4th ed., Wiley 2002), L = element length::
 
     axial    (u_i, u_j):            EA/L · [[1, −1], [−1, 1]]
     torsion  (θx_i, θx_j):          GJ/L · [[1, −1], [−1, 1]]
@@ -30,7 +30,7 @@ Finite Element Analysis", 4th ed., Wiley 2002), L = element length:
 
 Consistent mass (Przemieniecki 1968, Ch. 11, inertia properties of the beam element; Cook et al.
 2002), m = mass per length,
-I_m = torsional mass moment of inertia per length (kg m²/m):
+I_m = torsional mass moment of inertia per length (kg m²/m)::
 
     axial    (u_i, u_j):            mL/6 · [[2, 1], [1, 2]]
     torsion  (θx_i, θx_j):          I_m L/6 · [[2, 1], [1, 2]]

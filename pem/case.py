@@ -336,7 +336,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "speed_kmh": _between("km/h", "constant train speed", 1.0, 600.0),
         "dt": _between("s", "time step", 1e-5, 0.1),
         "integrator": Field("str", "-", "time-integration scheme: Newmark with beta = 1/12 and the bridge modes "
-                            "pre-warped (fourth-order period error), or the trapezoidal rule (README: Theory, Integrator)",
+                            "pre-warped (fourth-order period error), or the trapezoidal rule (docs/theory.md, Integrator)",
                             choices=("fox-goodwin", "average-acceleration")),
         "mean_substeps": _count("steps of the deterministic run (the mean) per analysis.dt: the point loads "
                                 "stepping onto each beam end excite the bridge impulsively, which the mean "
@@ -884,7 +884,7 @@ def load_case(source: str | os.PathLike = "paper",
     -------
     dict
         A plain nested dict ``{table: {key: value}}`` in SI units (the keys' units are in the
-        README's case reference).
+        case reference, docs/case_reference.md).
 
     Raises
     ------
@@ -1059,7 +1059,8 @@ def case_summary(case: Mapping) -> list[tuple[str, str]]:
 
 
 def schema_markdown() -> str:
-    """The schema as a Markdown table (key, type, unit, allowed, description), for the README."""
+    """The schema as a Markdown table (key, type, unit, allowed, description), for the case reference
+    (docs/case_reference.md)."""
     kinds = {"float": "float", "int": "int", "bool": "bool", "str": "string", "path": "path",
              "float2": "[float, float]", "duration": 'float or "auto"'}
     rows = ["| key | type | unit | allowed | description |", "|---|---|---|---|---|"]

@@ -114,20 +114,31 @@ def _column_sums(X0, X1, X2, n, s, n_types, w, A):  # pragma: no cover (compiled
 def pem_step_sums(T0, Tw0, T1, Tw1, T2, Tw2, n_types, w, n_rows, n_wheels, part_o, part_w):  # pragma: no cover (compiled)
     """One step's sums over the columns of each slab, written to ``part_o`` and ``part_w``.
 
-    (T0, Tw0), (T1, Tw1), (T2, Tw2) : the outputs at t_i, t_i-1, t_i-2 by column
+    Parameters
+    ----------
+    T0, Tw0, T1, Tw1, T2, Tw2 : ndarray
+        The outputs at t_i, t_i-1, t_i-2 by column
         (:meth:`pem.outputs.OutputStream.evaluate_by_column`; float32 or float64): T (n_slabs, W,
         n_other) the outputs before the wheel forces, Tw (n_slabs, W, 3, n_ax) the wheel forces,
         [P_L, P_R, Q] of every wheelset; a slab's columns are type-major, W // n_types per type.
-    w : (n_slabs, W) circular frequency omega_k of each column (rad/s).
-    n_rows, n_wheels : the sums are formed for the first n_rows outputs of T and the first
-        n_wheels wheelsets of Tw (the others' are left as they are: the mirrored units'); a
-        slab's columns per type a multiple of 4.
-    part_o : (n_slabs, n_out, n_types + 4) out: [sum_k y0^2 per type, sum_k w y0^2,
-        sum_k w^2 y0^2, sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)], outputs in the order of the
-        output set (T's, then [P_L, P_R, Q] per wheelset).
-    part_w : (n_slabs, n_ax, 2, 4) out: sum_k [P0 Q0, P1 (Q0 - Q2), (P0 - P2) Q1,
-        (P0 - P2)(Q0 - Q2)] per wheel (P of the left and right wheel, Q of the wheelset).
+    n_types : int
+        Irregularity types (column groups per slab).
+    w : ndarray
+        (n_slabs, W) circular frequency omega_k of each column (rad/s).
+    n_rows, n_wheels : int
+        The sums are formed for the first n_rows outputs of T and the first n_wheels wheelsets
+        of Tw (the others' are left as they are: the mirrored units'); a slab's columns per type
+        are a multiple of 4.
+    part_o : ndarray
+        (n_slabs, n_out, n_types + 4), out: [sum_k y0^2 per type, sum_k w y0^2, sum_k w^2 y0^2,
+        sum_k (y0 - y2)^2, sum_k y1 (y0 - y2)], outputs in the order of the output set (T's,
+        then [P_L, P_R, Q] per wheelset).
+    part_w : ndarray
+        (n_slabs, n_ax, 2, 4), out: sum_k [P0 Q0, P1 (Q0 - Q2), (P0 - P2) Q1, (P0 - P2)(Q0 - Q2)]
+        per wheel (P of the left and right wheel, Q of the wheelset).
 
+    Notes
+    -----
     Every sum runs over a slab's columns in a fixed order: in groups of four consecutive
     columns, (c0 + c1) + (c2 + c3) (the wheels' in pairs, c0 + c1), added to the running sum
     group after group. The loops run across outputs (the rows of T), which the compiler

@@ -226,7 +226,7 @@ class FrequencyGrid:
     accelerations oscillates in n on a scale of about 0.01 1/m on the paper case (the
     contributions of the wheelsets on the bridge interfere), a scale fixed in n, where a log
     grid's cells (dn = 0.011 n at 400 points) are too wide; at long wavelengths the car-body
-    resonances need cells narrow in log n. The measured convergence is in the README (Accuracy).
+    resonances need cells narrow in log n. The measured convergence is in docs/performance.md.
     """
 
     n: np.ndarray

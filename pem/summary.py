@@ -56,6 +56,6 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
     for cls, fr in (cal.get("calibrated_frequencies") or {}).items():
         note = (cal.get("fallback") or {}).get(cls)
         extra = (f" (assembled model; stiffness calibrated on the {note} instead: the target is "
-                 f"out of reach with these piers, see the README)") if note else ""
+                 f"out of reach with these piers, see the README's known limitations)") if note else ""
         lines.append((f"first {cls.replace('_', ' ')} mode", f"{fr:.3f} Hz{extra}"))
     return lines

@@ -16,7 +16,7 @@ with P0 the static wheel load.
 Ratio of correlated normals (Zhang et al. (2021), Eq. (27); Hinkley, D. V. (1969), "On the ratio
 of two correlated normal random variables", Biometrika 56:635-639, correction Biometrika
 57:683). Let (Q, P) be jointly normal with means mu_Q, mu_P, standard deviations s_Q, s_P and
-correlation rho. Hinkley's density of X = Q/P is
+correlation rho. Hinkley's density of X = Q/P is::
 
     a(x) = sqrt(x^2/s_Q^2 - 2 rho x/(s_Q s_P) + 1/s_P^2)
     b(x) = mu_Q x/s_Q^2 - rho (mu_Q + mu_P x)/(s_Q s_P) + mu_P/s_P^2
@@ -68,7 +68,7 @@ the second being the first for (-Q, P) at -x (mu_Q -> -mu_Q, rho -> -rho: t unch
 Every term is of the size of the tail it describes, so both tails keep their relative accuracy,
 except far out in the Cauchy-like tails, where the two T terms cancel to a small fraction of
 Phi(-mu_P/s_P) (a loss of 1e-8 relative at mu_P/s_P = 3 and a tail of 1e-10). Beyond a multiple
-of the spread of the ratio the tail is therefore integrated directly: with v = 1/y,
+of the spread of the ratio the tail is therefore integrated directly, with v = 1/y::
 
     P(Q/P < x) = integral_{1/x}^{0} G(v) dv   (x < 0),   P(Q/P > x) = integral_0^{1/x} G(v) dv,
     G(v) = f(1/v)/v^2 = s_Q s_P sqrt(1-rho^2)/om^2 * phi((mu_P - mu_Q v)/om)

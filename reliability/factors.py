@@ -1,6 +1,6 @@
 """Running-safety factors and their distributions at each time step.
 
-Zhang et al. (2021), Eqs. (22)-(27); the limits of the README (Limits). For wheel s (left, right) of
+Zhang et al. (2021), Eqs. (22)-(27); the limits of docs/theory.md (Limits). For wheel s (left, right) of
 wheelset j, with P_s the vertical and Q the lateral wheel-rail force (N; Q on one wheel, + to the
 left, :mod:`pem.outputs`) and P0 the static wheel load:
 
@@ -167,7 +167,7 @@ def static_loads(case: dict) -> tuple[np.ndarray, np.ndarray]:
 
 
 def factor_limits(case: dict) -> dict:
-    """Limits of the case's named set (README, Limits), SI: DR, OL dimensionless, FAY in N
+    """Limits of the case's named set (docs/theory.md, Limits), SI: DR, OL dimensionless, FAY in N
     (factor * (15 kN + P_st / 3) with P_st the static axle load), car-body and deck accelerations
     m/s^2."""
     lim = case["limits"]

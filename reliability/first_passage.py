@@ -25,7 +25,7 @@ so that ∫₀^∞ ẋ N(ẋ; m, s²) dẋ = s φ(m/s) + m Φ(m/s) and          
 with φ, Φ the standard normal pdf and cdf.  For s → 0 (|ρ| = 1 or σẊ = 0), s [φ(η) + η Φ(η)]
 tends to max(m, 0), which is used there.  Where σX = 0 the process is deterministic at that
 instant; the rate is taken as 0 there (a deterministic exceedance is still caught by the
-point-in-time bound (P.2) below).  For ρ = 0 and μ̇ = 0 this is the stationary form
+point-in-time bound (F.2) below).  For ρ = 0 and μ̇ = 0 this is the stationary form
 ν⁺ = (1/2π)(σẊ/σX) e^{−u²/2}.
 
 Down-crossings of a lower level a follow from X → −X (which keeps σX, σẊ and ρ):
@@ -44,16 +44,16 @@ Assuming out-crossings form a (nonhomogeneous) Poisson stream (Madsen et al. 198
 Sarkani 2004, chapter on failure analysis), and that the process has to start inside the band to
 fail by crossing,
 
-    P_f(T) ≈ 1 − (1 − P₀) exp(−∫_{t₀}^{T} ν(t) dt),     P₀ = P(X(t₀) ∉ band).               (P.1)
+    P_f(T) ≈ 1 − (1 − P₀) exp(−∫_{t₀}^{T} ν(t) dt),     P₀ = P(X(t₀) ∉ band).               (F.1)
 
 The integral is the trapezoidal rule on the given grid.  Starting outside is *combined* with the
 crossings as an independent first event (the survival is the product); this is exact when
 crossings are rare and is what most references write.  Because every first-passage estimate must
 be at least the largest point-in-time exceedance probability, the returned value is
 
-    P_f = max( (P.1), max_t P(X(t) ∉ band) ).                                              (P.2)
+    P_f = max( (F.1), max_t P(X(t) ∉ band) ).                                              (F.2)
 
-The bound (P.2) costs nothing, is never wrong, makes the estimate exact for a deterministic
+The bound (F.2) costs nothing, is never wrong, makes the estimate exact for a deterministic
 process (σ ≡ 0) and keeps max-CDFs from rising above the marginal CDFs at low levels, where the
 Poisson assumption (and Vanmarcke's formula) breaks down.
 
@@ -61,18 +61,18 @@ Vanmarcke's clumping correction (narrow-band processes)
 --------------------------------------------------------
 Vanmarcke, E.H. (1975), "On the distribution of the first-passage time for normal stationary
 random processes", J. Appl. Mech. 42:215–220; also Lutes & Sarkani (2004).  The crossings
-of a narrow-band process come in clumps, one per excursion of its envelope, so (P.1) is
+of a narrow-band process come in clumps, one per excursion of its envelope, so (F.1) is
 conservative.  With the spectral moments λ_k = ∫₀^∞ ω^k G(ω) dω of the one-sided spectrum G and
 the bandwidth factor
 
-    q = √(1 − λ1²/(λ0 λ2))   (0 for a pure sine, ≈ √(4ζ/π) for a lightly damped oscillator),   (V.0)
+    q = √(1 − λ1²/(λ0 λ2))   (0 for a pure sine, ≈ √(4ζ/π) for a lightly damped oscillator),   (F.3)
 
 the (Cramér–Leadbetter) envelope up-crosses level u σX at the rate ν_A = √(2π) q u ν₀ e^{−u²/2},
 ν₀ = (1/2π)√(λ2/λ0), i.e. √(2π) q u times the one-sided Rice rate ν⁺(b).  Vanmarcke's two-state
 (Markov) model counts only the crossings that are the first of a clump ("qualified" envelope
 crossings) and conditions on being inside the band; the hazard rate is
 
-    h = ν_b [1 − exp(−x)] / [1 − exp(−u²/2)],                                              (V.1)
+    h = ν_b [1 − exp(−x)] / [1 − exp(−u²/2)],                                              (F.4)
 
     one-sided barrier (X > b):          ν_b = ν⁺(b),         x = √(2π) q_e u,
     two-sided barrier (|X| > b, μ = 0):  ν_b = 2 ν⁺(b),      x = √(π/2) q_e u,
@@ -84,7 +84,7 @@ fitted the empirical q_e = q^{1.2} (``bandwidth_exponent``) to simulations of th
 (double-barrier) problem; using it for the one-sided problem as well is common practice, and the
 narrow-band MC check in ``tests/test_first_passage.py`` supports it (for an oscillator with
 ζ = 0.02 it is clearly closer to simulation than q_e = q, one- and two-sided).  For q → 1 and
-high u, (V.1) tends to the Poisson rate.  (V.1) assumes a stationary zero-mean narrow-band
+high u, (F.4) tends to the Poisson rate.  (F.4) assumes a stationary zero-mean narrow-band
 process and a high barrier (u ≳ 1.5); it is an approximation.
 For wide-band processes it over-corrects: for ideal low-pass noise (q = 0.5), two-sided, u = 3, it
 was measured 11 % below the simulated P_f, while Poisson was within 3 %; keep Poisson there.
@@ -93,16 +93,16 @@ Nonstationary generalisation used here (in the spirit of Corotis, Vanmarcke & Co
 "First passage of nonstationary random processes", J. Eng. Mech. Div. ASCE 98:401–414): the
 hazard is evaluated instant by instant,
 
-    h(t) = ν(t) · f(t),     f = [1 − exp(−x(t))] / [1 − exp(−u_e(t)²/2)],                    (V.2)
+    h(t) = ν(t) · f(t),     f = [1 − exp(−x(t))] / [1 − exp(−u_e(t)²/2)],                    (F.5)
     u_up = (upper − μ)/σX,  u_lo = (μ − lower)/σX,  u_e = min(u_up, u_lo),
     x = √(2π) q_e(t) u_e · e^{−u_e²/2} / (e^{−u_up²/2} + e^{−u_lo²/2}),
 
 with ν(t) the full nonstationary Rice rate (R.1)+(R.2) and q(t) the (time-varying) bandwidth
 factor.  The share e^{−u_e²/2}/(…) of the crossings due to the nearer barrier makes x = √(π/2) q_e u
-for a symmetric band about the mean and x = √(2π) q_e u when the other barrier is far, so (V.2)
-reduces exactly to (V.1) in both stationary cases.  f = ∞ (immediate failure) when the mean is
+for a symmetric band about the mean and x = √(2π) q_e u when the other barrier is far, so (F.5)
+reduces exactly to (F.4) in both stationary cases.  f = ∞ (immediate failure) when the mean is
 outside the band (u_e ≤ 0).  Then P_f = 1 − A exp(−∫ h dt) with A = 1 − exp(−u_e(t₀)²/2)
-(A = 1 for a process starting at rest inside the band), again bounded below by (P.2).  For a
+(A = 1 for a process starting at rest inside the band), again bounded below by (F.2).  For a
 nonstationary output the PEM's instantaneous spectral moments (e.g. Michaelov, Sarkani & Lutes
 (1999), Structural Safety 21:223–244) give q(t); the stationary q of the dominant mode is a
 common, cruder choice.
@@ -342,7 +342,7 @@ def rate_correlation(cov_rate, std, std_rate):
 
 
 def bandwidth_factor(lambda0, lambda1, lambda2):
-    r"""Vanmarcke's bandwidth factor q = √(1 − λ1²/(λ0 λ2)) (Vanmarcke 1975, Eq. (V.0)).
+    r"""Vanmarcke's bandwidth factor q = √(1 − λ1²/(λ0 λ2)) (Vanmarcke 1975; Eq. (F.3) above).
 
     Parameters
     ----------
@@ -389,7 +389,7 @@ def _trapezoid(y, t):
 
 
 def _vanmarcke_factor(u_up, u_lo, q_e):
-    """Clumping factor f of Eq. (V.2) (inf where u_e <= 0)."""
+    """Clumping factor f of Eq. (F.5) (inf where u_e <= 0)."""
     u_e = np.minimum(u_up, u_lo)
     u_o = np.maximum(u_up, u_lo)
     ok = (u_e > 0) & np.isfinite(u_e)
@@ -406,8 +406,8 @@ def first_passage_probability(barrier, time, mean, std, mean_rate, std_rate, cor
                               method="poisson", bandwidth_exponent=1.2):
     r"""Probability that X(t) leaves the safe band at least once during ``time``.
 
-    ``method="poisson"``: Eq. (P.1); ``method="vanmarcke"``: Eq. (V.2) with Vanmarcke's clumping
-    correction (needs ``bandwidth``); both bounded below by max_t P(X(t) outside), Eq. (P.2).
+    ``method="poisson"``: Eq. (F.1); ``method="vanmarcke"``: Eq. (F.5) with Vanmarcke's clumping
+    correction (needs ``bandwidth``); both bounded below by max_t P(X(t) outside), Eq. (F.2).
     See the module docstring for the derivations, the treatment of the start (P₀ for Poisson,
     the envelope probability A for Vanmarcke) and when each applies.
 

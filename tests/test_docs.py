@@ -1,20 +1,81 @@
-"""The README's case-file reference is the schema's own table (no second copy to drift)."""
+"""The documentation: the case reference is the schema's own table, the performance table is the
+committed benchmark result's, the README is a front door whose links resolve, and Sphinx builds
+the pages offline with warnings as errors."""
 
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from pem.case import schema_markdown
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+REPO = Path(__file__).resolve().parents[1]
+README = REPO / "README.md"
+DOCS = REPO / "docs"
+LINK = re.compile(r"\]\(([^)#:]+)(#[^)]*)?\)")
 
 
-def test_readme_case_reference_matches_schema():
-    text = README.read_text(encoding="utf-8")
-    begin, end = "<!-- case-reference:begin -->\n", "<!-- case-reference:end -->"
+def between(text: str, name: str) -> str:
+    begin, end = f"<!-- {name}:begin -->\n", f"<!-- {name}:end -->"
     assert begin in text and end in text
-    table = text.split(begin, 1)[1].split(end, 1)[0].strip()
-    assert table == schema_markdown().strip()
+    return text.split(begin, 1)[1].split(end, 1)[0].strip()
 
 
-def test_readme_quick_start_has_the_two_commands():
+def test_case_reference_matches_schema():
+    assert between((DOCS / "case_reference.md").read_text(encoding="utf-8"), "case-reference") == \
+        schema_markdown().strip()
+
+
+def test_performance_table_is_the_committed_benchmark_result():
+    spec = importlib.util.spec_from_file_location("bench_results", REPO / "benchmarks" / "_results.py")
+    results = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(results)
+    table = results.performance_markdown(results.load("pem")).strip()
+    assert between((DOCS / "performance.md").read_text(encoding="utf-8"), "performance") == table
+
+
+def test_readme_is_a_front_door():
     text = README.read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 200
     assert "make report" in text and "make test" in text
+    for heading in ("## Install", "## Quick start", "## Command line", "## Python", "## Outputs and conventions",
+                    "## Known limitations", "## Documentation"):
+        assert heading in text
+
+
+@pytest.mark.parametrize("page", [README, *sorted(DOCS.glob("*.md"))], ids=lambda p: p.name)
+def test_relative_links_resolve(page):
+    missing = [m.group(1) for m in LINK.finditer(page.read_text(encoding="utf-8"))
+               if not (page.parent / m.group(1)).exists()]
+    assert not missing, missing
+
+
+def test_api_reference_lists_every_module():
+    text = (DOCS / "api.rst").read_text(encoding="utf-8")
+    listed = set(re.findall(r"^   ([a-z_.]+)$", text, flags=re.M))
+    modules = {".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__")
+               for pkg in ("pem", "montecarlo", "reliability") for p in (REPO / pkg).glob("*.py")}
+    assert listed == modules
+
+
+@pytest.mark.slow
+def test_sphinx_builds_offline_with_warnings_as_errors(tmp_path):
+    """The build of ``make docs`` on a copy of docs/ (autosummary writes its pages into the
+    source folder): no warning, and the API reference documents the public functions."""
+    src = tmp_path / "docs"
+    shutil.copytree(DOCS, src, ignore=shutil.ignore_patterns("_build", "generated"))
+    env = dict(os.environ, PEMVBI_ROOT=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+                        "-d", str(tmp_path / "doctrees"), str(src), str(tmp_path / "html")],
+                       env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-4000:]
+    api = (tmp_path / "html" / "generated" / "pem.pseudo_excitation.html").read_text(encoding="utf-8")
+    assert "run_pem" in api and "plan_pem" in api
+    assert (tmp_path / "html" / "theory.html").exists() and (tmp_path / "html" / "index.html").exists()

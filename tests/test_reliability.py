@@ -60,7 +60,7 @@ def test_gaussian_factor_moments_follow_eqs_25_26(runs):
     # the Gaussian quantiles are mu + k sigma
     q = d["lateral_axle_force"].standard_quantiles([-1.0, 2.0])
     assert np.allclose(q[j, 0, 1], fay["mean"][j, 0] + 2 * fay["std"][j, 0], rtol=1e-12, atol=1e-9)
-    # the limit of FAY: 0.85 (15 kN + P_st / 3) (README, Limits), about 50.3 kN for the paper's car
+    # the limit of FAY: 0.85 (15 kN + P_st / 3) (docs/theory.md, Limits), about 50.3 kN for the paper's car
     assert factor_limits(case)["lateral_axle_force"] == pytest.approx(0.85 * (15e3 + p_st[0] / 3), rel=1e-12)
     assert factor_limits(case)["lateral_axle_force"] == pytest.approx(50.3e3, rel=2e-3)
 
