@@ -12,6 +12,8 @@ Modules, one per concept:
   distribution of the maximum;
 * :mod:`reliability.crossings` -- first passage and extreme values of the safety factors;
 * :mod:`reliability.comparison` -- PEM against Monte Carlo at one speed;
+* :mod:`reliability.verdict` -- the verdict of one speed: the governing factor, the limits, PEM
+  against Monte Carlo;
 * :mod:`reliability.plots`, :mod:`reliability.report`, :mod:`reliability.sweep` -- figures, the
   HTML report and the speed sweep, with :mod:`reliability.html` (the pages' pieces) and
   :mod:`reliability.speeds` (a case at another speed, speed lists);

@@ -18,7 +18,7 @@ from pem.io import atomic_write_bytes
 from pem.spectra import loglinear_coordinate
 
 __all__ = ["plot_statistics", "plot_psd", "plot_table6", "plot_envelopes", "plot_exceedance",
-           "plot_sweep", "plot_maxima", "label_of", "save_figure"]
+           "plot_sweep", "plot_maxima", "label_of", "save_figure", "frequency_ticks"]
 
 PEM_STYLE = dict(color="black", lw=1.0, label="PEM")
 MC_STYLE = dict(color="tab:red", lw=0.8, label="Monte Carlo")
@@ -90,6 +90,37 @@ def plot_psd(pem, outputs, title: str = ""):
     return fig
 
 
+#: Labelled ticks of a frequency axis are at least this fraction of the axis apart.
+TICK_GAP = 0.1
+
+
+def frequency_ticks(f_lo: float, f_hi: float, coord) -> tuple[list[float], list[float]]:
+    """Labelled and unlabelled ticks (Hz) of a frequency axis from ``f_lo`` to ``f_hi`` drawn in
+    the coordinate ``coord(f)`` (log f, or the grid's log-linear coordinate).
+
+    The candidates are k 10^d, k = 1..9. They are labelled in order of roundness (1, 5, 2, then
+    the other k; the larger first within a kind) wherever a label keeps :data:`TICK_GAP` of the
+    axis from every label already placed, so that labels never crowd where the coordinate is
+    logarithmic and still mark the part where it is linear; the other candidates are minor ticks.
+    """
+    decades = np.arange(np.floor(np.log10(f_lo)), np.ceil(np.log10(f_hi)) + 1)
+    cand = [k * 10.0**d for d in decades for k in range(1, 10) if f_lo <= k * 10.0**d <= f_hi]
+    span = float(coord(f_hi) - coord(f_lo))
+    rank = {1: 0, 5: 1, 2: 2}
+
+    def priority(f):
+        k = int(round(f / 10.0 ** np.floor(np.log10(f) + 1e-9)))
+        return rank.get(k, 3), -f
+
+    major, placed = [], []
+    for f in sorted(cand, key=priority):
+        y = float(coord(f))
+        if all(abs(y - p) >= TICK_GAP * span for p in placed):
+            major.append(f)
+            placed.append(y)
+    return sorted(major), [f for f in cand if f not in major]
+
+
 def _frequency_map(ax, t, f, values, grid, speed: float):
     """values (len(f), len(t)) as a time-frequency image on the grid's cells (f = speed n, Hz; speed in m/s).
 
@@ -114,12 +145,9 @@ def _frequency_map(ax, t, f, values, grid, speed: float):
     m = ax.imshow(values, origin="lower", aspect="auto", cmap="viridis", interpolation="nearest",
                   extent=(t[0] - dt / 2, t[-1] + dt / 2, lo, hi))
     if coord is not None:
-        f_lo, f_hi = inv(lo), inv(hi)
-        decades = np.arange(np.floor(np.log10(f_lo)), np.ceil(np.log10(f_hi)) + 1)
-        ticks = [(k * 10.0**d, k in (1, 2, 5)) for d in decades for k in range(1, 10)]
-        ticks = [(float(coord(ft)), lab) for ft, lab in ticks if f_lo <= ft <= f_hi]
-        ax.yaxis.set_major_locator(FixedLocator([v for v, lab in ticks if lab]))
-        ax.yaxis.set_minor_locator(FixedLocator([v for v, lab in ticks if not lab]))
+        major, minor = frequency_ticks(float(inv(lo)), float(inv(hi)), coord)
+        ax.yaxis.set_major_locator(FixedLocator([float(coord(f)) for f in major]))
+        ax.yaxis.set_minor_locator(FixedLocator([float(coord(f)) for f in minor]))
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{float(inv(v)):.3g}"))
     return m
 

@@ -4,14 +4,16 @@
 and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
 (:func:`reliability.comparison.analyse_speed`) and writes into ``out_dir``:
 
-* ``index.html``: one self-contained page (no scripts, no network) with the figures of the
+* ``index.html``: one self-contained page (no scripts, no network) that opens with the verdict per
+  speed (:mod:`reliability.verdict`), then the figures of the
   case study of Zhang et al. (2021) regenerated from these runs (Figs. 4-23), the tables of
   exceedance probabilities, PEM-vs-MC agreement, gate verdicts, Table 6 (paper-style pooled
   counts beside the valid test across histories) and a provenance block;
 * ``table6.csv`` (speed, factor, side, bin, lower, upper, expected, observed, ...),
   ``exceedance.csv`` (speed, factor, scope, wheelset, car, side, limit, probability, time),
   ``first_passage.csv`` (first passage over the crossing and 99.85 % extreme values),
-  ``agreement.csv`` and ``gates.csv``, SI units (speed in m/s);
+  ``agreement.csv``, ``gates.csv`` and ``verdict.csv``, SI units (speed in m/s; the page shows
+  engineering units: kN, m/s², km/h);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
 * ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
   ``mc_stats.csv`` and the Monte Carlo batch folder ``v<kmh>/mc/``.
@@ -59,6 +61,7 @@ from .html import html_table, page
 from .speeds import case_at_speed, speed_folder
 from .sweep import run_sweep
 from .sigma_bins import theoretical_counts
+from .verdict import DISPLAY, verdict_table
 
 __all__ = ["run_report", "Report"]
 
@@ -234,6 +237,7 @@ def _with_speed(df: pd.DataFrame, a: SpeedAnalysis) -> pd.DataFrame:
 def _write_tables(analyses, out: Path) -> dict:
 
     tables = {
+        "verdict": verdict_table(analyses),
         "table6": pd.concat([_with_speed(a.table6, a) for a in analyses], ignore_index=True),
         "exceedance": pd.concat([_with_speed(a.exceedance, a) for a in analyses], ignore_index=True),
         "agreement": pd.concat([_with_speed(a.agreement, a) for a in analyses], ignore_index=True),
@@ -400,14 +404,65 @@ def _table6_side_by_side(a: SpeedAnalysis) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) -> None:
+def _shown(df: pd.DataFrame, columns) -> pd.DataFrame:
+    """``df`` (one factor per row, SI) with ``columns`` in each factor's shown unit
+    (:data:`reliability.verdict.DISPLAY`) and a ``unit`` column; the speed in km/h."""
+    df = df.copy()
+    scale = df["factor"].map(lambda f: DISPLAY[f][1])
+    for c in columns:
+        df[c] = df[c] * scale
+    df.insert(df.columns.get_loc("factor") + 1, "unit", df["factor"].map(lambda f: DISPLAY[f][2]))
+    df.insert(0, "speed [km/h]", df["speed"] * 3.6)
+    return df
 
+
+def _verdict_html(rep: Report) -> list[str]:
+    """The page's opening: per speed the governing factor, its probabilities, its extreme value
+    against the limit, pass or fail, and whether PEM and Monte Carlo agree."""
+    v = rep.tables["verdict"]
+    parts = ["<h2>Verdict</h2><p>Per speed, the factor of largest utilisation (its 99.85 % extreme value over "
+             "the crossing against its limit), its largest pointwise exceedance probability and its "
+             "first-passage probability; the limits hold when every factor's extreme value is within its "
+             "limit; PEM and Monte Carlo agree when every accuracy gate and every valid Table 6 test passes. "
+             "SI values in <code>verdict.csv</code>.</p><ul>"]
+    for _, r in v.iterrows():
+        label, scale, unit = DISPLAY[r["governing"]]
+        unit_txt = "" if unit == "-" else f" {unit}"
+        limits = ("<span class='pass'>limits hold</span>" if r["limits_hold"]
+                  else f"<span class='fail'>LIMIT EXCEEDED</span> by the "
+                  + html.escape(", ".join(DISPLAY[f][0] for f in r["beyond_limits"].split())))
+        agree = ("<span class='pass'>PEM and Monte Carlo agree</span>" if r["pem_mc_agree"] else
+                 "<span class='fail'>PEM and Monte Carlo DISAGREE</span> (gates: "
+                 f"{html.escape(r['gates_failed'] or 'pass')}; Table 6: {html.escape(r['table6_failed'] or 'pass')})")
+        parts.append(f"<li><b>{3.6 * r['speed']:g} km/h</b>: governed by the {html.escape(label)}"
+                     f" ({html.escape(str(r['side']))}): extreme value {scale * r['extreme_value']:.3g}{unit_txt} against "
+                     f"the limit {scale * r['limit']:.3g}{unit_txt} ({100 * r['utilisation']:.0f} %); pointwise "
+                     f"exceedance probability {r['pointwise_max']:.2g}, first passage {r['first_passage']:.2g}. "
+                     f"{limits}; {agree}.</li>")
+    parts.append("</ul>")
+    return parts
+
+
+def _timings_html(timings: dict) -> str:
+    """The run's timings as a small table: one row per speed (PEM, Monte Carlo, analysis), then
+    the totals."""
+    per_speed = [(k, t) for k, t in timings.items() if isinstance(t, dict)]
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{t.get('pem_s', 0):.1f}</td><td>{t.get('mc_s', 0):.1f}</td>"
+                   f"<td>{t.get('analysis_s', 0):.1f}</td></tr>" for k, t in per_speed)
+    totals = "".join(f"<tr><td>{html.escape(k.removesuffix('_s'))}</td><td colspan='3'>{t:.1f}</td></tr>"
+                     for k, t in timings.items() if not isinstance(t, dict))
+    return ("<table><tr><th>speed</th><th>PEM [s]</th><th>Monte Carlo [s]</th><th>analysis [s]</th></tr>"
+            + rows + totals + "</table>")
+
+
+def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) -> None:
     an = rep.analyses
     grid = frequency_grid(case)
     tr = case["track"]
-    parts = [             "<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
+    parts = ["<h1>PEM and Monte Carlo: running safety of the train on the bridge</h1>",
              "<p>Method: Zhang, Zhou, Wu (2021), <i>Railway Engineering Science</i> 30(1):41-56, with the "
-             "corrections of docs/paper_corrections.md in the pemvbi repository. Every figure and table is computed from the runs of this report.</p>"]
+             "corrections of docs/paper_corrections.md in the pemvbi repository. Every figure and table is computed "
+             "from the runs of this report.</p>", *_verdict_html(rep)]
     # provenance
     prov = {
         "pemvbi version": __version__, "case": case_name, "case hash (at the case speed)": case_mod.case_hash(case),
@@ -422,32 +477,30 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
             f"at {case_mod.deck_cutoff(case):.4g} Hz")}),
         "reported wheelset (Table 6, envelopes)": str(an[0].wheelset),
         "jobs": str(n_jobs),
-        "timings [s]": html.escape(json.dumps(rep.timings)),
     }
     parts.append("<h2>Provenance</h2><table>" + "".join(
         f"<tr><th style='text-align:left'>{html.escape(k)}</th><td style='text-align:left'>{v}</td></tr>"
         for k, v in prov.items()) + "</table>")
+    parts.append("<h3>Timings</h3>" + _timings_html(rep.timings))
     # exceedance
     ex = rep.tables["exceedance"]
-    mx = ex[ex["scope"] == "max"].copy()
-    mx["speed [km/h]"] = mx["speed"] * 3.6
+    mx = _shown(ex[ex["scope"] == "max"], ["limit"])
     parts.append("<h2>Probability of exceeding the limits</h2><p>Largest pointwise probability while the "
                  "wheelset (car) is on the bridge, over the whole run for a span's deck, largest over wheelsets (cars, spans) and sides; "
                  "per wheelset in <code>exceedance.csv</code>. "
                  "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
-    parts.append(html_table(mx[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "probability",
-                                 "time"]]))
+    parts.append(html_table(mx[["speed [km/h]", "factor", "unit", "wheelset", "car", "span", "side", "limit",
+                                 "probability", "time"]]))
     fpt = rep.tables["first_passage"]
-    fpm = fpt[fpt["scope"] == "max"].copy()
-    fpm["speed [km/h]"] = fpm["speed"] * 3.6
+    fpm = _shown(fpt[fpt["scope"] == "max"], ["limit", "extreme_value"])
     parts.append("<h2>First passage over the crossing and extreme values</h2><p>Probability that the factor "
                  "exceeds its limit at some time while the wheelset (car) is on the bridge, from Rice's crossing "
                  "rate of the PEM statistics (Poisson; Vanmarcke's clumping correction with the bandwidth of the evolutionary "
                  "spectrum beside it for the Gaussian factors), beside the largest pointwise probability; and the 99.85 % "
                  "value of the maximum over the crossing. Largest over wheelsets (cars; for the deck, the worst span); all in "
                  "<code>first_passage.csv</code>.</p>")
-    parts.append(html_table(fpm[["speed [km/h]", "factor", "wheelset", "car", "span", "side", "limit", "pointwise_max",
-                                  "first_passage", "first_passage_vanmarcke", "extreme_value"]]))
+    parts.append(html_table(fpm[["speed [km/h]", "factor", "unit", "wheelset", "car", "span", "side", "limit",
+                                  "pointwise_max", "first_passage", "first_passage_vanmarcke", "extreme_value"]]))
     if rep.sweep_dir is not None:
         parts.append(f"<p>Speed sweep: <a href='{rep.sweep_dir}/index.html'>{rep.sweep_dir}/index.html</a> "
                      f"(<a href='{rep.sweep_dir}/sweep.csv'>sweep.csv</a>).</p>")

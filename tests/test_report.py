@@ -31,7 +31,7 @@ def report_dir(tmp_path_factory):
 
 def test_report_writes_every_file(report_dir):
     for name in ("index.html", "provenance.json", "table6.csv", "exceedance.csv", "first_passage.csv",
-                 "agreement.csv", "gates.csv", "envelopes.csv"):
+                 "agreement.csv", "gates.csv", "envelopes.csv", "verdict.csv"):
         assert (report_dir / name).stat().st_size > 0, name
     for v in ("v250", "v350"):
         for name in ("pem.nc", "pem_stats.csv", "mc.nc", "mc_stats.csv", "mc/manifest.json"):
@@ -63,6 +63,33 @@ def test_html_references_only_existing_files(report_dir):
     assert "<script" not in text
     for needle in ("Provenance", "Table 6", "Three-sigma", "Accuracy gates", "TB 10621-2014"):
         assert needle in text
+
+
+def test_page_opens_with_the_verdict_of_each_speed(report_dir):
+    """verdict.csv: per speed the governing factor is the one of largest utilisation (99.85 %
+    extreme value over its limit) in first_passage.csv, the limits hold exactly when no factor's
+    utilisation exceeds 1, and PEM and MC agree exactly when every gate passes; the page's first
+    section says so, in engineering units."""
+    v = pd.read_csv(report_dir / "verdict.csv")
+    fp = pd.read_csv(report_dir / "first_passage.csv")
+    gates = pd.read_csv(report_dir / "gates.csv")
+    table6 = pd.read_csv(report_dir / "table6.csv")
+    assert sorted(np.round(v["speed"] * 3.6, 6)) == [250.0, 350.0]
+    for _, r in v.iterrows():
+        worst = fp[(fp["scope"] == "max") & np.isclose(fp["speed"], r["speed"])]
+        u = worst["extreme_value"] / worst["limit"]
+        assert r["governing"] == worst.loc[u.idxmax(), "factor"]
+        assert np.isclose(r["utilisation"], u.max(), rtol=1e-12)
+        assert bool(r["limits_hold"]) == bool((u <= 1).all())
+        g = gates[np.isclose(gates["speed"], r["speed"])]
+        t6 = table6[np.isclose(table6["speed"], r["speed"])]
+        assert bool(r["pem_mc_agree"]) == bool(g["passed"].all() and t6["passed"].all())
+    text = (report_dir / "index.html").read_text()
+    assert text.index("<h2>Verdict</h2>") < text.index("<h2>Provenance</h2>") < text.index("<h2>Figures</h2>")
+    verdict = text.split("<h2>Verdict</h2>", 1)[1].split("<h2>", 1)[0]
+    assert "250 km/h" in verdict and "350 km/h" in verdict and "governed by the" in verdict
+    assert "limits hold" in verdict or "LIMIT EXCEEDED" in verdict
+    assert "kN" in text.split("<h2>Probability of exceeding the limits</h2>", 1)[1].split("<h2>", 1)[0]
 
 
 def test_resume_reuses_finished_runs(report_dir):
@@ -168,3 +195,22 @@ def test_error_estimate_added_to_a_finished_report(report_dir):
     for v, folder in (("250 km/h", "v250"), ("350 km/h", "v350")):
         assert prov["timings_s"][v]["pem_loaded"] is True and prov["timings_s"][v]["mc_batches_computed"] == 0
         assert not (report_dir / folder / "error_estimate").exists()
+
+
+@pytest.mark.parametrize("knee_hz", [None, 5.0, 30.0])
+def test_frequency_ticks_are_readable(knee_hz):
+    """The PSD maps' labelled frequencies keep plots.TICK_GAP of the axis between them on a log
+    axis and on the log-linear grid's axis (logarithmic below the knee, linear above), mark both
+    parts, and every other 1..9 x 10^d is a minor tick."""
+    from pem.spectra import loglinear_coordinate
+
+    coord = np.log10 if knee_hz is None else loglinear_coordinate(knee_hz)[0]
+    f_lo, f_hi = 0.45, 120.0
+    major, minor = plots.frequency_ticks(f_lo, f_hi, coord)
+    y = np.sort([float(coord(f)) for f in major])
+    assert len(major) >= 4 and np.diff(y).min() >= plots.TICK_GAP * float(coord(f_hi) - coord(f_lo)) - 1e-12
+    assert sorted(major + minor) == sorted(k * 10.0**d for d in range(-1, 3) for k in range(1, 10)
+                                           if f_lo <= k * 10.0**d <= f_hi)
+    assert 1.0 in major and 100.0 in major
+    if knee_hz is not None:  # labels on the linear part too
+        assert sum(f > knee_hz for f in major) >= 2
