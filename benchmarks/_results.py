@@ -97,6 +97,8 @@ def performance_markdown(pem: dict) -> str:
     rows = [
         ("PEM, serial", f"{r['serial_wall_s']:.1f} s", "1"),
         ("PEM, 2 jobs", f"{r['jobs2_wall_s']:.1f} s", f"{r['jobs2_wall_s'] / r['serial_wall_s']:.2f}"),
+        ("PEM, serial, later in the run (best of two)", f"{r['scheme_jobs1_default_s']:.1f} s",
+         f"{r['scheme_jobs1_default_s'] / r['serial_wall_s']:.2f}"),
         ("one deterministic column (the mean, serial)", f"{r['deterministic_s']:.2f} s",
          f"{r['deterministic_s'] / r['serial_wall_s']:.3f}"),
         ("per-frequency loop (extrapolated from a reduced grid)",
