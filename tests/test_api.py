@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cases import small
 import montecarlo
 import pem
 import reliability
@@ -15,8 +16,7 @@ from pem import pseudo_excitation
 from montecarlo import runner
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-SMALL = {"train.n_cars": 1, "bridge.n_spans": 2, "analysis.approach_length": 5.0,
-         "analysis.duration": 0.6, "track.n_frequencies": 16}
+SMALL = small(16, "analysis.duration=0.6")
 
 
 @pytest.mark.parametrize("package", [pem, montecarlo, reliability])

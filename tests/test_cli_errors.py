@@ -18,14 +18,21 @@ from reliability import cli
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_cli(args, cwd, files=None):
-    """Run ``python -m reliability.cli ARGS`` in `cwd` (after writing `files` there)."""
-    for name, text in (files or {}).items():
-        (Path(cwd) / name).write_text(text, encoding="utf-8")
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
-    return subprocess.run([sys.executable, "-m", "reliability.cli", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=120)
+@pytest.fixture
+def run_cli(tmp_path, monkeypatch, capsys):
+    """Run ``cli.main(ARGS)`` in-process in ``tmp_path`` (after writing ``files`` there); returns
+    the exit status and what the run printed, as a subprocess result would."""
+    monkeypatch.chdir(tmp_path)
+
+    def run(args, files=None):
+        for name, text in (files or {}).items():
+            (tmp_path / name).write_text(text, encoding="utf-8")
+        capsys.readouterr()
+        status = cli.main(list(args))
+        out, err = capsys.readouterr()
+        return types.SimpleNamespace(returncode=status, stdout=out, stderr=err)
+
+    return run
 
 
 BAD = {
@@ -110,8 +117,8 @@ def assert_one_error_line(stdout: str, stderr: str, parts) -> None:
 
 
 @pytest.mark.parametrize("argv, parts", [(a, p) for _, a, p in ERRORS], ids=[i for i, _, _ in ERRORS])
-def test_user_error_is_one_line_exit_2(argv, parts, tmp_path):
-    r = run_cli(argv, tmp_path, BAD)
+def test_user_error_is_one_line_exit_2(argv, parts, tmp_path, run_cli):
+    r = run_cli(argv, BAD)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert_one_error_line(r.stdout, r.stderr, parts)
     assert not (tmp_path / "o").exists()  # an invalid case creates no output directory
@@ -161,27 +168,41 @@ def test_build_failure_is_one_line_exit_2_nothing_written(argv, parts, tmp_path,
                                   ["modes", "--case", "paper"], ["case", "show", "--nope"],
                                   ["mc", "--samples", "2", "--seed", "-1", "--out", "o"],
                                   ["irregularity", "--length", "10", "--sample", "-3", "--out", "o"]])
-def test_usage_errors_exit_2(argv, tmp_path):
-    r = run_cli(argv, tmp_path)
+def test_usage_errors_exit_2(argv, tmp_path, run_cli):
+    r = run_cli(argv)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and "usage:" in r.stderr
 
 
-def test_version(tmp_path):
-    r = run_cli(["--version"], tmp_path)
+def test_the_entry_point_runs_as_a_process(tmp_path):
+    """``python -m reliability.cli``: the exit status of a user error and of --version, and the
+    one line on stderr with no traceback."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
+    bad = subprocess.run([sys.executable, "-m", "reliability.cli", "case", "check", "paper", "--set",
+                          "train.n_cars=0"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stdout == "" and "Traceback" not in bad.stderr
+    assert bad.stderr.startswith("pemvbi: error: train.n_cars = 0") and bad.stderr.count("\n") == 1
+    version = subprocess.run([sys.executable, "-m", "reliability.cli", "--version"], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=120)
+    assert version.returncode == 0 and version.stdout.startswith("pemvbi ")
+
+
+def test_version(tmp_path, run_cli):
+    r = run_cli(["--version"])
     assert r.returncode == 0
     assert r.stdout.startswith("pemvbi ")
     assert r.stdout.split()[1][0].isdigit()
 
 
-def test_case_show_round_trips_through_case_check(tmp_path):
+def test_case_show_round_trips_through_case_check(tmp_path, run_cli):
     overrides = ["--set", "analysis.speed_kmh=300", "--set", "bridge.rayleigh_frequencies=[6,14]",
                  "--set", "track.frequency_spacing=uniform", "--set", "analysis.duration=auto"]
-    shown = run_cli(["case", "show", *overrides], tmp_path)
+    shown = run_cli(["case", "show", *overrides])
     assert shown.returncode == 0, shown.stderr
     assert shown.stderr == ""
     (tmp_path / "shown.toml").write_text(shown.stdout, encoding="utf-8")
-    checked = run_cli(["case", "check", "shown.toml"], tmp_path)
+    checked = run_cli(["case", "check", "shown.toml"])
     assert checked.returncode == 0, checked.stderr
     assert checked.stderr == ""
     expected = load_case("paper", overrides[1::2])
@@ -195,15 +216,15 @@ def test_case_show_round_trips_through_case_check(tmp_path):
               if line.startswith(("speed", "cars", "limits"))}
     assert len(starts) == 1
     # check of the rendered text gives the same hash as check of paper with the overrides
-    direct = run_cli(["case", "check", "paper", *overrides], tmp_path)
+    direct = run_cli(["case", "check", "paper", *overrides])
     assert direct.returncode == 0
     h1 = next(ln for ln in checked.stdout.splitlines() if ln.startswith("case:")).split("hash ")[1]
     h2 = next(ln for ln in direct.stdout.splitlines() if ln.startswith("case:")).split("hash ")[1]
     assert h1 == h2
 
 
-def test_case_show_paper_is_paper_toml(tmp_path):
-    r = run_cli(["case", "show"], tmp_path)
+def test_case_show_paper_is_paper_toml(tmp_path, run_cli):
+    r = run_cli(["case", "show"])
     assert r.returncode == 0
     assert r.stdout == (REPO / "pem" / "data" / "paper.toml").read_text(encoding="utf-8")
 

@@ -7,9 +7,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cases import cli_sets, small
 from pem.model import DeterministicResult
 
-SMALL = ["--set", "train.n_cars=1", "--set", "bridge.n_spans=2", "--set", "analysis.approach_length=5"]
+SMALL = cli_sets(small())
 
 
 def _run(args, tmp_path):

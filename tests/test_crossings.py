@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from cases import cli_sets, small
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
@@ -15,7 +16,7 @@ from reliability import first_passage as fp
 from reliability.crossings import (crossing_windows, derailment_first_passage, derailment_margin,
                                    derailment_maximum_quantile, first_passage_series, first_passage_table)
 
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=200"]
+SMALL = small(200)
 HISTORIES = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y", "bridge_deck_acc_z")
 N = 2000
 LEVELS = (0.8, 0.95, 0.99)  # MC quantiles of the maxima: first-passage probabilities 20 %, 5 %, 1 %
@@ -156,7 +157,7 @@ def test_first_passage_paper_case_against_2000_samples():
 
 
 def test_sweep_pem_equals_direct_pem_run(tmp_path):
-    sets = [x for s in SMALL[:3] + ["track.n_frequencies=30"] for x in ("--set", s)]
+    sets = cli_sets(small(30))
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", *sets, "--speeds", "250:300:50", "--jobs", "2",
                         "--out", str(tmp_path / "sw")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

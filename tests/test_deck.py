@@ -5,12 +5,13 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from cases import small
 from pem.case import CaseError, deck_cutoff, load_case
 from pem.deck import LowPassFilter, code_cutoff, span_cutoff, span_mode_frequencies
 from pem.model import build_model, run_deterministic
 
 DT = 1e-3
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5"]
+SMALL = small()
 # the deterministic run at the analysis step itself, so that its outputs are the filter's input
 AT_DT = SMALL + ["analysis.mean_substeps=1"]
 

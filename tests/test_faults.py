@@ -19,11 +19,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from cases import cli_sets, small
 from pem import pseudo_excitation, runfolder
 from pem.case import CaseError, load_case
 
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=24"]
-SETS = [x for s in SMALL for x in ("--set", s)]
+SMALL = small(24)
+SETS = cli_sets(SMALL)
 MC = ["mc", *SETS, "--speed", "300", "--samples", "64", "--batch", "16", "--seed", "3", "--jobs", "2"]
 # one job: one PEM chunk and one MC batch per speed, which the kill-and-resume counts below assume
 REPORT = ["report", *SETS, "--speeds", "300", "--samples", "32", "--seed", "3", "--jobs", "1"]

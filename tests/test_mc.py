@@ -7,19 +7,20 @@ import sys
 import numpy as np
 import pytest
 
+import cases
 from montecarlo import runner
 from montecarlo.gates import accuracy_gates
 from montecarlo.runner import run_mc
 from pem.case import CaseError, load_case
 from pem.pseudo_excitation import run_pem
 
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=24"]
+SMALL = cases.small(24)
 FIELDS = ("mean", "std", "extremes", "histories")
 
 
 @pytest.fixture(scope="module")
-def small():
-    return load_case("paper", SMALL)
+def small(small_case):
+    return small_case(24)
 
 
 def _same(a, b):

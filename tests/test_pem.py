@@ -7,13 +7,14 @@ import sys
 import numpy as np
 import pytest
 
+from cases import small
 from pem.case import CaseError, load_case
 from pem.io import read_netcdf
 from pem.model import build_model, run_deterministic
 from pem.pseudo_excitation import PEMResult, PseudoExcitation, plan_pem, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=12"]
+SMALL = small(12)
 
 
 class PhasedCosines:

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from montecarlo.runner import run_mc
-from pem.case import load_case
 from pem.pseudo_excitation import run_pem
 from pem.model import wheelset_window
 from reliability.comparison import analyse_speed, history_outputs_for
@@ -13,13 +12,12 @@ from reliability.factors import factor_distributions, factor_limits, sample_fact
 from reliability.sigma_bins import bin_counts, bin_probabilities, theoretical_counts
 
 # 200 grid points: with fewer the HSM marginal is visibly non-Gaussian in the far bins
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=200"]
 N_SAMPLES = 256
 
 
 @pytest.fixture(scope="module")
-def runs():
-    case = load_case("paper", SMALL)
+def runs(small_case):
+    case = small_case(200)
     pem = run_pem(case)
     mc = run_mc(case, N_SAMPLES, seed=11, batch_size=128, history_outputs=history_outputs_for(case))
     return case, pem, mc

@@ -9,14 +9,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cases import cli_sets, small
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
 from reliability import plots
 from reliability.comparison import analyse_speed, history_outputs_for
 
-SMALL = ["train.n_cars=1", "bridge.n_spans=2", "analysis.approach_length=5", "track.n_frequencies=60"]
-SETS = [x for s in SMALL for x in ("--set", s)]
+SMALL = small(60)
+SETS = cli_sets(SMALL)
 
 
 @pytest.fixture(scope="module")
