@@ -32,8 +32,8 @@ from montecarlo.runner import DEFAULT_HISTORY_OUTPUTS
 from pem.model import wheelset_window
 
 from .envelopes import three_sigma_envelope
-from .factors import FACTORS, acceleration_distributions, factor_distributions, sample_factors, static_loads
-from .crossings import crossing_windows, first_passage_table, maximum_comparison
+from .factors import FACTORS, sample_factors, static_loads
+from .crossings import factor_model, first_passage_table, maximum_comparison
 from .sigma_bins import table6 as _table6
 
 __all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "history_outputs_for"]
@@ -156,7 +156,9 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
                          "= reliability.comparison.history_outputs_for(case)")
     time = pem.time
     window = wheelset_window(case, time, w)
-    dists = factor_distributions(pem, case)
+    model = factor_model(pem, case)  # every factor's distribution and process, built once
+    dists = {k: d for k, d in model.distributions.items() if k in FACTORS}
+    accelerations = {k: d for k, d in model.distributions.items() if k not in FACTORS}
     if sigma_scale != 1.0:
         dists = {k: _scaled(d, sigma_scale) for k, d in dists.items()}
     P0, _ = static_loads(case)
@@ -171,16 +173,14 @@ def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnal
         mean = d.point_value()[0, s]
         envelopes[(name, side)] = three_sigma_envelope(time, mean, q[[1, 7]], x, window)
     t6 = _table6(series)
-    accelerations = acceleration_distributions(pem, case)
     return SpeedAnalysis(
         speed=float(pem.speed), case=case, pem=pem, mc=mc, wheelset=w, window=window,
         distributions=dists, acceleration_distributions=accelerations,
         samples=samples, envelopes=envelopes, agreement=agreement_table(pem, mc),
         gates=accuracy_gates(pem, mc, sigma_scale=sigma_scale),
-        exceedance=exceedance_table({**dists, **accelerations}, time,
-                                    crossing_windows(case, time)),
-        table6=t6, first_passage=first_passage_table(pem, case),
-        maxima=maximum_comparison(pem, case, samples, w),
+        exceedance=exceedance_table({**dists, **accelerations}, time, model.windows),
+        table6=t6, first_passage=first_passage_table(pem, case, model=model),
+        maxima=maximum_comparison(pem, case, samples, w, model=model),
     )
 
 

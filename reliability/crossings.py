@@ -47,11 +47,12 @@ import pandas as pd
 from pem.model import wheelset_windows
 
 from . import first_passage as fp
+from .empirical import empirical_maximum_cdf
 from .roots import gumbel_gap, increasing_root
 from .factors import (FACTORS, acceleration_distributions, deck_outputs, factor_distributions, factor_limits,
                       sample_factors, static_loads)
 
-__all__ = ["ProcessStats", "output_process", "factor_processes", "derailment_margin",
+__all__ = ["ProcessStats", "FactorModel", "factor_model", "output_process", "factor_processes", "derailment_margin",
            "derailment_first_passage", "derailment_maximum_quantile", "crossing_windows",
            "first_passage_table", "maximum_comparison", "MaximumComparison", "first_passage_series",
            "EXTREME_PROBABILITY"]
@@ -261,13 +262,16 @@ def derailment_first_passage(pem, case, level, window=None, method: str = "poiss
 
 
 def derailment_maximum_quantile(pem, case, probability=EXTREME_PROBABILITY, window=None,
-                                rtol: float = 1e-6) -> np.ndarray:
+                                rtol: float = 1e-6, *, model: "FactorModel | None" = None) -> np.ndarray:
     """Level y of every wheel with P(max_t |DR| <= y) = probability, (n_ws, 2): bracketed by
     doubling from the largest pointwise quantile, then :func:`reliability.roots.increasing_root`
-    to ``rtol`` of the level."""
-    win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
-    dist = factor_distributions(pem, case)["derailment_coefficient"]
-    forces = _wheel_forces(pem, case, win, None)
+    to ``rtol`` of the level. ``model``: the :class:`FactorModel` of ``pem`` (its windows)."""
+    if model is not None and window is None:
+        win, dist, forces = model.windows["wheelset"], model.distributions["derailment_coefficient"], model.forces
+    else:
+        win = crossing_windows(case, pem.time)["wheelset"] if window is None else window
+        dist = factor_distributions(pem, case)["derailment_coefficient"]
+        forces = _wheel_forces(pem, case, win, None)
     # the quantile of the maximum is at least the largest pointwise quantile of |DR|
     q = np.maximum(dist.ppf(0.5 + 0.5 * probability), -dist.ppf(0.5 - 0.5 * probability))
     lo = np.where(win[:, None], q, 0.0).max(axis=-1)
@@ -294,23 +298,44 @@ def crossing_windows(case, time) -> dict[str, np.ndarray]:
     return {"wheelset": ws, "car": car, "span": span}
 
 
-def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY) -> pd.DataFrame:
+@dataclass(frozen=True, eq=False)
+class FactorModel:
+    """The safety factors of one PEM result, built once: every factor's pointwise distribution
+    (:func:`reliability.factors.factor_distributions` and ``acceleration_distributions``), its
+    process (:func:`factor_processes`), the crossing windows (:func:`crossing_windows`) and the
+    wheelsets' forces over their windows (the derailment coefficient's first passage). Exceedance,
+    first passage, extreme values and the maxima's distribution of a speed derive from it."""
+
+    distributions: dict
+    processes: dict
+    windows: dict
+    forces: list
+
+
+def factor_model(pem, case) -> FactorModel:
+    """The :class:`FactorModel` of a PEM result of ``case``."""
+    win = crossing_windows(case, pem.time)
+    return FactorModel({**factor_distributions(pem, case), **acceleration_distributions(pem, case)},
+                       factor_processes(pem, case), win, _wheel_forces(pem, case, win["wheelset"], None))
+
+
+def first_passage_table(pem, case, probability: float = EXTREME_PROBABILITY, *,
+                        model: FactorModel | None = None) -> pd.DataFrame:
     """Per factor, wheelset (car, span) and side: the limit, the largest pointwise exceedance
     probability, the first-passage probability over the crossing (Poisson) and the extreme value
     not exceeded with ``probability``; then the largest over the rows (scope "max": for the deck,
-    the worst span)."""
+    the worst span). ``model``: the :class:`FactorModel` of ``pem`` (default: built here)."""
     lim = factor_limits(case)
-    win = crossing_windows(case, pem.time)
-    dists = {**factor_distributions(pem, case), **acceleration_distributions(pem, case)}
-    procs = factor_processes(pem, case)
+    model = factor_model(pem, case) if model is None else model
+    win, dists, procs = model.windows, model.distributions, model.processes
     rows = []
     for name, d in dists.items():
         w = win[d.rows]
         pointwise = np.where(w[:, None], d.exceedance(), 0.0).max(axis=-1)
         if name == "derailment_coefficient":
             # never below the exact pointwise ratio probability (it equals the margin's to ~Phi(-mu_P/sigma_P))
-            pf = np.maximum(derailment_first_passage(pem, case, lim[name], win["wheelset"]), pointwise)
-            ev = derailment_maximum_quantile(pem, case, probability, win["wheelset"])
+            pf = np.maximum(derailment_first_passage(pem, case, lim[name], forces=model.forces), pointwise)
+            ev = derailment_maximum_quantile(pem, case, probability, model=model)
             pv = np.full(pf.shape, np.nan)  # no bandwidth for the ratio process
         else:
             pf = np.zeros(pointwise.shape)
@@ -354,12 +379,14 @@ class MaximumComparison:
                              "mc_lower": self.mc_lower, "mc_upper": self.mc_upper})
 
 
-def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 40) -> dict:
+def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 40, *,
+                       model: FactorModel | None = None) -> dict:
     """For the reported wheelset: P(max over its crossing of |DR|, OL, |FAY| <= y), PEM against the
-    Monte Carlo maxima of ``samples`` (:func:`reliability.factors.sample_factors`)."""
-    w = crossing_windows(case, pem.time)["wheelset"]
+    Monte Carlo maxima of ``samples`` (:func:`reliability.factors.sample_factors`). ``model``: the
+    :class:`FactorModel` of ``pem`` (its windows and processes)."""
+    w = crossing_windows(case, pem.time)["wheelset"] if model is None else model.windows["wheelset"]
     win = w[wheelset - 1]
-    procs = factor_processes(pem, case)
+    procs = factor_processes(pem, case) if model is None else model.processes
     out = {}
     for name, (_, _, sides, two_sided, _) in FACTORS.items():
         for s, side in enumerate(sides):
@@ -375,7 +402,7 @@ def maximum_comparison(pem, case, samples: dict, wheelset: int, n_levels: int = 
             else:
                 sub = procs[name].window(win).row(wheelset - 1, s)
                 cdf = 1.0 - sub.first_passage(levels, two_sided=two_sided)
-            emp = fp.empirical_maximum_cdf(m, levels)
+            emp = empirical_maximum_cdf(m, levels)
             out[(name, side)] = MaximumComparison(levels, cdf, m, emp.cdf, emp.lower, emp.upper)
     return out
 

@@ -63,7 +63,7 @@ from .sweep import run_sweep
 from .sigma_bins import theoretical_counts
 from .verdict import DISPLAY, verdict_table
 
-__all__ = ["run_report", "Report"]
+__all__ = ["run_report", "write_report", "Report"]
 
 
 @dataclass
@@ -190,24 +190,55 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
         figures[run.index] = _speed_figures(a, fig_dir, reference=run.index == ref)
         t_fig += time.perf_counter() - t3
     analyses = [by_index[i] for i in range(len(cases))]
-    t4 = time.perf_counter()
-    final = _final_figures(analyses, by_index[ref], fig_dir)
-    timings["figures_s"] = round(t_fig + time.perf_counter() - t4, 2)
-    figures = _figure_order(figures, final, len(cases))
-    tables = _write_tables(analyses, out)
     sweep_dir = None
     if sweep_speeds is not None:
-
         t_sw = time.perf_counter()
         run_sweep(case, sweep_speeds, out / "sweep", n_jobs=n_jobs, backend=backend, resume=resume,
                   progress=progress)
         timings["sweep_s"] = round(time.perf_counter() - t_sw, 2)
         sweep_dir = "sweep"
+    return _finish(out, analyses, figures, ref, case, case_name, n_jobs, timings, t_fig, t_start, sweep_dir)
+
+
+def _finish(out: Path, analyses, figures, ref: int, case, case_name, n_jobs, timings, t_fig, t_start,
+            sweep_dir=None) -> Report:
+    """The figures over all speeds, the tables, the page and the provenance, from the analyses
+    and the figures of each speed (``figures``: speed index -> :func:`_speed_figures`)."""
+    t4 = time.perf_counter()
+    final = _final_figures(analyses, analyses[ref], Path(ensure_dir(out / "figures")))
+    timings["figures_s"] = round(t_fig + time.perf_counter() - t4, 2)
+    ordered = _figure_order(figures, final, len(analyses))
+    tables = _write_tables(analyses, out)
     timings["total_s"] = round(time.perf_counter() - t_start, 2)
     rep = Report(out, analyses, tables, timings, sweep_dir)
-    _write_html(rep, figures, case, case_name, n_samples, seed, n_jobs)
+    n_samples, seed = analyses[0].mc.n_samples, analyses[0].mc.seed
+    _write_html(rep, ordered, case, case_name, n_samples, seed, n_jobs)
     _write_provenance(rep, case, case_name, n_samples, seed, n_jobs)
     return rep
+
+
+def write_report(analyses, out_dir, *, case: dict | None = None, case_name: str = "") -> Report:
+    """The report (module docstring) of analyses made before
+    (:func:`reliability.comparison.analyse_speed`, one per speed, of distinct speeds), written
+    into the run folder ``out_dir`` (locked for the writing): the figures, the tables, the page
+    and the provenance, without running anything. ``case``: the case whose speed is the reference
+    of Figs. 4-15 (default: the first analysis's)."""
+    analyses = list(analyses)
+    if not analyses:
+        raise case_mod.ParameterError([("analyses", "[]")], "give at least one speed's analysis")
+    speeds = [a.speed_kmh for a in analyses]
+    if len(set(speeds)) != len(speeds):
+        raise case_mod.ParameterError([("analyses", " ".join(f"{v:g} km/h" for v in speeds))],
+                                      "speeds must be distinct")
+    case = analyses[0].case if case is None else case
+    t_start = time.perf_counter()
+    with runfolder.locked(out_dir, "report") as out:
+        fig_dir = Path(ensure_dir(out / "figures"))
+        ref = _reference_index(speeds, case)
+        figures = {i: _speed_figures(a, fig_dir, reference=i == ref) for i, a in enumerate(analyses)}
+        timings = {f"{a.speed_kmh:g} km/h": a.timings for a in analyses if a.timings}
+        return _finish(out, analyses, figures, ref, case, case_name, None, timings,
+                       time.perf_counter() - t_start, t_start)
 
 
 def _write_provenance(rep: Report, case, case_name, n_samples, seed, n_jobs) -> None:
@@ -429,7 +460,7 @@ def _verdict_html(rep: Report) -> list[str]:
         label, scale, unit = DISPLAY[r["governing"]]
         unit_txt = "" if unit == "-" else f" {unit}"
         limits = ("<span class='pass'>limits hold</span>" if r["limits_hold"]
-                  else f"<span class='fail'>LIMIT EXCEEDED</span> by the "
+                  else "<span class='fail'>LIMIT EXCEEDED</span> by the "
                   + html.escape(", ".join(DISPLAY[f][0] for f in r["beyond_limits"].split())))
         agree = ("<span class='pass'>PEM and Monte Carlo agree</span>" if r["pem_mc_agree"] else
                  "<span class='fail'>PEM and Monte Carlo DISAGREE</span> (gates: "
@@ -476,7 +507,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
             f"under the track at every mid-span, Butterworth low-pass of order {case['outputs']['deck_filter_order']} "
             f"at {case_mod.deck_cutoff(case):.4g} Hz")}),
         "reported wheelset (Table 6, envelopes)": str(an[0].wheelset),
-        "jobs": str(n_jobs),
+        **({} if n_jobs is None else {"jobs": str(n_jobs)}),
     }
     parts.append("<h2>Provenance</h2><table>" + "".join(
         f"<tr><th style='text-align:left'>{html.escape(k)}</th><td style='text-align:left'>{v}</td></tr>"

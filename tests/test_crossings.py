@@ -12,7 +12,7 @@ from cases import cli_sets, small
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
-from reliability import first_passage as fp
+from reliability.empirical import empirical_quantile_ci
 from reliability.crossings import (crossing_windows, derailment_first_passage, derailment_margin,
                                    derailment_maximum_quantile, first_passage_series, first_passage_table)
 
@@ -129,13 +129,13 @@ def test_extreme_values_invert_and_match_mc(small):
     for s, side in enumerate(("left", "right")):
         # the 90 % value of the maximum: never below the MC order-statistic interval (99 %), and
         # above it by no more than the Poisson estimate's conservatism (measured: ~1-2 %)
-        ci = fp.empirical_quantile_ci(m[f"DR {side}"][0], 0.9, confidence=0.99)
+        ci = empirical_quantile_ci(m[f"DR {side}"][0], 0.9, confidence=0.99)
         assert ci.lower <= q[0, s] <= ci.upper * 1.03, (side, q[0, s], ci)
     wrong = derailment_maximum_quantile(
         __import__("dataclasses").replace(pem, std=pem.std * 1.1, std_rate=pem.std_rate * 1.1,
                                           cov_rate=pem.cov_rate * 1.21, pq_cov=pem.pq_cov * 1.21,
                                           pq_rate_cov=pem.pq_rate_cov * 1.21), case, 0.9)
-    assert np.all(wrong[0] > fp.empirical_quantile_ci(m["DR left"][0], 0.9, confidence=0.99).upper * 1.03)
+    assert np.all(wrong[0] > empirical_quantile_ci(m["DR left"][0], 0.9, confidence=0.99).upper * 1.03)
     tab = first_passage_table(pem, case)
     ev = tab[(tab["factor"] == "derailment_coefficient") & (tab["scope"] == "each")]
     assert np.all(ev["extreme_value"] >= 0) and np.all(ev["first_passage"] >= ev["pointwise_max"])

@@ -17,14 +17,13 @@ from reliability.first_passage import (
     bandwidth_factor,
     crossing_rate,
     downcrossing_rate,
-    empirical_maximum_cdf,
-    empirical_quantile_ci,
     first_passage_probability,
     maximum_cdf,
     maximum_quantile,
     rate_correlation,
     upcrossing_rate,
 )
+from reliability.empirical import empirical_maximum_cdf, empirical_quantile_ci
 from reliability.roots import gumbel_gap, increasing_root
 
 Z = 4.0          # width of every Monte Carlo band, in standard errors

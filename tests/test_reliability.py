@@ -1,6 +1,7 @@
 """Safety factors, Table 6, envelopes and exceedance against Monte Carlo on a small case."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from montecarlo.runner import run_mc
@@ -9,6 +10,7 @@ from pem.model import wheelset_window
 from reliability.comparison import analyse_speed, history_outputs_for
 from reliability.envelopes import THREE_SIGMA_OUTSIDE
 from reliability.factors import factor_distributions, factor_limits, sample_factors, static_loads
+from reliability import comparison, crossings
 from reliability.sigma_bins import bin_counts, bin_probabilities, theoretical_counts
 
 # 200 grid points: with fewer the HSM marginal is visibly non-Gaussian in the far bins
@@ -169,3 +171,17 @@ def test_window_is_time_on_the_bridge(runs):
     win = wheelset_window(case, pem.time, 1)
     t_on = case["analysis"]["approach_length"] / (case["analysis"]["speed_kmh"] / 3.6)
     assert abs(pem.time[np.argmax(win)] - t_on) <= case["analysis"]["dt"] * 1.0001
+
+
+def test_analysis_builds_each_factor_model_once(runs, monkeypatch):
+    """analyse_speed builds the factors' distributions, processes and windows once, and its first
+    passage table equals the one built from nothing."""
+    case, pem, mc = runs
+    calls = []
+    for name in ("factor_distributions", "factor_processes", "crossing_windows"):
+        real = getattr(crossings, name)
+        monkeypatch.setattr(crossings, name, lambda *a, _real=real, _name=name, **k: calls.append(_name) or _real(*a, **k))
+    a = comparison.analyse_speed(case, pem, mc)
+    assert sorted(calls) == ["crossing_windows", "factor_distributions", "factor_processes"]
+    monkeypatch.undo()
+    pd.testing.assert_frame_equal(a.first_passage, crossings.first_passage_table(pem, case))

@@ -11,7 +11,8 @@ import pytest
 
 from cases import cli_sets, small
 from montecarlo.runner import run_mc
-from pem.case import load_case
+import reliability
+from pem.case import ParameterError, load_case
 from pem.pseudo_excitation import run_pem
 from reliability import plots
 from reliability.comparison import analyse_speed, history_outputs_for
@@ -215,3 +216,23 @@ def test_frequency_ticks_are_readable(knee_hz):
     assert 1.0 in major and 100.0 in major
     if knee_hz is not None:  # labels on the linear part too
         assert sum(f > knee_hz for f in major) >= 2
+
+
+def test_write_report_of_analyses_made_before(tmp_path):
+    """reliability.write_report: the page, the tables and the figures of analyses made in
+    Python, one per speed, without running anything; speeds must be distinct."""
+    analyses = []
+    for v in (250.0, 350.0):
+        case = load_case("paper", [*SMALL, f"analysis.speed_kmh={v}"])
+        mc = run_mc(case, 16, seed=2, history_outputs=history_outputs_for(case))
+        analyses.append(reliability.analyse_speed(case, run_pem(case), mc))
+    rep = reliability.write_report(analyses, tmp_path / "w", case_name="small")
+    assert [a.speed_kmh for a in rep.analyses] == [250.0, 350.0]
+    text = (tmp_path / "w" / "index.html").read_text()
+    assert "<h2>Verdict</h2>" in text and "16 samples per speed, seed 2" in text
+    for ref in re.findall(r"src='([^']+)'", text):
+        assert (tmp_path / "w" / ref).is_file(), ref
+    assert len(pd.read_csv(tmp_path / "w" / "verdict.csv")) == 2
+    assert len(list((tmp_path / "w" / "figures").glob("*.png"))) == 22
+    with pytest.raises(ParameterError, match="analyses = 250 km/h 250 km/h: speeds must be distinct"):
+        reliability.write_report([analyses[0], analyses[0]], tmp_path / "x")
