@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from cases import cli_sets, small
+import cases
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
@@ -16,7 +16,7 @@ from reliability.empirical import empirical_quantile_ci
 from reliability.crossings import (crossing_windows, derailment_first_passage, derailment_margin,
                                    derailment_maximum_quantile, first_passage_series, first_passage_table)
 
-SMALL = small(200)
+SMALL = cases.small(200)
 HISTORIES = ("ws1_force_z_left", "ws1_force_z_right", "ws1_force_y", "car1_acc_z", "car1_acc_y", "bridge_deck_acc_z")
 N = 2000
 LEVELS = (0.8, 0.95, 0.99)  # MC quantiles of the maxima: first-passage probabilities 20 %, 5 %, 1 %
@@ -157,7 +157,7 @@ def test_first_passage_paper_case_against_2000_samples():
 
 
 def test_sweep_pem_equals_direct_pem_run(tmp_path):
-    sets = cli_sets(small(30))
+    sets = cases.cli_sets(cases.small(30))
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", *sets, "--speeds", "250:300:50", "--jobs", "2",
                         "--out", str(tmp_path / "sw")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -1,6 +1,7 @@
 """The report command on a small case: every file, figures with data, links that resolve."""
 
 import json
+import shutil
 import re
 import subprocess
 import sys
@@ -236,3 +237,50 @@ def test_write_report_of_analyses_made_before(tmp_path):
     assert len(list((tmp_path / "w" / "figures").glob("*.png"))) == 22
     with pytest.raises(ParameterError, match="analyses = 250 km/h 250 km/h: speeds must be distinct"):
         reliability.write_report([analyses[0], analyses[0]], tmp_path / "x")
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+BROWSER_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--allow-file-access-from-files",
+                 "--enable-logging=stderr", "--log-level=0", "--virtual-time-budget=20000"]
+#: A page that loads the report in a frame and records how many of its images loaded.
+IMAGE_PROBE = """<!DOCTYPE html><html><body><iframe id="f" src="{src}"></iframe><script>
+document.getElementById("f").addEventListener("load", () => {{
+  const doc = document.getElementById("f").contentDocument;
+  const imgs = Array.from(doc.images);
+  const ok = imgs.filter(i => i.complete && i.naturalWidth > 0).length;
+  document.body.setAttribute("data-images", imgs.length + " " + ok);
+}});
+</script></body></html>"""
+
+
+def browse(page, *extra):
+    """Chromium, headless, on ``page``: (the DOM after loading, its console messages)."""
+    r = subprocess.run([CHROMIUM, *BROWSER_FLAGS, *extra, "--dump-dom", page.as_uri()], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout, [ln for ln in r.stderr.splitlines() if ":CONSOLE" in ln]
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (.ci/run installs Debian's chromium)")
+def test_report_renders_in_a_headless_browser(report_dir, tmp_path):
+    """The page in a real browser: it renders with its title, every image loads, the console
+    stays silent, and a screenshot is taken. Power checks: a missing image and a script error
+    are caught by the same probes."""
+    dom, console = browse(report_dir / "index.html")
+    assert "<h2>Verdict</h2>" in dom and console == []
+    probe = report_dir / "probe.html"
+    probe.write_text(IMAGE_PROBE.format(src="index.html"))
+    n, ok = map(int, re.search(r'data-images="(\d+) (\d+)"', browse(probe)[0]).groups())
+    assert n == ok == 22
+    shot = tmp_path / "report.png"
+    browse(report_dir / "index.html", f"--screenshot={shot}", "--window-size=1200,1400")
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 20_000
+    # power checks on a copy: one image missing, one script error
+    bad = tmp_path / "bad"
+    shutil.copytree(report_dir, bad, ignore=shutil.ignore_patterns("v*"))
+    next((bad / "figures").glob("*.png")).unlink()
+    (bad / "probe.html").write_text(IMAGE_PROBE.format(src="index.html"))
+    n, ok = map(int, re.search(r'data-images="(\d+) (\d+)"', browse(bad / "probe.html")[0]).groups())
+    assert (n, ok) == (22, 21)
+    (bad / "error.html").write_text("<html><body><script>undefinedFunction();</script></body></html>")
+    assert any("undefinedFunction" in ln for ln in browse(bad / "error.html")[1])
