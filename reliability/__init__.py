@@ -20,7 +20,7 @@ Modules, one per concept:
 * :mod:`reliability.commands` and :mod:`reliability.cli` -- the ``pemvbi`` command line, the
   application layer on top of the three packages.
 
-The public API, re-exported here: :func:`analyse_speed` and :class:`SpeedAnalysis` (PEM against
+The public API, re-exported here: :func:`analyse` and :class:`SpeedAnalysis` (PEM against
 Monte Carlo at one speed), :func:`run_report` and :func:`run_sweep` (the HTML report and the
 speed sweep), :func:`write_report` (the report of analyses made before), :func:`factor_distributions` (the safety factors' distributions from a PEM result),
 :func:`three_sigma_envelope` and :func:`table6`.
@@ -30,7 +30,7 @@ from pem.exports import lazy_exports
 
 #: Public name -> the module that defines it, imported on first use (:mod:`pem.exports`).
 EXPORTS = {
-    "analyse_speed": "comparison", "SpeedAnalysis": "comparison", "run_report": "report", "write_report": "report",
+    "analyse": "comparison", "SpeedAnalysis": "comparison", "run_report": "report", "write_report": "report",
     "run_sweep": "sweep", "factor_distributions": "factors", "three_sigma_envelope": "envelopes",
     "table6": "sigma_bins",
 }

@@ -1,7 +1,7 @@
 """PEM against Monte Carlo at one speed: agreement, safety-factor distributions, exceedance,
 Table 6 and the three-sigma envelopes (Zhang et al. (2021), Section 3).
 
-:func:`analyse_speed` takes a PEM result and a Monte Carlo result of the same case and returns a
+:func:`analyse` takes a PEM result and a Monte Carlo result of the same case and returns a
 :class:`SpeedAnalysis`, whose tables are pandas DataFrames in SI units:
 
 * ``agreement``: per named output, over the steps where the PEM sigma exceeds 5 % of its maximum,
@@ -36,7 +36,7 @@ from .factors import FACTORS, sample_factors, static_loads
 from .crossings import factor_model, first_passage_table, maximum_comparison
 from .sigma_bins import table6 as _table6
 
-__all__ = ["SpeedAnalysis", "analyse_speed", "agreement_table", "exceedance_table", "history_outputs_for"]
+__all__ = ["SpeedAnalysis", "analyse", "agreement_table", "exceedance_table", "history_outputs_for"]
 
 SIGNIFICANT = 0.05  # sigma above this fraction of its maximum counts as significant
 
@@ -143,7 +143,7 @@ def _series():
             yield name, s, side
 
 
-def analyse_speed(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnalysis:
+def analyse(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnalysis:
     """Compare a PEM and a Monte Carlo result of the same case (module docstring).
 
     ``sigma_scale`` multiplies every PEM sigma of the factor distributions and the gates (1.1 for

@@ -2,7 +2,7 @@
 
 :func:`run_report` runs, for each speed, the nonstationary PEM (:func:`pem.pseudo_excitation.run_pem`)
 and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
-(:func:`reliability.comparison.analyse_speed`) and writes into ``out_dir``:
+(:func:`reliability.comparison.analyse`) and writes into ``out_dir``:
 
 * ``index.html``: one self-contained page (no scripts, no network) that opens with the verdict per
   speed (:mod:`reliability.verdict`), then the figures of the
@@ -54,7 +54,7 @@ from pem.pseudo_excitation import DEFAULT_PSD_OUTPUTS, error_plans, plan_pem
 from pem.spectra import frequency_grid
 
 from . import plots
-from .comparison import SpeedAnalysis, analyse_speed, history_outputs_for
+from .comparison import SpeedAnalysis, analyse, history_outputs_for
 from .envelopes import THREE_SIGMA_OUTSIDE
 from .factors import FACTORS
 from .html import html_table, page
@@ -179,7 +179,7 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
         mc = run.mc_plan.combine([next(results) for _ in run.mc_plan.todo])
         save_mc(mc, run.folder)
         t2 = time.perf_counter()
-        a = analyse_speed(run.case, pem, mc)
+        a = analyse(run.case, pem, mc)
         t3 = time.perf_counter()
         # waiting for the workers counts to the stage whose results were awaited
         a.timings = {"pem_s": round(t1 - t0, 2), "pem_loaded": plan.result is not None,
@@ -219,7 +219,7 @@ def _finish(out: Path, analyses, figures, ref: int, case, case_name, n_jobs, tim
 
 def write_report(analyses, out_dir, *, case: dict | None = None, case_name: str = "") -> Report:
     """The report (module docstring) of analyses made before
-    (:func:`reliability.comparison.analyse_speed`, one per speed, of distinct speeds), written
+    (:func:`reliability.comparison.analyse`, one per speed, of distinct speeds), written
     into the run folder ``out_dir`` (locked for the writing): the figures, the tables, the page
     and the provenance, without running anything. ``case``: the case whose speed is the reference
     of Figs. 4-15 (default: the first analysis's)."""

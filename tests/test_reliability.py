@@ -7,7 +7,7 @@ import pytest
 from montecarlo.runner import run_mc
 from pem.pseudo_excitation import run_pem
 from pem.model import wheelset_window
-from reliability.comparison import analyse_speed, history_outputs_for
+from reliability.comparison import analyse, history_outputs_for
 from reliability.envelopes import THREE_SIGMA_OUTSIDE
 from reliability.factors import factor_distributions, factor_limits, sample_factors, static_loads
 from reliability import comparison, crossings
@@ -27,7 +27,7 @@ def runs(small_case):
 
 @pytest.fixture(scope="module")
 def analysis(runs):
-    return analyse_speed(*runs)
+    return analyse(*runs)
 
 
 def test_paper_theoretical_counts():
@@ -94,7 +94,7 @@ def test_table6_valid_test_passes_and_has_power(runs, analysis):
     assert np.allclose(t["expected"], np.tile(bin_probabilities(), 5) * N_SAMPLES * m)
     assert (t.groupby(["factor", "side"])["observed"].sum() == N_SAMPLES * m).all()
     assert t["tested"].sum() >= 5 * 6  # the central bins are testable at n = 256
-    wrong = analyse_speed(*runs, sigma_scale=1.1).table6
+    wrong = analyse(*runs, sigma_scale=1.1).table6
     failed = ~wrong.groupby(["factor", "side"])["passed"].first()
     assert failed.all(), wrong[["factor", "side", "bin", "z", "z_limit"]]
 
@@ -174,14 +174,14 @@ def test_window_is_time_on_the_bridge(runs):
 
 
 def test_analysis_builds_each_factor_model_once(runs, monkeypatch):
-    """analyse_speed builds the factors' distributions, processes and windows once, and its first
+    """analyse builds the factors' distributions, processes and windows once, and its first
     passage table equals the one built from nothing."""
     case, pem, mc = runs
     calls = []
     for name in ("factor_distributions", "factor_processes", "crossing_windows"):
         real = getattr(crossings, name)
         monkeypatch.setattr(crossings, name, lambda *a, _real=real, _name=name, **k: calls.append(_name) or _real(*a, **k))
-    a = comparison.analyse_speed(case, pem, mc)
+    a = comparison.analyse(case, pem, mc)
     assert sorted(calls) == ["crossing_windows", "factor_distributions", "factor_processes"]
     monkeypatch.undo()
     pd.testing.assert_frame_equal(a.first_passage, crossings.first_passage_table(pem, case))

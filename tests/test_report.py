@@ -16,7 +16,7 @@ import reliability
 from pem.case import ParameterError, load_case
 from pem.pseudo_excitation import run_pem
 from reliability import plots
-from reliability.comparison import analyse_speed, history_outputs_for
+from reliability.comparison import analyse, history_outputs_for
 
 SMALL = small(60)
 SETS = cli_sets(SMALL)
@@ -112,7 +112,7 @@ def test_every_figure_has_data():
     case = load_case("paper", SMALL)
     pem = run_pem(case)
     mc = run_mc(case, 16, seed=1, history_outputs=history_outputs_for(case))
-    a = analyse_speed(case, pem, mc)
+    a = analyse(case, pem, mc)
     figs = [
         plots.plot_statistics(pem, mc, ["bridge_disp_z", "car1_acc_z", "ws1_force_y"], "std"),
         plots.plot_psd(pem, ["bridge_acc_z", "ws1_force_z_left"]),
@@ -226,7 +226,7 @@ def test_write_report_of_analyses_made_before(tmp_path):
     for v in (250.0, 350.0):
         case = load_case("paper", [*SMALL, f"analysis.speed_kmh={v}"])
         mc = run_mc(case, 16, seed=2, history_outputs=history_outputs_for(case))
-        analyses.append(reliability.analyse_speed(case, run_pem(case), mc))
+        analyses.append(reliability.analyse(case, run_pem(case), mc))
     rep = reliability.write_report(analyses, tmp_path / "w", case_name="small")
     assert [a.speed_kmh for a in rep.analyses] == [250.0, 350.0]
     text = (tmp_path / "w" / "index.html").read_text()
