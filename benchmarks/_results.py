@@ -54,8 +54,9 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def machine() -> dict:
-    """The machine and the code of this run (module docstring)."""
+def machine(sgemm_gflops_1_thread: float | None = None) -> dict:
+    """The machine and the code of this run (module docstring); the one-thread SGEMM rate is
+    measured here unless the caller measured it."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:
@@ -66,7 +67,8 @@ def machine() -> dict:
         "commit": _git("rev-parse", "HEAD"), "work_tree_modified": bool(_git("status", "--porcelain", "--untracked-files=no")),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "cpu": _cpu_model(), "cores": cores, "python": platform.python_version(), "numpy": np.__version__,
-        "blas": blas, "sgemm_gflops_1_thread": round(gemm_rate(1), 1),
+        "blas": blas,
+        "sgemm_gflops_1_thread": round(gemm_rate(1) if sgemm_gflops_1_thread is None else sgemm_gflops_1_thread, 1),
     }
 
 

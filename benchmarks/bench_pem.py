@@ -108,11 +108,11 @@ def main(argv=None):
     ap.add_argument("--reduced", type=int, default=6, help="grid points of the reduced comparison")
     ap.add_argument("--skip-serial", action="store_true", help="only the n_jobs = 2 run")
     args = ap.parse_args(argv)
-    info = machine()
     res = {"gemm_gflops_1_thread": round(gemm_rate(1, dtype=np.float64), 1),
            "gemm_gflops_all_threads": round(gemm_rate(None, dtype=np.float64), 1),
            "sgemm_gflops_1_thread": round(gemm_rate(1, dtype=np.float32), 1),
            "sgemm_gflops_all_threads": round(gemm_rate(None, dtype=np.float32), 1)}
+    info = machine(res["sgemm_gflops_1_thread"])
     case = load_case("paper")
     model = build_model(case)
     N = len(frequency_grid(case))

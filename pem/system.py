@@ -391,8 +391,7 @@ class TrainBridgeSystem:
         B = np.vstack([Shat, -W])
         self.layout = PlaneLayout.of(u, L, B)
         # rows of the flattened prescribed coordinates (unit-major) -> (component row, unit)
-        p = np.arange(self.n_units * npu)
-        self._p_row, self._p_unit = p % npu, p // npu
+        self._p_row, self._p_unit = self._solve.p_row, self._solve.p_unit
         self._axle_in_unit = self._p_row // 3
 
     def _harmonic_columns(self, h: HarmonicColumns, W: int):

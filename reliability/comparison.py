@@ -29,7 +29,6 @@ from scipy import stats
 
 from montecarlo.gates import accuracy_gates
 from montecarlo.runner import DEFAULT_HISTORY_OUTPUTS
-from pem.model import wheelset_window
 
 from .envelopes import three_sigma_envelope
 from .factors import FACTORS, sample_factors, static_loads
@@ -155,8 +154,8 @@ def analyse(case: dict, pem, mc, *, sigma_scale: float = 1.0) -> SpeedAnalysis:
         raise ValueError(f"Monte Carlo histories lack {missing}; run it with history_outputs "
                          "= reliability.comparison.history_outputs_for(case)")
     time = pem.time
-    window = wheelset_window(case, time, w)
     model = factor_model(pem, case)  # every factor's distribution and process, built once
+    window = model.windows["wheelset"][w - 1]
     dists = {k: d for k, d in model.distributions.items() if k in FACTORS}
     accelerations = {k: d for k, d in model.distributions.items() if k not in FACTORS}
     if sigma_scale != 1.0:

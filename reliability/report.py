@@ -197,15 +197,16 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
                   progress=progress)
         timings["sweep_s"] = round(time.perf_counter() - t_sw, 2)
         sweep_dir = "sweep"
-    return _finish(out, analyses, figures, ref, case, case_name, n_jobs, timings, t_fig, t_start, sweep_dir)
+    return _finish(out, fig_dir, analyses, figures, ref, case, case_name, n_jobs, timings, t_fig, t_start,
+                   sweep_dir)
 
 
-def _finish(out: Path, analyses, figures, ref: int, case, case_name, n_jobs, timings, t_fig, t_start,
-            sweep_dir=None) -> Report:
+def _finish(out: Path, fig_dir: Path, analyses, figures, ref: int, case, case_name, n_jobs, timings, t_fig,
+            t_start, sweep_dir=None) -> Report:
     """The figures over all speeds, the tables, the page and the provenance, from the analyses
     and the figures of each speed (``figures``: speed index -> :func:`_speed_figures`)."""
     t4 = time.perf_counter()
-    final = _final_figures(analyses, analyses[ref], Path(ensure_dir(out / "figures")))
+    final = _final_figures(analyses, analyses[ref], fig_dir)
     timings["figures_s"] = round(t_fig + time.perf_counter() - t4, 2)
     ordered = _figure_order(figures, final, len(analyses))
     tables = _write_tables(analyses, out)
@@ -237,7 +238,7 @@ def write_report(analyses, out_dir, *, case: dict | None = None, case_name: str 
         ref = _reference_index(speeds, case)
         figures = {i: _speed_figures(a, fig_dir, reference=i == ref) for i, a in enumerate(analyses)}
         timings = {f"{a.speed_kmh:g} km/h": a.timings for a in analyses if a.timings}
-        return _finish(out, analyses, figures, ref, case, case_name, None, timings,
+        return _finish(out, fig_dir, analyses, figures, ref, case, case_name, None, timings,
                        time.perf_counter() - t_start, t_start)
 
 
