@@ -1,6 +1,6 @@
 """The bridge solve of a time step: the modal accelerations from the Schur complement.
 
-With M^ = M + dt/2 C + beta dt^2 K (:mod:`pem.system`, Eq. (S.3)), eliminating the vehicle's
+With M^ = M + dt/2 C + beta dt^2 K (:mod:`pem.integrator`, Eq. (S.3)), eliminating the vehicle's
 accelerations leaves the bridge's Schur complement
 
     S(t) = D + Gamma^T Shat Gamma,   D = diag(1 + dt/2 c' + beta dt^2 w'^2),

@@ -1,4 +1,4 @@
-"""The columns of the integrator (:mod:`pem.system`): what drives them, their slab layout,
+"""The columns of the integrator (:mod:`pem.integrator`): what drives them, their slab layout,
 and what a reader sees at each step.
 
 Every right-hand side of the coupled system is a column: the deterministic run, each
@@ -77,7 +77,7 @@ def to_slabs(a: np.ndarray, slab_width: int) -> np.ndarray:
 class StepState:
     """State of all columns at one time.
 
-    The integrator keeps the columns as slabs (:class:`pem.system.TrainBridgeSystem`): arrays of shape
+    The integrator keeps the columns as slabs (:mod:`pem.integrator`): arrays of shape
     (n_slabs, ..., slab_width), column c = s * slab_width + w. The properties give them with the
     columns last:
 
@@ -149,7 +149,7 @@ class StepState:
     def _corrected(self, part: str, which: int) -> np.ndarray:
         key = (part, which)
         if key not in self._cache:
-            if part == "f":  # (work rows, (rows of x~, rows of v~)): see pem.system.PlaneLayout
+            if part == "f":  # (work rows, (rows of x~, rows of v~)): see pem.integrator.PlaneLayout
                 if self._mirror is not None:
                     self._mirror("pred")
                 Z, rows = self._pred["f"]

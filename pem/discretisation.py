@@ -1,7 +1,7 @@
 """Discretisation error estimates of a PEM result, in the time step and in the frequency grid.
 
 A PEM result carries two discretisation errors besides the float rounding: the time step's (the
-integrator, :mod:`pem.system`) and the frequency grid's (the midpoint rule of the grid,
+integrator, :mod:`pem.integrator`) and the frequency grid's (the midpoint rule of the grid,
 :class:`pem.spectra.FrequencyGrid`). Each is estimated by Richardson's rule from one run refined
 in that parameter alone, with the other held:
 

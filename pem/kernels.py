@@ -10,7 +10,7 @@ reference in ``tests/test_kernels.py`` that they must match; the integrator's pa
 the integrator, against the dense Newmark step (``tests/test_system.py``).
 
 Layout: every array with a column axis carries the columns as slabs, ``(n_slabs, ...,
-slab_width)`` (see :mod:`pem.system`; the PEM's outputs also by column, (n_slabs, slab_width,
+slab_width)`` (see :mod:`pem.integrator`; the PEM's outputs also by column, (n_slabs, slab_width,
 rows), for its sums).
 
 Reproducibility: no kernel reassociates or contracts floating-point operations (no
@@ -36,7 +36,7 @@ slab's sum depends on its own columns only.
 * :func:`slab_moments`: the mean and the sum of squared deviations of the first columns of each
   slab (the Monte Carlo statistics of a block of samples).
 
-The integrator (:mod:`pem.system`, Newmark's acceleration form (S.3)):
+The integrator (:mod:`pem.integrator`, Newmark's acceleration form (S.3)):
 
 * :func:`vehicle_finish`: the end of a step for the vehicle rows in one pass: the accelerations
   a_f = y_f - W A, the contact forces lambda = Shat A - R_p (into the wheelset-major layout of
@@ -285,7 +285,7 @@ def predict_rows(Z, Zn, zx, zv, dt, dt2):  # pragma: no cover (compiled)
 
 @njit(cache=True, nogil=True)
 def vehicle_finish(O, T, oR, oy, Z, Zn, zx, zv, lam, dt, dt2, n):  # pragma: no cover (compiled)
-    """End of a step for the vehicle rows (see :mod:`pem.system`).
+    """End of a step for the vehicle rows (see :mod:`pem.integrator`).
 
     O, T : (n_slabs, n_p + n_f, U W): [R_p; y_f] and [Shat A; -W A], row oR[p] for prescribed
     coordinate p and oy[i] for free coordinate i; Z : (n_slabs, rows, U W) this step's work
@@ -404,7 +404,7 @@ def harmonic_rows(Z, zX, zV, zS, mask, runs, offset, omega, base, t, phase, n_un
 
 @njit(cache=True, nogil=True)
 def mirror_units(A, rows, ref, first, stop, phase, pairs, other):  # pragma: no cover (compiled)
-    """Units first .. stop - 1 of A as the mirror image of unit ``ref`` (see :mod:`pem.system`):
+    """Units first .. stop - 1 of A as the mirror image of unit ``ref`` (see :mod:`pem.integrator`):
     on every pair k of columns (pairs[k, 1], pairs[k, 1] + 1) of slab pairs[k, 0] = (real,
     imaginary part) A[:, r, u] = rho A[:, r, ref] with rho = phase[u, k] conj(phase[ref, k])
     (a complex product; rho formed in double precision, applied in A's), and

@@ -165,7 +165,7 @@ def wheelset_window(case: dict, time: np.ndarray, wheelset: int) -> np.ndarray:
 def build_model(case: dict) -> Model:
     """Assemble the model of a validated case (see :func:`pem.case.load_case`).
 
-    On one BLAS thread, like the integration (:mod:`pem.system`), so that the model is the
+    On one BLAS thread, like the integration (:mod:`pem.integrator`), so that the model is the
     same bits in whatever process builds it."""
     a, o = case["analysis"], case["outputs"]
     speed = case_mod.speed_ms(case)

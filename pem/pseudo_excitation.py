@@ -44,7 +44,7 @@ Slabs, chunks and reproducibility
 ---------------------------------
 The grid points are cut into slabs of :data:`SLAB_POINTS` points (the last slab padded with
 points of zero amplitude); a slab is the 6 :data:`SLAB_POINTS` columns of its points (three types,
-real and imaginary parts, type-major), integrated as one slab of :mod:`pem.system`, so its
+real and imaginary parts, type-major), integrated as one slab of :mod:`pem.integrator`, so its
 arithmetic is the same in whatever run it takes part. Per step, each slab's sums are formed in a
 fixed order (:func:`pem.kernels.pem_step_sums`, in double precision: the products of float32
 numbers are exact there), and the sums over the slabs are added exactly
@@ -154,7 +154,7 @@ class PseudoExcitation:
         # types on the same points share one cos/sin evaluation per step
         self._same_n = all(np.array_equal(self.kappa[0], kr) for kr in self.kappa[1:])
         self._buf = None  # output arrays, reused between calls (same entries written each time)
-        # the same columns as track-fixed harmonics: the integrator's fast path (pem.system)
+        # the same columns as track-fixed harmonics: the integrator's fast path (pem.integrator)
         self.harmonic = HarmonicColumns(
             kappa=self.kappa.ravel(), amplitude=self.amp.ravel(),
             component=np.repeat(np.asarray(self.comp, dtype=int), self.n_points),
@@ -316,7 +316,7 @@ class PEMResult(Result):
 # --------------------------------------------------------------------------- chunk work
 #: Columns per block of a chunk (rounded down to whole slabs, at least one): the blocks advance
 #: in lockstep, one step each in turn, which bounds the working set a step streams through; the
-#: step's rail map and Schur inverse are shared (pem.system). Blocks only reorder the work: the
+#: step's rail map and Schur inverse are shared (pem.integrator). Blocks only reorder the work: the
 #: result is the same to the bit.
 BLOCK_COLUMNS = 1200
 
@@ -375,7 +375,7 @@ class _Block:
         self.n_ax = sys_.n_axles
         self._psd_plan = {}  # mirrored_from -> the PSD rows in T and Tw (_psd_rows)
         self.U = sys_.n_units
-        self.unit_phase = sys_.unit_phases(self.exc.harmonic)  # mirrored units (pem.system)
+        self.unit_phase = sys_.unit_phases(self.exc.harmonic)  # mirrored units (pem.integrator)
         self.pairs = np.ascontiguousarray(np.stack(np.divmod(self.exc.columns.ravel(), self.W), axis=1))
         self.other = np.zeros((0, 2), np.int64)  # every column is a pair's
         self.mirrored = [None, None]  # mirrored_from of the last two steps (None: all advanced)
@@ -418,7 +418,7 @@ class _Block:
     def step(self, st) -> None:
         """This block's sums of step i (see _chunk_stats), its PSD at the step.
 
-        Units that mirror another (``st.mirrored_from``, pem.system) have the sums of the unit
+        Units that mirror another (``st.mirrored_from``, pem.integrator) have the sums of the unit
         they mirror: a pair's |y~|^2 and its differences' products are invariant under the
         phase factor. Their outputs are not evaluated; when a unit starts to be advanced, its
         outputs of the two steps before are written as the mirror image of the unit it mirrored
@@ -504,7 +504,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     blocks = [_Block(model, grid, spectra, slabs[a:a + per_block], slabs[0], parts, psd, psd_idx, psd_every,
                      dtype) for a in range(0, len(slabs), per_block)]
     t0 = time.perf_counter()
-    # one BLAS thread for the whole lockstep (pem.system.integrate): the generators are left
+    # one BLAS thread for the whole lockstep (pem.system.TrainBridgeSystem.integrate): the generators are left
     # unfinished when the first one ends, so none of them holds the setting itself
     runs = [sys_.integrate(n, n_columns=b.C, slab_width=b.W, excitation=b.exc, progress=progress and k == 0,
                            dtype=dtype, blas_threads=None) for k, b in enumerate(blocks)]

@@ -373,7 +373,7 @@ def test_car_work_rows_split_into_vertical_and_lateral_planes():
     blocks apart (the dense-Newmark test above checks the result)."""
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
-    lay = TrainBridgeSystem(unit, [0.0], V, 2e-3, _beam(8, 0.02)).layout
+    lay = TrainBridgeSystem(unit, [0.0], V, 2e-3, _beam(8, 0.02)).constants.layout
     shapes = sorted((g["L"].shape, g["B"].shape) for g in lay.groups)
     assert shapes == [((10, 25), (10, 4)), ((21, 50), (21, 8))]
     # every logical work row has exactly one place (the a_f rows first)
