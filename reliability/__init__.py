@@ -15,8 +15,9 @@ Modules, one per concept:
 * :mod:`reliability.verdict` -- the verdict of one speed: the governing factor, the limits, PEM
   against Monte Carlo;
 * :mod:`reliability.plots`, :mod:`reliability.report`, :mod:`reliability.sweep` -- figures, the
-  HTML report and the speed sweep, with :mod:`reliability.html` (the pages' pieces) and
-  :mod:`reliability.speeds` (a case at another speed, speed lists);
+  HTML report and the speed sweep, with :mod:`reliability.html` (the pages' pieces),
+  :mod:`reliability.units` (the engineering units they show) and :mod:`reliability.speeds` (a
+  case at another speed, speed lists);
 * :mod:`reliability.commands` and :mod:`reliability.cli` -- the ``pemvbi`` command line, the
   application layer on top of the three packages.
 

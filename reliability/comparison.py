@@ -4,8 +4,9 @@ Table 6 and the three-sigma envelopes (Zhang et al. (2021), Section 3).
 :func:`analyse` takes a PEM result and a Monte Carlo result of the same case and returns a
 :class:`SpeedAnalysis`, whose tables are pandas DataFrames in SI units:
 
-* ``agreement``: per named output, over the steps where the PEM sigma exceeds 5 % of its maximum,
-  the largest relative difference |sigma_MC - sigma_PEM| / sigma_PEM, the mean ratio, and the
+* ``agreement``: per named output, the largest PEM and Monte Carlo sigma over the run (in the
+  output's ``units``) and, over the steps where the PEM sigma exceeds 5 % of its maximum, the
+  largest relative difference |sigma_MC - sigma_PEM| / sigma_PEM, the mean ratio, and the
   fraction of those steps where (n - 1) s^2 / sigma^2 lies inside the pointwise 95 % chi^2_{n-1}
   band (0.95 expected when the PEM is right);
 * ``gates``: the accuracy gates of :mod:`montecarlo.gates` for the outputs with kept histories;
@@ -54,8 +55,9 @@ def history_outputs_for(case: dict, base=None) -> tuple[str, ...]:
 
 
 def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
-    """Per output: max relative sigma difference, mean sigma ratio and the fraction of significant
-    steps inside the pointwise 95 % chi^2 band (see the module docstring)."""
+    """Per output: the largest PEM and MC sigma, max relative sigma difference, mean sigma ratio
+    and the fraction of significant steps inside the pointwise 95 % chi^2 band (see the module
+    docstring)."""
     n = mc.n_samples
     lo, hi = stats.chi2.ppf([0.025, 0.975], n - 1)
     rows = []
@@ -68,6 +70,7 @@ def agreement_table(pem, mc, floor: float = SIGNIFICANT) -> pd.DataFrame:
         r = s_mc[mask] / s_pem[mask]
         X = (n - 1) * r**2
         rows.append({"output": name, "units": mc.units[k], "n_samples": n, "n_steps": int(mask.sum()),
+                     "pem_std_max": float(s_pem.max()), "mc_std_max": float(s_mc.max()),
                      "max_rel_std_diff": float(np.abs(r - 1).max()), "mean_std_ratio": float(r.mean()),
                      "frac_in_chi2_band": float(np.mean((X >= lo) & (X <= hi))), "band_level": 0.95})
     return pd.DataFrame(rows)

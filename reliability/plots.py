@@ -2,7 +2,7 @@
 
 Every function takes results and returns a :class:`matplotlib.figure.Figure` built without a
 display (Agg canvas, no pyplot state); the report (:mod:`reliability.report`) saves them. Data are
-SI inside; labels use engineering units (mm, kN, m/s^2, km/h).
+SI inside; labels use engineering units (mm, kN, m/s^2, km/h: :mod:`reliability.units`).
 """
 
 from __future__ import annotations
@@ -17,15 +17,13 @@ from matplotlib.ticker import FixedLocator, FuncFormatter
 from pem.io import atomic_write_bytes
 from pem.spectra import loglinear_coordinate
 
+from .units import factor_unit, labelled
+
 __all__ = ["plot_statistics", "plot_psd", "plot_table6", "plot_envelopes", "plot_exceedance",
            "plot_sweep", "plot_maxima", "label_of", "save_figure", "frequency_ticks"]
 
 PEM_STYLE = dict(color="black", lw=1.0, label="PEM")
 MC_STYLE = dict(color="tab:red", lw=0.8, label="Monte Carlo")
-
-# display scale and unit label per SI unit
-_DISPLAY = {"m": (1e3, "mm"), "rad": (1e3, "mrad"), "m s-2": (1.0, "m/s²"), "rad s-2": (1.0, "rad/s²"),
-            "N": (1e-3, "kN"), "-": (1.0, "-")}
 
 
 def _figure(n_panels: int, width=10.0, height=2.3, sharex=True):
@@ -40,8 +38,10 @@ def _figure(n_panels: int, width=10.0, height=2.3, sharex=True):
 
 
 def label_of(long_name: str, units: str) -> tuple[float, str]:
-    scale, unit = _DISPLAY.get(units, (1.0, units))
-    return scale, f"{long_name} [{unit}]"
+    """The scale from SI to the unit shown and the label ``"long_name [unit]"``
+    (:func:`reliability.units.labelled`) of values in the SI unit ``units``."""
+    text, scale = labelled(long_name, units)
+    return scale, text
 
 
 def plot_statistics(pem, mc, outputs, statistic: str = "mean", title: str = ""):
@@ -217,7 +217,9 @@ def plot_exceedance(analyses, title: str = ""):
             ax.semilogy(a.pem.time, np.maximum(p, 1e-300), lw=0.8, label=f"{a.speed_kmh:g} km/h")
         ax.set_ylim(1e-12, 1)
         ax.set_ylabel("P(exceed)", fontsize=8)
-        ax.set_title(f"{name.replace('_', ' ')} (limit {d.limit:.4g})", fontsize=8)
+        unit, scale = factor_unit(name)
+        ax.set_title(f"{name.replace('_', ' ')} (limit {scale * d.limit:.4g}{'' if unit == '-' else ' ' + unit})",
+                     fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("time [s]")
@@ -235,14 +237,15 @@ def plot_sweep(summary, resonances=(), title: str = ""):
     axes = fig.subplots(len(factors), 2, squeeze=False, sharex=True)
     fig.subplots_adjust(left=0.08, right=0.97, top=1 - 0.5 / (2.3 * len(factors)), bottom=0.06, hspace=0.5,
                         wspace=0.25)
+    speed_label, speed_scale = labelled("speed", "m s-1")
     for row, name in zip(axes, factors):
         t = summary[summary["factor"] == name].sort_values("speed")
-        v = t["speed"].to_numpy() * 3.6
+        v = t["speed"].to_numpy() * speed_scale
         row[0].semilogy(v, np.maximum(t["pointwise_max"], 1e-300), "o-", ms=3, label="pointwise (max over t)")
         row[0].semilogy(v, np.maximum(t["first_passage"], 1e-300), "s-", ms=3, label="first passage (crossing)")
         row[0].set_ylim(1e-12, 1)
         row[0].set_ylabel("P(exceed)", fontsize=8)
-        scale, lab = (1e-3, "kN") if name == "lateral_axle_force" else (1.0, "")
+        lab, scale = factor_unit(name)
         row[1].plot(v, t["extreme_value"] * scale, "o-", ms=3, color="tab:green",
                     label=f"{100 * t['extreme_probability'].iloc[0]:.2f} % extreme value")
         row[1].axhline(t["limit"].iloc[0] * scale, color="tab:red", lw=0.8, label="limit")
@@ -255,7 +258,7 @@ def plot_sweep(summary, resonances=(), title: str = ""):
     axes[0, 0].legend(fontsize=7)
     axes[0, 1].legend(fontsize=7)
     for ax in axes[-1]:
-        ax.set_xlabel("speed [km/h]")
+        ax.set_xlabel(speed_label)
     if title:
         fig.suptitle(title, fontsize=10)
     return fig
@@ -268,7 +271,7 @@ def plot_maxima(comparisons, title: str = ""):
     fig, axes = _figure(len(keys), height=2.0, sharex=False)
     for ax, key in zip(axes, keys):
         c = comparisons[key]
-        scale, unit = (1e-3, "kN") if key[0] == "lateral_axle_force" else (1.0, "-")
+        unit, scale = factor_unit(key[0])
         ax.fill_between(c.levels * scale, c.mc_lower, c.mc_upper, color="tab:red", alpha=0.2, step="post",
                         label="MC 95 % band")
         ax.step(c.levels * scale, c.mc_cdf, where="post", color="tab:red", lw=0.8, label="MC maxima")

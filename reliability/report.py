@@ -12,8 +12,9 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
 * ``table6.csv`` (speed, factor, side, bin, lower, upper, expected, observed, ...),
   ``exceedance.csv`` (speed, factor, scope, wheelset, car, side, limit, probability, time),
   ``first_passage.csv`` (first passage over the crossing and 99.85 % extreme values),
-  ``agreement.csv``, ``gates.csv`` and ``verdict.csv``, SI units (speed in m/s; the page shows
-  engineering units: kN, m/s², km/h);
+  ``agreement.csv``, ``gates.csv`` and ``verdict.csv``, SI units (speed in m/s; the page's tables
+  show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h, each named in its header
+  or, where the rows differ, in a column ``unit``);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
 * ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
   ``mc_stats.csv`` and the Monte Carlo batch folder ``v<kmh>/mc/``.
@@ -61,7 +62,8 @@ from .html import html_table, page
 from .speeds import case_at_speed, speed_folder
 from .sweep import run_sweep
 from .sigma_bins import theoretical_counts
-from .verdict import DISPLAY, verdict_table
+from .units import engineering, factor_unit, shown, shown_by_factor, shown_per_row
+from .verdict import LABELS, verdict_table
 
 __all__ = ["run_report", "write_report", "Report"]
 
@@ -436,18 +438,6 @@ def _table6_side_by_side(a: SpeedAnalysis) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _shown(df: pd.DataFrame, columns) -> pd.DataFrame:
-    """``df`` (one factor per row, SI) with ``columns`` in each factor's shown unit
-    (:data:`reliability.verdict.DISPLAY`) and a ``unit`` column; the speed in km/h."""
-    df = df.copy()
-    scale = df["factor"].map(lambda f: DISPLAY[f][1])
-    for c in columns:
-        df[c] = df[c] * scale
-    df.insert(df.columns.get_loc("factor") + 1, "unit", df["factor"].map(lambda f: DISPLAY[f][2]))
-    df.insert(0, "speed [km/h]", df["speed"] * 3.6)
-    return df
-
-
 def _verdict_html(rep: Report) -> list[str]:
     """The page's opening: per speed the governing factor, its probabilities, its extreme value
     against the limit, pass or fail, and whether PEM and Monte Carlo agree."""
@@ -457,16 +447,18 @@ def _verdict_html(rep: Report) -> list[str]:
              "first-passage probability; the limits hold when every factor's extreme value is within its "
              "limit; PEM and Monte Carlo agree when every accuracy gate and every valid Table 6 test passes. "
              "SI values in <code>verdict.csv</code>.</p><ul>"]
+    speed_unit, speed_scale = engineering("m s-1")
     for _, r in v.iterrows():
-        label, scale, unit = DISPLAY[r["governing"]]
+        label = LABELS[r["governing"]]
+        unit, scale = factor_unit(r["governing"])
         unit_txt = "" if unit == "-" else f" {unit}"
         limits = ("<span class='pass'>limits hold</span>" if r["limits_hold"]
                   else "<span class='fail'>LIMIT EXCEEDED</span> by the "
-                  + html.escape(", ".join(DISPLAY[f][0] for f in r["beyond_limits"].split())))
+                  + html.escape(", ".join(LABELS[f] for f in r["beyond_limits"].split())))
         agree = ("<span class='pass'>PEM and Monte Carlo agree</span>" if r["pem_mc_agree"] else
                  "<span class='fail'>PEM and Monte Carlo DISAGREE</span> (gates: "
                  f"{html.escape(r['gates_failed'] or 'pass')}; Table 6: {html.escape(r['table6_failed'] or 'pass')})")
-        parts.append(f"<li><b>{3.6 * r['speed']:g} km/h</b>: governed by the {html.escape(label)}"
+        parts.append(f"<li><b>{speed_scale * r['speed']:g} {speed_unit}</b>: governed by the {html.escape(label)}"
                      f" ({html.escape(str(r['side']))}): extreme value {scale * r['extreme_value']:.3g}{unit_txt} against "
                      f"the limit {scale * r['limit']:.3g}{unit_txt} ({100 * r['utilisation']:.0f} %); pointwise "
                      f"exceedance probability {r['pointwise_max']:.2g}, first passage {r['first_passage']:.2g}. "
@@ -516,15 +508,15 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     parts.append("<h3>Timings</h3>" + _timings_html(rep.timings))
     # exceedance
     ex = rep.tables["exceedance"]
-    mx = _shown(ex[ex["scope"] == "max"], ["limit"])
+    mx = shown_by_factor(ex[ex["scope"] == "max"], ["limit"])
     parts.append("<h2>Probability of exceeding the limits</h2><p>Largest pointwise probability while the "
                  "wheelset (car) is on the bridge, over the whole run for a span's deck, largest over wheelsets (cars, spans) and sides; "
                  "per wheelset in <code>exceedance.csv</code>. "
                  "Limits: " + html.escape(case["limits"]["name"]) + ".</p>")
     parts.append(html_table(mx[["speed [km/h]", "factor", "unit", "wheelset", "car", "span", "side", "limit",
-                                 "probability", "time"]]))
+                                 "probability", "time [s]"]]))
     fpt = rep.tables["first_passage"]
-    fpm = _shown(fpt[fpt["scope"] == "max"], ["limit", "extreme_value"])
+    fpm = shown_by_factor(fpt[fpt["scope"] == "max"], ["limit", "extreme_value"])
     parts.append("<h2>First passage over the crossing and extreme values</h2><p>Probability that the factor "
                  "exceeds its limit at some time while the wheelset (car) is on the bridge, from Rice's crossing "
                  "rate of the PEM statistics (Poisson; Vanmarcke's clumping correction with the bandwidth of the evolutionary "
@@ -556,15 +548,16 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                 if flagged else f"no output above {100 * FLAG_LEVEL:g} %") + ".</p>")
             parts.append(html_table(_error_kinds(a.pem.errors)).replace(">FLAG<", " class='fail'>FLAG<"))
     # agreement
-    parts.append("<h2>PEM against Monte Carlo</h2><p>Over the steps where the PEM σ exceeds 5 % of its maximum: "
+    parts.append("<h2>PEM against Monte Carlo</h2><p>The largest PEM and Monte Carlo σ over the run, in the "
+                 "row's unit; over the steps where the PEM σ exceeds 5 % of its maximum: "
                  "largest relative σ difference, mean σ ratio, fraction of steps inside the pointwise 95 % χ² band "
                  "(0.95 expected). All outputs in <code>agreement.csv</code>.</p>")
     ag = rep.tables["agreement"]
     keep = set(an[0].mc.history_names)
-    sel = ag[ag["output"].isin(keep)].copy()
-    sel["speed [km/h]"] = sel["speed"] * 3.6
-    parts.append(html_table(sel[["speed [km/h]", "output", "n_steps", "max_rel_std_diff", "mean_std_ratio",
-                                  "frac_in_chi2_band"]]))
+    sel = ag[ag["output"].isin(keep)]
+    sel = shown_per_row(sel, ["pem_std_max", "mc_std_max"], sel["units"].tolist(), after="output")
+    parts.append(html_table(sel[["speed [km/h]", "output", "unit", "pem_std_max", "mc_std_max", "n_steps",
+                                  "max_rel_std_diff", "mean_std_ratio", "frac_in_chi2_band"]]))
     parts.append("<h3>Accuracy gates</h3><p>Pointwise mean (z) and variance (χ²) tests, Bonferroni over the "
                  "significant steps, and history tests across independent samples (<code>montecarlo.gates</code>).</p>")
     for a in an:
@@ -582,8 +575,7 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                  + ", ".join(f"{x:.0f}" for x in theoretical_counts(300_000)[:5]) + ", ... (symmetric).</p>")
     for a in an:
         parts.append(f"<h3>{a.speed_kmh:g} km/h</h3>" + html_table(_table6_side_by_side(a)))
-    env = rep.tables["envelopes"].copy()
-    env["speed [km/h]"] = env["speed"] * 3.6
+    env = shown(rep.tables["envelopes"], {"speed": "m s-1"})
     parts.append("<h2>Three-sigma envelopes</h2><p>Fraction of Monte Carlo values outside the PEM band "
                  f"(expected {100 * THREE_SIGMA_OUTSIDE:.2f} %), with its standard error across histories.</p>")
     parts.append(html_table(env[["speed [km/h]", "factor", "side", "outside_fraction", "outside_stderr", "expected"]]))

@@ -12,8 +12,9 @@ written atomically to ``DIR/v<kmh>/pem.nc`` (with its checksum record, after its
 (:mod:`pem.runfolder`), locked for the sweep; ``resume`` keeps the speeds whose ``pem.nc`` (or
 chunks) of the same PEM plan verify. ``DIR/sweep.csv`` (speed in m/s, factor,
 wheelset, car, span, side, limit, pointwise_max, first_passage, extreme_value, extreme_probability),
-``DIR/sweep.png`` and ``DIR/index.html`` summarise; resonance speeds v = f d / i of the first
-vertical span frequency f and the car length d (i = 1, 2, ...) are marked.
+``DIR/sweep.png`` and ``DIR/index.html`` summarise (the page in engineering units,
+:mod:`reliability.units`); resonance speeds v = f d / i of the first vertical span frequency f
+and the car length d (i = 1, 2, ...) are marked.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from . import plots
 from .crossings import first_passage_table
 from .html import html_table, page
 from .speeds import case_at_speed, parse_speeds, speed_folder
+from .units import shown_by_factor
 
 __all__ = ["resonance_speeds", "run_sweep", "sweep_speed"]
 
@@ -99,8 +101,7 @@ def _run_sweep(case, cases, speeds_kmh, out: Path, n_jobs, backend, resume, prog
 
 
 def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -> None:
-    df = summary.copy()
-    df.insert(1, "speed [km/h]", df["speed"] * 3.6)
+    df = shown_by_factor(summary, ["limit", "extreme_value"])
     res_txt = ", ".join(f"{v:.1f} km/h (i = {i})" for i, v in res) or "none in the range"
     body = ("<h1>Speed sweep</h1>"
             f"<p>{len(speeds_kmh)} speeds, {min(speeds_kmh):g}-{max(speeds_kmh):g} km/h, case hash "
@@ -111,5 +112,5 @@ def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -
             "probability over the crossing (Rice, Poisson) and the 99.85 % extreme value; all rows in "
             "<a href='sweep_all.csv'>sweep_all.csv</a>, this table in <a href='sweep.csv'>sweep.csv</a>.</p>"
             "<figure><img src='sweep.png' alt='sweep'></figure>"
-            + html_table(df.drop(columns=["speed"])))
+            + html_table(df))
     atomic_write_text(out / "index.html", page("pemvbi speed sweep", body))

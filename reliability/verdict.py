@@ -14,24 +14,24 @@ largest u. The limits hold when u <= 1 for every factor. PEM and Monte Carlo agr
 accuracy gate (:mod:`montecarlo.gates`) and every valid Table 6 test (:mod:`reliability.sigma_bins`)
 passes.
 
-Values are SI in :func:`verdict_table`; :data:`DISPLAY` gives each factor's label and the
-engineering unit in which the report shows it.
+Values are SI in :func:`verdict_table`; :data:`LABELS` names each factor on the page, which
+shows it in the unit of :func:`reliability.units.factor_unit`.
 """
 
 from __future__ import annotations
 
 import pandas as pd
 
-__all__ = ["DISPLAY", "speed_verdict", "verdict_table"]
+__all__ = ["LABELS", "speed_verdict", "verdict_table"]
 
-#: Factor -> (label, scale from SI to the shown unit, shown unit).
-DISPLAY = {
-    "derailment_coefficient": ("derailment coefficient Q/P", 1.0, "-"),
-    "wheel_unloading_rate": ("wheel unloading rate", 1.0, "-"),
-    "lateral_axle_force": ("lateral wheel-axle force", 1e-3, "kN"),
-    "car_body_acc_vertical": ("car-body vertical acceleration", 1.0, "m/s²"),
-    "car_body_acc_lateral": ("car-body lateral acceleration", 1.0, "m/s²"),
-    "deck_acceleration": ("deck vertical acceleration", 1.0, "m/s²"),
+#: Factor -> its label on the page.
+LABELS = {
+    "derailment_coefficient": "derailment coefficient Q/P",
+    "wheel_unloading_rate": "wheel unloading rate",
+    "lateral_axle_force": "lateral wheel-axle force",
+    "car_body_acc_vertical": "car-body vertical acceleration",
+    "car_body_acc_lateral": "car-body lateral acceleration",
+    "deck_acceleration": "deck vertical acceleration",
 }
 
 

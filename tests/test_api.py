@@ -64,6 +64,7 @@ def _refuse_build(case):
     raise AssertionError("the model was built again")
 
 
+@pytest.mark.slow
 def test_run_pem_and_run_mc_take_a_built_model(monkeypatch):
     """A built model is used as given (not built again) and gives the case's bits."""
     case = pem.load_case("paper", SMALL)
@@ -79,6 +80,7 @@ def test_run_pem_and_run_mc_take_a_built_model(monkeypatch):
     assert res.std.shape == mc.std.shape == (len(model.outputs.names), model.n_steps + 1)
 
 
+@pytest.mark.slow
 def test_readme_python_example_runs_as_written(capsys):
     """The README's Python example, executed as it stands."""
     text = README.read_text(encoding="utf-8").split("## Python\n", 1)[1]
@@ -121,6 +123,7 @@ def test_no_library_error_message_names_a_command_line_option():
     assert not found, found
 
 
+@pytest.mark.slow
 def test_the_three_results_share_one_base_axis_order_and_files(tmp_path):
     """Deterministic, PEM and MC results: (output, time) arrays, the case and its hash in the
     dataset, save/load to the same values, and a file of one kind refused by another."""

@@ -32,6 +32,7 @@ def test_modes_command(tmp_path):
     assert df.description.str.contains("vehicle: car body bounce").any()
 
 
+@pytest.mark.slow
 def test_deterministic_command(tmp_path):
     out = tmp_path / "det"
     r = _run(["deterministic", "--case", "paper", *SMALL, "--out", str(out)], tmp_path)

@@ -9,6 +9,7 @@ import pytest
 import xarray as xr
 
 import cases
+from pages import numbers, page_tables
 from montecarlo.runner import run_mc
 from pem.case import load_case
 from pem.pseudo_excitation import run_pem
@@ -55,6 +56,7 @@ def _check_first_passage(case, pem, mc, conservatism=0.0):
     return seen
 
 
+@pytest.mark.slow
 def test_first_passage_against_mc_maxima(small):
     seen = _check_first_passage(*small)
     assert "deck_acceleration" in seen  # the filtered deck acceleration of the reported span
@@ -68,6 +70,7 @@ def test_first_passage_against_mc_maxima(small):
     assert dev["car_body_acc_vertical (Vanmarcke)"] < dev["car_body_acc_vertical"] + 0.01
 
 
+@pytest.mark.slow
 def test_first_passage_gate_has_power(small):
     """The same comparison with every PEM sigma 10 % too large fails."""
     case, pem, mc = small
@@ -103,6 +106,7 @@ def _margin_z(case, pem, mc):
     return np.abs(z).max(), len(z)
 
 
+@pytest.mark.slow
 def test_derailment_margin_statistics_against_mc(small):
     """sigma of W = Q - L P, of dW/dt and cov(W, W') from the PEM (pq_cov, pq_rate_cov) equal the
     MC estimates across 2000 histories within a Bonferroni band; a PEM sigma of the force rates
@@ -120,6 +124,7 @@ def test_derailment_margin_statistics_against_mc(small):
     assert _margin_z(case, wrong, mc)[0] > limit
 
 
+@pytest.mark.slow
 def test_extreme_values_invert_and_match_mc(small):
     case, pem, mc = small
     q = derailment_maximum_quantile(pem, case, 0.9)
@@ -156,6 +161,7 @@ def test_first_passage_paper_case_against_2000_samples():
     assert len(seen) == 10
 
 
+@pytest.mark.slow
 def test_sweep_pem_equals_direct_pem_run(tmp_path):
     sets = cases.cli_sets(cases.small(30))
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", *sets, "--speeds", "250:300:50", "--jobs", "2",
@@ -177,6 +183,13 @@ def test_sweep_pem_equals_direct_pem_run(tmp_path):
     assert (sw["first_passage"] >= sw["pointwise_max"]).all()
     for name in ("index.html", "sweep.png", "sweep_all.csv"):
         assert (tmp_path / "sw" / name).stat().st_size > 0
+    # the page in engineering units, the CSV in SI: the lateral axle force in kN (power check: not N)
+    (page,) = page_tables((tmp_path / "sw" / "index.html").read_text())
+    assert sorted(set(numbers(page["speed [km/h]"]))) == [250.0, 300.0]
+    fay, fay_csv = page[page["factor"] == "lateral_axle_force"], sw[sw["factor"] == "lateral_axle_force"]
+    assert (fay["unit"] == "kN").all() and (fay_csv["limit"] > 1e4).all()
+    for column in ("limit", "extreme_value"):
+        np.testing.assert_allclose(numbers(fay[column]), 1e-3 * fay_csv[column].to_numpy(), rtol=1e-3)
     # resume keeps the finished speeds
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "sweep", *sets, "--speeds", "250", "300", "--out",
                         str(tmp_path / "sw"), "--resume"], capture_output=True, text=True)

@@ -52,6 +52,7 @@ def _assert_within_factor_two(est, true, floor):
     return resolved
 
 
+@pytest.mark.slow
 def test_sigma_estimate_within_a_factor_two_of_the_true_error(estimated, reference):
     """Every output's sigma estimate (step and grid together) lies within a factor 2 of its
     error against the dt/4, 4N run; at least ten outputs have an error above 0.1 %."""
@@ -61,6 +62,7 @@ def test_sigma_estimate_within_a_factor_two_of_the_true_error(estimated, referen
     assert np.count_nonzero(true[resolved] > 1e-3) >= 10
 
 
+@pytest.mark.slow
 def test_mean_estimate_within_a_factor_two_of_the_true_error(estimated, reference):
     """The mean's first-order rule overstates a faster convergence by at most 2 (its factor 2
     against 2^p / (2^p - 1)) and understates none faster than p = 0.59: within a factor 2 of the
@@ -71,6 +73,7 @@ def test_mean_estimate_within_a_factor_two_of_the_true_error(estimated, referenc
     assert np.count_nonzero(resolved) >= 3
 
 
+@pytest.mark.slow
 def test_coarse_settings_are_estimated_and_flagged(reference):
     """Power check: on a grid of 48 points at 1.25 ms the errors reach several per cent; the
     estimate stays within a factor 2 and flags the outputs beyond 1 %."""
@@ -81,6 +84,7 @@ def test_coarse_settings_are_estimated_and_flagged(reference):
     assert beyond and beyond <= set(res.errors.flagged())
 
 
+@pytest.mark.slow
 def test_parts_come_from_their_own_refined_runs(estimated):
     """The time part is the step-refined run's, the grid part the grid-refined run's: each equals
     the Richardson rule of a separately computed refined run."""
@@ -94,6 +98,7 @@ def test_parts_come_from_their_own_refined_runs(estimated):
     np.testing.assert_allclose(res.errors.std_grid, rel, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_pem_nc_holds_the_estimate_and_resume_reads_it(estimated, monkeypatch):
     res, out = estimated
     assert not (out / pseudo_excitation.ERROR_FOLDER).exists()  # the refined runs' files are gone
@@ -125,6 +130,7 @@ def test_estimate_added_to_a_finished_run_on_resume(tmp_path):
     assert pem.run_pem(case, out_dir=tmp_path, resume=True).errors is not None
 
 
+@pytest.mark.slow
 def test_estimate_from_mismatched_runs_is_refused(estimated):
     res, _ = estimated
     other = pem.run_pem(pem.load_case("paper", {"train.n_cars": 1, "bridge.n_spans": 2,

@@ -154,6 +154,7 @@ PEM_FIELDS = ("mean", "std", "std_by_type", "std_rate", "cov_rate", "mean_rate",
               "spectral_moments")
 
 
+@pytest.mark.slow
 def test_pem_resume_reuses_only_this_plans_chunks(tmp_path):
     """A PEM run stopped after its first chunk keeps it; --resume computes the others and
     gives the uninterrupted result to the bit, then reads pem.nc back; a plan with another
@@ -204,6 +205,7 @@ def _same_mc(out: Path, ref: Path) -> None:
     _same_netcdf(out / "mc.nc", ref / "mc.nc")
 
 
+@pytest.mark.slow
 def test_mc_killed_then_resumed_equals_uninterrupted(mc_reference, tmp_path):
     """SIGKILL once a batch is finished; --resume takes over the dead run's lock, keeps the
     recorded batches and gives the uninterrupted run's files."""
@@ -220,6 +222,7 @@ def test_mc_killed_then_resumed_equals_uninterrupted(mc_reference, tmp_path):
     _same_mc(out, mc_reference)
 
 
+@pytest.mark.slow
 def test_damaged_batches_and_stale_temporaries(mc_reference, tmp_path):
     """A truncated batch and a bit-flipped one are recomputed, one line each; a stale temporary file
     of an atomic write is removed; the results equal the uninterrupted run's."""
@@ -251,6 +254,7 @@ def _tree(folder: Path) -> dict:
 
 @pytest.mark.parametrize("args", [MC, ["pem", *SETS, "--speed", "300"], REPORT, SWEEP],
                          ids=["mc", "pem", "report", "sweep"])
+@pytest.mark.slow
 def test_locked_folder_is_refused_and_left_untouched(tmp_path, args):
     """Every run command refuses a folder whose lock is held (here by this test process) with the
     one-line error and exit status 2, and writes nothing into it."""
@@ -269,6 +273,7 @@ def test_locked_folder_is_refused_and_left_untouched(tmp_path, args):
 
 @pytest.mark.parametrize("held, target", [("outer", "outer/inner"), ("outer/inner", "outer")],
                          ids=["inside", "around"])
+@pytest.mark.slow
 def test_folder_inside_or_around_a_locked_one_is_refused(tmp_path, held, target):
     """A run into a folder inside a locked run folder, or around one, is refused in one line
     naming the locked folder and its holder, exit status 2."""
@@ -283,6 +288,7 @@ def test_folder_inside_or_around_a_locked_one_is_refused(tmp_path, held, target)
 # --------------------------------------------------------------------------- report and sweep
 
 
+@pytest.mark.slow
 def test_report_killed_then_resumed_equals_uninterrupted(tmp_path):
     """SIGKILL once a PEM chunk or Monte Carlo batch is finished; --resume computes only what was
     not recorded and writes the uninterrupted report's tables and data. A second run into the
@@ -326,6 +332,7 @@ def test_report_killed_then_resumed_equals_uninterrupted(tmp_path):
     assert not (out / "v300" / "pem_chunks").exists()  # pem.nc holds the chunks
 
 
+@pytest.mark.slow
 def test_sweep_killed_then_resumed_equals_uninterrupted(tmp_path):
     """SIGKILL once the second speed's pem.nc is recorded (one speed at a time, in order), and
     truncate the first's; --resume recomputes the truncated speed (one line), keeps the second

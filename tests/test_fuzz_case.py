@@ -160,6 +160,7 @@ def psd_files(tmp_path_factory) -> list[str]:
     return [str(folder / name) for name in tables]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", KEYS)
 @FUZZ
 @given(data=st.data())
@@ -169,6 +170,7 @@ def test_any_value_of_a_key_is_accepted_or_one_line_error(key, data, psd_files):
     check({key: data.draw(strategy, label=key)})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("a, b, bridge", PAIRS, ids=[f"{a}+{b}" for a, b, _ in PAIRS])
 @FUZZ
 @given(data=st.data())

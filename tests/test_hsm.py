@@ -60,6 +60,7 @@ def test_gaussian_marginals(gen):
         assert stats.kstest(r[:, t], "norm").pvalue > 1e-3, IRREGULARITY_TYPES[t]
 
 
+@pytest.mark.slow
 def test_welch_psd_of_a_long_sample_matches_the_spectrum():
     """One long profile sample (random offsets on an 8x denser grid): Welch PSD averaged in
     bands of 20 % in n against S(n). Gate per band: 4 / sqrt(K m), K the effective number of
@@ -89,6 +90,7 @@ def test_welch_psd_of_a_long_sample_matches_the_spectrum():
     assert abs(est / (1.21 * tgt) - 1) > tol
 
 
+@pytest.mark.slow
 def test_irregularity_command(tmp_path):
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "irregularity", "--case", "paper",
                         "--length", "2000", "--seed", "4", "--out", str(tmp_path / "i")],

@@ -27,6 +27,7 @@ def _same(a, b):
     return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in FIELDS)
 
 
+@pytest.mark.slow
 def test_identical_for_jobs_and_batch_sizes(small):
     a = run_mc(small, 40, seed=3, batch_size=16)
     assert _same(a, run_mc(small, 40, seed=3, batch_size=48))
@@ -61,6 +62,7 @@ def test_interrupted_run_resumes_to_identical_files(small, tmp_path, monkeypatch
         run_mc(small, 48, seed=6, batch_size=16, out_dir=tmp_path / "part", resume=True)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_equals_loky(small):
     from pem.parallel import dask_client
 
@@ -71,6 +73,7 @@ def test_dask_local_cluster_equals_loky(small):
 
 
 @pytest.mark.parametrize("extra", [SMALL, ["track.n_frequencies=100"]], ids=["small", "paper-350"])
+@pytest.mark.slow
 def test_accuracy_gates_pass_and_have_power(extra):
     """MC (100 samples, fixed seed) against the PEM on the same grid: every output's gate passes;
     with the PEM sigma 10 % too large or too small the gate fails (power check). The paper case
@@ -90,6 +93,7 @@ def test_accuracy_gates_pass_and_have_power(extra):
         assert "bridge_deck_acc_z" in failed, scale
 
 
+@pytest.mark.slow
 def test_mc_command_writes_stats_and_dataset(tmp_path):
     import pandas as pd
     import xarray as xr
@@ -114,6 +118,7 @@ def test_mc_command_writes_stats_and_dataset(tmp_path):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "another run" in r.stderr
 
 
+@pytest.mark.slow
 def test_pytest_plugin_fixtures(pytester):
     pytester.makepyfile("""
         def test_gates(pemvbi_gates):

@@ -49,6 +49,7 @@ def slow_crossing():
     return model, run_deterministic(model)
 
 
+@pytest.mark.slow
 def test_slow_crossing_follows_static_influence_line(slow_crossing):
     """Mid-span deflection = sum of static axle loads x influence line (all modes, i.e. K^-1).
 
@@ -76,6 +77,7 @@ def test_slow_crossing_follows_static_influence_line(slow_crossing):
     assert np.max(np.abs(w - ref)) < 1e-2 * np.max(np.abs(ref))
 
 
+@pytest.mark.slow
 def test_slow_crossing_wheel_loads_sum_to_weight(slow_crossing):
     model, res = slow_crossing
     cols = [i for i, n in enumerate(res.names) if "_force_z_" in n]
@@ -85,6 +87,7 @@ def test_slow_crossing_wheel_loads_sum_to_weight(slow_crossing):
     np.testing.assert_allclose(total, W, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_paper_case_time_step_convergence():
     """Deterministic paper model (2 cars): at the default step every output is within 1e-3 of
     its maximum of the dt/4 run (the moving loads' response is smooth, so the Fox-Goodwin
@@ -130,6 +133,7 @@ def test_mean_substeps_are_the_finer_run_at_the_analysis_steps():
     assert one.mean_system is one.system and one.mean_outputs is one.outputs
 
 
+@pytest.mark.slow
 def test_mean_substeps_resolve_the_beam_end_impulses():
     """The point loads stepping onto each beam end excite the bridge impulsively: the mean's
     bridge accelerations at the default two substeps are closer to a run at an eighth of the step
@@ -152,6 +156,7 @@ def test_mean_substeps_resolve_the_beam_end_impulses():
     assert np.all(errs[2] * 2 < errs[1]), errs
 
 
+@pytest.mark.slow
 def test_mode_cutoff_convergence():
     """Results converge as the modal cutoff rises (the default 150 Hz against 400 Hz).
 
@@ -180,6 +185,7 @@ def test_mode_cutoff_convergence():
             assert b < g, (name, b)
 
 
+@pytest.mark.slow
 def test_point_load_transfer_is_what_makes_cutoff_matter():
     """Without the rail's load distribution (paper's A4 point load) the load steps onto each beam
     end and the wheel force's dynamic range grows with the cutoff; with it, it does not."""

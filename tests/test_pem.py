@@ -95,6 +95,7 @@ def _frf_variance(case, rtype, names):
     return var
 
 
+@pytest.mark.slow
 def test_stationary_limit_matches_frequency_response():
     """Car on rigid track, long run: the PEM sigma at the end equals the FRF integral within 1 %."""
     case = load_case("paper", ["bridge.rigid=true", "train.n_cars=1", "analysis.duration=16",
@@ -167,6 +168,7 @@ def test_wheel_force_rate_covariances():
             assert np.linalg.eigvalsh(R).min() > -1e-8
 
 
+@pytest.mark.slow
 def test_chunked_and_parallel_runs_equal_one_pass_bit_for_bit():
     """The slabs' arithmetic does not depend on the run they are in and their sums are added
     exactly, so chunks, jobs and lockstep blocks change no bit of any statistic."""
@@ -188,6 +190,7 @@ def test_chunked_and_parallel_runs_equal_one_pass_bit_for_bit():
         run_pem(case, block_columns=0)
 
 
+@pytest.mark.slow
 def test_mean_is_the_deterministic_run():
     """The PEM's mean is the smooth-track run in double precision, integrated beside the
     single-precision pseudo columns: the same bits as run_deterministic."""
@@ -215,6 +218,7 @@ def test_run_tasks_here_first_keeps_task_order():
     assert out[0][1] == os.getpid() and all(pid != os.getpid() for _, pid in out[1:])
 
 
+@pytest.mark.slow
 def test_rate_statistics_of_a_harmonic_column():
     """For a pseudo-response y~ = a e^{i w t} in steady state, sigma_y' = w sigma_y, cov(y, y') = 0;
     checked on the stationary car with a narrow band (two points within 0.2 % of 10 m) to the
@@ -229,6 +233,7 @@ def test_rate_statistics_of_a_harmonic_column():
     assert abs(res.cov_rate[i, -2]) < 1e-3 * res.std[i, -2] * res.std_rate[i, -2]
 
 
+@pytest.mark.slow
 def test_pem_command_writes_dataset_and_stats(tmp_path):
     import pandas as pd
     import xarray as xr
@@ -268,6 +273,7 @@ def _max_rel(a, b):
     return err
 
 
+@pytest.mark.slow
 def test_frequency_grid_convergence():
     """sigma(t) against a grid four times finer falls as the grid is refined.
 
@@ -305,6 +311,7 @@ def _worst_errors(res, ref, stride):
 
 
 @pytest.mark.parametrize("speed", [250, 350])
+@pytest.mark.slow
 def test_default_time_step_is_converged(speed):
     """At the default dt every sigma(t) is within 1 % of a run at dt/4, and every mean within 1 %
     (or 1e-3 of its sigma scale near zero); with the trapezoidal rule (no pre-warping) at the
@@ -323,6 +330,7 @@ def test_default_time_step_is_converged(speed):
     assert max(et[k] for k in ("bridge_acc_z", "bridge_acc_y", "bridge_acc_rx")) > 0.03, et
 
 
+@pytest.mark.slow
 def test_dask_backend_equals_loky():
     """Chunks on a dask.distributed LocalCluster (2 workers) give the loky result, bit for bit."""
     from pem.parallel import dask_client
@@ -372,7 +380,8 @@ def test_units_before_the_bridge_are_integrated_as_one(rigid):
         assert mirrored[1] and not mirrored[-1]
 
 
-@pytest.mark.parametrize("rigid,chunk_size", [(False, 8), (True, 8), (False, None)],
+@pytest.mark.parametrize("rigid,chunk_size", [pytest.param(False, 8, marks=pytest.mark.slow), (True, 8),
+                                              pytest.param(False, None, marks=pytest.mark.slow)],
                          ids=["bridge-2-chunks", "rigid-2-chunks", "bridge-1-chunk-2-blocks"])
 def test_pem_statistics_with_mirrored_units_equal_the_full_integration(rigid, chunk_size):
     """The PEM sums of the mirrored units are copied from the unit they mirror (|y~|^2 and the

@@ -48,6 +48,7 @@ def pem_pair():
     return out
 
 
+@pytest.mark.slow
 def test_pem_single_precision_matches_double(pem_pair):
     a, b = pem_pair["float64"], pem_pair["float32"]
     for key in ("std", "mean"):
@@ -58,6 +59,7 @@ def test_pem_single_precision_matches_double(pem_pair):
     assert _rel(a.psd.reshape(-1, a.psd.shape[-1]), b.psd.reshape(-1, b.psd.shape[-1])) < BOUND
 
 
+@pytest.mark.slow
 def test_single_precision_really_is_single(pem_pair):
     """Power check: the difference is round-off of float32, not zero (both runs are not double)."""
     a, b = pem_pair["float64"], pem_pair["float32"]
@@ -72,6 +74,7 @@ def _outputs(sys_, outs, n_steps, exc, n_columns, slab_width, gravity_weights=No
         dtype=np.float32)])
 
 
+@pytest.mark.slow
 def test_other_product_rounding_agrees_within_twice_the_bound():
     """Another CPU's BLAS kernels round the float32 products otherwise. Every float32 result lies
     within BOUND of the float64 one, so two float32 results of different roundings agree within

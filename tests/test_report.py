@@ -11,12 +11,14 @@ import pandas as pd
 import pytest
 
 from cases import cli_sets, small
+from pages import numbers, page_tables
 from montecarlo.runner import run_mc
 import reliability
 from pem.case import ParameterError, load_case
 from pem.pseudo_excitation import run_pem
 from reliability import plots
 from reliability.comparison import analyse, history_outputs_for
+from reliability.factors import factor_limits
 
 SMALL = small(60)
 SETS = cli_sets(SMALL)
@@ -32,6 +34,7 @@ def report_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_report_writes_every_file(report_dir):
     for name in ("index.html", "provenance.json", "table6.csv", "exceedance.csv", "first_passage.csv",
                  "agreement.csv", "gates.csv", "envelopes.csv", "verdict.csv"):
@@ -56,6 +59,7 @@ def test_report_writes_every_file(report_dir):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000, p.name
 
 
+@pytest.mark.slow
 def test_html_references_only_existing_files(report_dir):
     text = (report_dir / "index.html").read_text()
     refs = re.findall(r"(?:src|href)='([^']+)'", text)
@@ -68,6 +72,7 @@ def test_html_references_only_existing_files(report_dir):
         assert needle in text
 
 
+@pytest.mark.slow
 def test_page_opens_with_the_verdict_of_each_speed(report_dir):
     """verdict.csv: per speed the governing factor is the one of largest utilisation (99.85 %
     extreme value over its limit) in first_passage.csv, the limits hold exactly when no factor's
@@ -95,6 +100,57 @@ def test_page_opens_with_the_verdict_of_each_speed(report_dir):
     assert "kN" in text.split("<h2>Probability of exceeding the limits</h2>", 1)[1].split("<h2>", 1)[0]
 
 
+@pytest.mark.slow
+def test_page_tables_in_engineering_units(report_dir):
+    """The page's tables show kN, mm, m/s² and km/h, each named in the header or, where the rows
+    differ, in a column ``unit``; the CSV files beside them stay SI. The lateral axle force's
+    limit is SI / 1000 of first_passage.csv's on the page (and that one is the case's limit in
+    N), a mid-span displacement's σ is SI x 1000 in the agreement table. Power check: the
+    same comparisons with the scale 1 fail."""
+    case = load_case("paper", SMALL)
+    text = (report_dir / "index.html").read_text()
+    fp = pd.read_csv(report_dir / "first_passage.csv")
+    fp = fp[fp["scope"] == "max"]
+    assert np.isclose(fp["speed"], 250 / 3.6).any()  # m/s in the CSV
+    fay = fp[fp["factor"] == "lateral_axle_force"]
+    np.testing.assert_allclose(fay["limit"], factor_limits(case)["lateral_axle_force"], rtol=1e-12)  # N
+    assert (fay["limit"] > 1e4).all()
+    (page,) = page_tables(text, "First passage over the crossing and extreme values")
+    assert {"speed [km/h]", "unit", "limit", "extreme_value"} <= set(page.columns)
+    assert sorted(set(numbers(page["speed [km/h]"]))) == [250.0, 350.0]
+    units = dict(zip(page["factor"], page["unit"]))
+    assert units == {"derailment_coefficient": "-", "wheel_unloading_rate": "-", "lateral_axle_force": "kN",
+                     "car_body_acc_vertical": "m/s²", "car_body_acc_lateral": "m/s²", "deck_acceleration": "m/s²"}
+
+    def shown_as(page_rows, csv_rows, column, scale):
+        """The page's column is the CSV's times ``scale``, to the page's four digits."""
+        return np.allclose(numbers(page_rows[column]), scale * csv_rows[column].to_numpy(), rtol=1e-3)
+
+    page_fay = page[page["factor"] == "lateral_axle_force"]
+    for column in ("limit", "extreme_value"):
+        assert shown_as(page_fay, fay, column, 1e-3) and not shown_as(page_fay, fay, column, 1.0)
+    dr_page, dr = page[page["factor"] == "derailment_coefficient"], fp[fp["factor"] == "derailment_coefficient"]
+    assert shown_as(dr_page, dr, "extreme_value", 1.0)  # dimensionless, as it is
+    # agreement: one output a row, each in its own unit
+    ag = pd.read_csv(report_dir / "agreement.csv")
+    (page,) = page_tables(text, "PEM against Monte Carlo")[:1]
+    assert {"speed [km/h]", "unit", "pem_std_max", "mc_std_max", "max_rel_std_diff"} <= set(page.columns)
+    for output, si_unit, unit, scale in (("bridge_disp_z", "m", "mm", 1e3), ("ws1_force_y", "N", "kN", 1e-3),
+                                         ("car1_acc_z", "m s-2", "m/s²", 1.0)):
+        csv_rows, page_rows = ag[ag["output"] == output], page[page["output"] == output]
+        assert len(page_rows) == 2 and (csv_rows["units"] == si_unit).all()
+        assert (page_rows["unit"] == unit).all()
+        for column in ("pem_std_max", "mc_std_max"):
+            assert shown_as(page_rows, csv_rows, column, scale)
+            assert scale == 1.0 or not shown_as(page_rows, csv_rows, column, 1.0)
+        assert shown_as(page_rows, csv_rows, "max_rel_std_diff", 1.0)  # a ratio stays one
+    # the exceedance table names the time's unit, the envelopes' the speed's
+    (page,) = page_tables(text, "Probability of exceeding the limits")
+    assert {"speed [km/h]", "unit", "time [s]"} <= set(page.columns) and "time" not in page.columns
+    assert "speed [km/h]" in page_tables(text, "Three-sigma envelopes")[0].columns
+
+
+@pytest.mark.slow
 def test_resume_reuses_finished_runs(report_dir):
     cmd = [sys.executable, "-m", "reliability.cli", "report", *SETS, "--speeds", "250", "350", "--samples", "32",
            "--seed", "4", "--jobs", "2", "--out", str(report_dir), "--resume"]
@@ -108,6 +164,7 @@ def test_resume_reuses_finished_runs(report_dir):
         assert prov["timings_s"][v]["mc_batches_computed"] == 0
 
 
+@pytest.mark.slow
 def test_every_figure_has_data():
     case = load_case("paper", SMALL)
     pem = run_pem(case)
@@ -161,10 +218,11 @@ def test_psd_map_cells_are_the_grid_cells(spacing):
 
 @pytest.mark.parametrize("args, needle", [
     (["--speeds", "0"], "must be a finite number > 0"),
-    (["--speeds", "5000"], "analysis.speed_kmh = 5000.0: must be in [1, 600] (km/h)"),
-    (["--speeds", "500"], "analysis.dt"),
-    (["--samples", "1"], "--samples 1"),
-    (["--speeds", "300", "300"], "distinct"),
+    pytest.param(["--speeds", "5000"], "analysis.speed_kmh = 5000.0: must be in [1, 600] (km/h)",
+                 marks=pytest.mark.slow),
+    pytest.param(["--speeds", "500"], "analysis.dt", marks=pytest.mark.slow),
+    pytest.param(["--samples", "1"], "--samples 1", marks=pytest.mark.slow),
+    pytest.param(["--speeds", "300", "300"], "distinct", marks=pytest.mark.slow),
 ])
 def test_report_bad_input(tmp_path, args, needle):
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "report", *SETS, *args, "--out", str(tmp_path / "x")],
@@ -176,6 +234,7 @@ def test_report_bad_input(tmp_path, args, needle):
     assert not (tmp_path / "x" / "index.html").exists()
 
 
+@pytest.mark.slow
 def test_error_estimate_added_to_a_finished_report(report_dir):
     """``--error-estimate`` on a finished report (run last: it adds to the folder): each speed's
     pem.nc gains the estimate while the PEM and the Monte Carlo batches are read back; errors.csv,
@@ -219,6 +278,7 @@ def test_frequency_ticks_are_readable(knee_hz):
         assert sum(f > knee_hz for f in major) >= 2
 
 
+@pytest.mark.slow
 def test_write_report_of_analyses_made_before(tmp_path):
     """reliability.write_report: the page, the tables and the figures of analyses made in
     Python, one per speed, without running anything; speeds must be distinct."""
@@ -262,6 +322,7 @@ def browse(page, *extra):
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium (.ci/run installs Debian's chromium)")
+@pytest.mark.slow
 def test_report_renders_in_a_headless_browser(report_dir, tmp_path):
     """The page in a real browser: it renders with its title, every image loads, the console
     stays silent, and a screenshot is taken. Power checks: a missing image and a script error

@@ -237,6 +237,7 @@ def _convergence_errors():
 
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.slow
 def test_time_step_convergence(scheme):
     """Halving dt reduces the error more than three-fold (both schemes are of second order; the
     asymptotic ratio against the dt/8 reference is about 4); the Fox-Goodwin scheme's bridge
