@@ -106,6 +106,7 @@ __all__ = [
     "render_case",
     "case_hash",
     "speed_ms",
+    "reported_span",
     "n_wheelsets",
     "train_length",
     "bridge_length",
@@ -1020,6 +1021,11 @@ def duration_s(case: Mapping) -> float:
 def n_steps(case: Mapping) -> int:
     """Number of time steps ceil(duration / dt); the grid has n_steps + 1 points k*dt."""
     return max(1, math.ceil(round(duration_s(case) / case["analysis"]["dt"], 9)))
+
+
+def reported_span(case: Mapping) -> int:
+    """The span whose mid-span is reported (1-based): ``outputs.span``, or the middle span for 0."""
+    return int(case["outputs"]["span"]) or (int(case["bridge"]["n_spans"]) + 1) // 2
 
 
 def excitation_band_hz(case: Mapping) -> tuple[float, float]:

@@ -12,6 +12,8 @@ Modules, one per concept:
   distribution of the maximum;
 * :mod:`reliability.crossings` -- first passage and extreme values of the safety factors;
 * :mod:`reliability.comparison` -- PEM against Monte Carlo at one speed;
+* :mod:`reliability.findings` -- the paper's findings checked: dominant frequencies in every
+  reading of its PSD figures, the factors' normality, the common range;
 * :mod:`reliability.verdict` -- the verdict of one speed: the governing factor, the limits, PEM
   against Monte Carlo;
 * :mod:`reliability.plots`, :mod:`reliability.report`, :mod:`reliability.sweep` -- figures, the
@@ -24,7 +26,8 @@ Modules, one per concept:
 The public API, re-exported here: :func:`analyse` and :class:`SpeedAnalysis` (PEM against
 Monte Carlo at one speed), :func:`run_report` and :func:`run_sweep` (the HTML report and the
 speed sweep), :func:`write_report` (the report of analyses made before), :func:`factor_distributions` (the safety factors' distributions from a PEM result),
-:func:`three_sigma_envelope` and :func:`table6`.
+:func:`three_sigma_envelope`, :func:`table6` and :func:`dominant_frequencies` (the paper's
+statements on dominant frequencies, checked).
 """
 
 from pem.exports import lazy_exports
@@ -33,7 +36,7 @@ from pem.exports import lazy_exports
 EXPORTS = {
     "analyse": "comparison", "SpeedAnalysis": "comparison", "run_report": "report", "write_report": "report",
     "run_sweep": "sweep", "factor_distributions": "factors", "three_sigma_envelope": "envelopes",
-    "table6": "sigma_bins",
+    "table6": "sigma_bins", "dominant_frequencies": "findings",
 }
 
 __all__ = list(EXPORTS)

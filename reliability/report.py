@@ -12,7 +12,9 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
 * ``table6.csv`` (speed, factor, side, bin, lower, upper, expected, observed, ...),
   ``exceedance.csv`` (speed, factor, scope, wheelset, car, side, limit, probability, time),
   ``first_passage.csv`` (first passage over the crossing and 99.85 % extreme values),
-  ``agreement.csv``, ``gates.csv`` and ``verdict.csv``, SI units (speed in m/s; the page's tables
+  ``agreement.csv``, ``gates.csv``, ``verdict.csv`` and ``findings.csv`` (the dominant frequency
+  of each output a statement of the paper is about, in every reading, :mod:`reliability.findings`),
+  SI units (speed in m/s; the page's tables
   show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h, each named in its header
   or, where the rows differ, in a column ``unit``);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
@@ -58,6 +60,7 @@ from . import plots
 from .comparison import SpeedAnalysis, analyse, history_outputs_for
 from .envelopes import THREE_SIGMA_OUTSIDE
 from .factors import FACTORS
+from . import findings
 from .html import html_table, page
 from .speeds import case_at_speed, speed_folder
 from .sweep import run_sweep
@@ -283,6 +286,8 @@ def _write_tables(analyses, out: Path) -> dict:
              "outside_stderr": e.outside_stderr, "expected": THREE_SIGMA_OUTSIDE}
             for a in analyses for (f, s), e in a.envelopes.items()]),
     }
+    tables["findings"] = pd.concat([_with_speed(findings.dominant_frequencies(a.case, a.pem, a.mc), a)
+                                    for a in analyses], ignore_index=True)
     estimated = [a for a in analyses if a.pem.errors is not None]
     if estimated:
         tables["errors"] = pd.concat([_with_speed(a.pem.errors.to_dataframe(), a) for a in estimated],
@@ -290,6 +295,28 @@ def _write_tables(analyses, out: Path) -> dict:
     for name, df in tables.items():
         atomic_write_text(out / f"{name}.csv", df.to_csv(index=False))
     return tables
+
+
+def _findings_side_by_side(rows: pd.DataFrame) -> pd.DataFrame:
+    """One speed's rows of ``findings.csv`` as the page shows them: per statement and output the
+    paper's words (on the statement's first row), the band, the dominant frequency of each
+    reading (Hz), the readings that reproduce the statement and the mode at the random
+    response's peak."""
+    quotes = {st.key: st.quote for st in findings.STATEMENTS}
+    out, seen = [], set()
+    for (key, output), g in rows.groupby(["statement", "output"], sort=False):
+        by = g.set_index("reading")
+        mode = by["mode"].get("random response", "")
+        out.append({"the paper": "" if key in seen else f"“{quotes[key]}”",
+                    "band [Hz]": f"{g['band_lo_hz'].iloc[0]:.3g}–{g['band_hi_hz'].iloc[0]:.3g}",
+                    "output": output,
+                    **{f"{r} [Hz]": by["dominant_hz"].get(r, np.nan) for r in findings.READINGS},
+                    "reproduced by": ", ".join(r for r in findings.READINGS if r in by.index and by.loc[r, "reproduced"])
+                    or "none",
+                    "mode at the random response's peak": (f"{mode}, {by['mode_hz']['random response']:.2f} Hz"
+                                                           if mode else "")})
+        seen.add(key)
+    return pd.DataFrame(out)
 
 
 def _error_kinds(errors) -> pd.DataFrame:
@@ -579,6 +606,18 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
     parts.append("<h2>Three-sigma envelopes</h2><p>Fraction of Monte Carlo values outside the PEM band "
                  f"(expected {100 * THREE_SIGMA_OUTSIDE:.2f} %), with its standard error across histories.</p>")
     parts.append(html_table(env[["speed [km/h]", "factor", "side", "outside_fraction", "outside_stderr", "expected"]]))
+    parts.append("<h2>The paper's findings</h2><p>What the paper states about the dominant frequencies of "
+                 "its PSD figures (Zhang et al. (2021), Section 4), beside the dominant frequency of each output in "
+                 "every reading of such a figure: by excitation frequency (the PEM's evolutionary PSD averaged while "
+                 "a wheel is on the reported span) and by response frequency (the spectrum of the Monte Carlo "
+                 "histories' random part, of the mean and of the total response over the same window). A reading "
+                 "reproduces the statement when its dominant frequency lies in the statement's band on this model. "
+                 "Frequencies in Hz; all rows, with the level in the band, in <code>findings.csv</code>; the study "
+                 "of the paper case and its variants is <code>docs/against_the_paper.md</code>.</p>")
+    for a in an:
+        rows = rep.tables["findings"]
+        parts.append(f"<h3>{a.speed_kmh:g} km/h</h3>"
+                     + html_table(_findings_side_by_side(rows[rows["speed"] == a.speed]), floatfmt="{:.2f}"))
     parts.append("<h2>Figures</h2>")
     for src, cap in figures:
         parts.append(f"<figure><img src='{html.escape(src)}' alt='{html.escape(cap)}'>"

@@ -1,5 +1,5 @@
 """The documentation: the case reference is the schema's own table, the performance table is the
-committed benchmark result's, the README is a front door whose links resolve, and Sphinx builds
+committed benchmark result's, the page against the paper is the committed study's, the README is a front door whose links resolve, and Sphinx builds
 the pages offline with warnings as errors."""
 
 from __future__ import annotations
@@ -22,6 +22,15 @@ DOCS = REPO / "docs"
 LINK = re.compile(r"\]\(([^)#:]+)(#[^)]*)?\)")
 
 
+def bench_module(name: str):
+    """The benchmark script ``benchmarks/<name>.py`` as a module (the folder on sys.path first,
+    where the scripts find their shared ``_results``)."""
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", REPO / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def between(text: str, name: str) -> str:
     begin, end = f"<!-- {name}:begin -->\n", f"<!-- {name}:end -->"
     assert begin in text and end in text
@@ -34,11 +43,21 @@ def test_case_reference_matches_schema():
 
 
 def test_performance_table_is_the_committed_benchmark_result():
-    spec = importlib.util.spec_from_file_location("bench_results", REPO / "benchmarks" / "_results.py")
-    results = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(results)
+    results = bench_module("_results")
     table = results.performance_markdown(results.load("pem")).strip()
     assert between((DOCS / "performance.md").read_text(encoding="utf-8"), "performance") == table
+
+
+def test_against_the_paper_page_is_the_committed_study_result(monkeypatch):
+    """docs/against_the_paper.md shows the tables that benchmarks/study_paper_findings.py renders
+    from its committed result."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    study = bench_module("study_paper_findings")
+    data = bench_module("_results").load("paper_findings")["results"]
+    page = (DOCS / "against_the_paper.md").read_text(encoding="utf-8")
+    assert between(page, "findings") == study.markdown(data).strip()
+    # and the page's block is what replace_block writes
+    assert study.replace_block(page, study.markdown(data)) == page
 
 
 def test_readme_is_a_front_door():

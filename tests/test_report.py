@@ -12,11 +12,13 @@ import pytest
 
 from cases import cli_sets, small
 from pages import numbers, page_tables
+import montecarlo
+import pem
 from montecarlo.runner import run_mc
 import reliability
 from pem.case import ParameterError, load_case
 from pem.pseudo_excitation import run_pem
-from reliability import plots
+from reliability import findings, plots
 from reliability.comparison import analyse, history_outputs_for
 from reliability.factors import factor_limits
 
@@ -37,7 +39,7 @@ def report_dir(tmp_path_factory):
 @pytest.mark.slow
 def test_report_writes_every_file(report_dir):
     for name in ("index.html", "provenance.json", "table6.csv", "exceedance.csv", "first_passage.csv",
-                 "agreement.csv", "gates.csv", "envelopes.csv", "verdict.csv"):
+                 "agreement.csv", "gates.csv", "envelopes.csv", "verdict.csv", "findings.csv"):
         assert (report_dir / name).stat().st_size > 0, name
     for v in ("v250", "v350"):
         for name in ("pem.nc", "pem_stats.csv", "mc.nc", "mc_stats.csv", "mc/manifest.json"):
@@ -148,6 +150,41 @@ def test_page_tables_in_engineering_units(report_dir):
     (page,) = page_tables(text, "Probability of exceeding the limits")
     assert {"speed [km/h]", "unit", "time [s]"} <= set(page.columns) and "time" not in page.columns
     assert "speed [km/h]" in page_tables(text, "Three-sigma envelopes")[0].columns
+
+
+@pytest.mark.slow
+def test_page_shows_the_paper_findings_beside_each_speeds_readings(report_dir):
+    """The section "The paper's findings": per speed one table, a row per statement output, each
+    reading's dominant frequency as findings.csv has it, "reproduced by" naming exactly the
+    readings whose frequency lies in the band, the paper's words on each statement's first row.
+    findings.csv equals reliability.findings on the run's own results (read back from pem.nc and
+    mc.nc). Power check: a frequency shifted 10 % does not match."""
+    df = pd.read_csv(report_dir / "findings.csv", keep_default_na=False, na_values=[""])
+    text = (report_dir / "index.html").read_text()
+    tables = page_tables(text, "The paper's findings")
+    assert len(tables) == 2 and sorted(set(df["speed"] * 3.6)) == pytest.approx([250, 350])
+    quotes = {s.key: s.quote for s in findings.STATEMENTS}
+    for table, (speed, rows) in zip(tables, df.groupby("speed", sort=True)):
+        outputs = list(dict.fromkeys(rows["output"]))
+        assert table["output"].tolist() == outputs
+        for _, line in table.iterrows():
+            mine = rows[rows["output"] == line["output"]].set_index("reading")
+            for reading in findings.READINGS:
+                shown = numbers(line[[f"{reading} [Hz]"]])[0]
+                np.testing.assert_allclose(shown, mine.loc[reading, "dominant_hz"], rtol=5e-3)
+                assert not np.isclose(shown, 1.1 * mine.loc[reading, "dominant_hz"], rtol=5e-3)
+            inside = [r for r in findings.READINGS
+                      if mine.loc[r, "band_lo_hz"] <= mine.loc[r, "dominant_hz"] <= mine.loc[r, "band_hi_hz"]]
+            assert line["reproduced by"] == (", ".join(inside) or "none")
+        first = table.drop_duplicates("band [Hz]")
+        assert set(first["the paper"].str.strip("“”")) <= set(quotes.values())
+    # the table is the module's, on the results the report wrote
+    v350 = report_dir / "v350"
+    res, mc = pem.PEMResult.load(v350 / "pem.nc"), montecarlo.MCResult.load(v350 / "mc.nc")
+    again = findings.dominant_frequencies(res.case, res, mc)
+    mine = df[np.isclose(df["speed"], 350 / 3.6)].reset_index(drop=True)
+    np.testing.assert_allclose(mine["dominant_hz"], again["dominant_hz"], rtol=1e-9)
+    assert mine["reading"].tolist() == again["reading"].tolist()
 
 
 @pytest.mark.slow
