@@ -88,6 +88,7 @@ class MCResult(Result):
 
     def to_dataset(self):
         """xarray Dataset: mean and std (output, time), per-sample extremes and histories."""
+        # a slow import, kept off the command line's start-up and error path
         import xarray as xr
 
         return xr.Dataset(

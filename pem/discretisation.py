@@ -109,6 +109,7 @@ class ErrorEstimate:
     def to_dataframe(self):
         """One row per output: ``output``, ``std_error``, ``std_error_time``, ``std_error_grid``,
         ``mean_error`` (fractions) and ``flagged`` (above :data:`FLAG_LEVEL`)."""
+        # a slow import, kept off the command line's start-up and error path
         import pandas as pd
 
         return pd.DataFrame({"output": list(self.names), "std_error": self.std_error,

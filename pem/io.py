@@ -174,6 +174,7 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, np.ndarray]) -> Pat
     Raises ValueError for no columns, unequal lengths, non-1-D or complex columns,
     or a column name containing a comma, quote or line break.
     """
+    # a slow import, kept off the command line's start-up and error path
     import pandas as pd
 
     if not columns:

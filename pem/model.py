@@ -214,6 +214,7 @@ class DeterministicResult(Result):
 
     def to_dataframe(self):
         """Columns ``time``, then every output."""
+        # a slow import, kept off the command line's start-up and error path
         import pandas as pd
 
         df = pd.DataFrame(self.values.T, columns=list(self.names))
@@ -222,6 +223,7 @@ class DeterministicResult(Result):
 
     def to_dataset(self):
         """xarray Dataset: ``value`` (output, time), ``vehicle_dofs``, ``modal_coordinates``."""
+        # a slow import, kept off the command line's start-up and error path
         import xarray as xr
 
         return xr.Dataset(

@@ -244,6 +244,7 @@ def deck_output_names(n_spans: int) -> list[str]:
 def stats_dataframe(time, names, mean, std):
     """The statistics table shared by PEM and MC: ``time``, then ``<output>_mean`` and
     ``<output>_std`` for each output (``pem_stats.csv``, ``mc_stats.csv``)."""
+    # a slow import, kept off the command line's start-up and error path
     import pandas as pd
 
     data = {"time": time}

@@ -67,6 +67,7 @@ def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend:
         if here_first and backend == "loky" and len(tasks) > 1:
             yield from _here_and_on_workers(tasks, n_jobs - 1)
             return
+        # a slow import, kept off the command line's start-up and error path
         from joblib import Parallel, delayed, parallel_config
 
         # parallel_config registers joblib's external "dask" backend on first use
@@ -75,6 +76,7 @@ def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend:
 
     out = results()
     if progress:
+        # a slow import, kept off the command line's start-up and error path
         from tqdm.auto import tqdm
 
         out = tqdm(out, total=len(tasks), desc=desc, unit=unit, delay=2.0)
@@ -85,6 +87,7 @@ def _here_and_on_workers(tasks, n_workers: int) -> Iterator:
     """The first task here, the others on a pool of ``n_workers`` loky processes of its own (not
     joblib's shared one, whose size and settings joblib manages; one BLAS thread each, as joblib
     sets for its workers), results in task order."""
+    # a slow import, kept off the command line's start-up and error path
     from joblib.externals.loky import ProcessPoolExecutor
 
     threads = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}

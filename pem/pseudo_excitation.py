@@ -230,6 +230,7 @@ class PEMResult(Result):
 
     def to_dataset(self):
         """xarray Dataset (dims time, frequency, output, ...) with units and long names."""
+        # a slow import, kept off the command line's start-up and error path
         import xarray as xr
 
         f = self.speed * self.grid.n
