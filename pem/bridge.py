@@ -21,16 +21,11 @@ the case file reads them as the first vertical and torsional span modes, 7 and 1
 
 Track shapes
 ------------
-At a deck position x within a beam, uz and uy are interpolated by cubic Hermite polynomials from
-the nodal translations and bending rotations (duz/dx = −ry, duy/dx = +rz), ux and rx linearly;
-ry = −duz/dx, rz = duy/dx of the same cubics.  Across a gap between two beam ends, every quantity
-is interpolated linearly between the two beam-end values (the rail bridges the gap).  Outside
-[deck_start, deck_end] everything is zero (rigid approach and exit track).  The track point is at
-(y, z) = (e, h) relative to the section centre, so with u + θ × r:
-
-    vertical at the track centre  w_t = uz + e rx,
-    lateral at the rail top       v_t = uy − h rx,
-    roll                          θ_t = rx.
+Along the deck the shapes are interpolated between the FE deck nodes by :mod:`pem.deck_line`
+(cubic Hermite within a beam, linear across the gap between two beam ends, zero outside
+[deck_start, deck_end]); the track point at (y, z) = (e, h) from the section centre gives the
+vertical w_t = uz + e rx at the track centre, the lateral v_t = uy − h rx at the rail top and the
+roll θ_t = rx.
 """
 
 from __future__ import annotations
@@ -44,10 +39,11 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .bridge_calibration import calibrate
+from .deck_line import DeckLine
 from .bridge_fe import (CLASS_NAMES, CLASSES, DOMINANCE, BridgeModelError, BridgeParameters, FEModel, SpanSection,
                         build_fe, eigenmodes_by_plane, rayleigh_coefficients, strain_energy_fractions)
 
-__all__ = ["ModalBridge", "BridgeModes", "bridge_modes"]
+__all__ = ["ModalBridge", "ModalQuantities", "BridgeModes", "bridge_modes"]
 
 
 @runtime_checkable
@@ -88,66 +84,27 @@ class ModalBridge(Protocol):
 # modes and deck interpolation
 # --------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True, eq=False)
-class _DeckSegments:
-    """Piecewise description of the deck line: beam elements (Hermite) and gaps (linear)."""
+class ModalQuantities:
+    """What follows from a bridge's ``frequencies_hz`` and modal ``damping`` c_i (unit modal
+    mass): the mode count, the circular frequencies and the damping ratios."""
 
-    x0: np.ndarray        # (n_seg,) start of each segment, ascending
-    length: np.ndarray    # (n_seg,)
-    hermite: np.ndarray   # (n_seg,) bool: True within a beam, False across a gap
-    values: np.ndarray    # (n_seg, 12, n_modes): the 6 DOFs of the start node then of the end node
+    @property
+    def n_modes(self) -> int:
+        return len(self.frequencies_hz)
 
+    @property
+    def omegas(self) -> np.ndarray:
+        """Circular frequencies ω_i = 2π f_i (rad/s)."""
+        return 2.0 * math.pi * self.frequencies_hz
 
-def _per_segment(W: np.ndarray, s: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """out[p] = W[p] @ values[s[p]] for weights W (P, k, 12) on segments s (P,), values
-    (n_seg, 12, n_modes): one product per segment present, without gathering a (P, 12, n_modes)
-    copy of the nodal values (the rail table asks for 10^5 points)."""
-    P, k = W.shape[:2]
-    out = np.empty((P, k, values.shape[-1]))
-    order = np.argsort(s, kind="stable")
-    for idx in np.split(order, np.flatnonzero(np.diff(s[order])) + 1):
-        if idx.size:
-            out[idx] = (W[idx].reshape(-1, 12) @ values[s[idx[0]]]).reshape(idx.size, k, -1)
-    return out
-
-
-def _section_weights(xi: np.ndarray, Le: np.ndarray, herm: np.ndarray) -> np.ndarray:
-    """(P, 6, 12) weights mapping the 12 nodal values of a segment (6 DOFs of its start node, then
-    of its end node) to ux, uy, uz, rx, ry, rz at local coordinate xi ∈ [0, 1].
-
-    Beam segments (herm True): cubic Hermite N1..N4 for uy (slope +rz) and uz (slope −ry), their
-    derivatives for rz = duy/dx and ry = −duz/dx, linear for ux and rx.  Gap segments: linear for
-    all six."""
-    P = len(xi)
-    W = np.zeros((P, 6, 12))
-    x, L = xi, Le
-    h = herm.astype(float)
-    g = 1.0 - h
-    x2 = x * x
-    x3 = x2 * x
-    a, b = 1.0 - x, x
-    N1, N2, N3, N4 = 1 - 3 * x2 + 2 * x3, x - 2 * x2 + x3, 3 * x2 - 2 * x3, x3 - x2
-    D1 = (6 * x2 - 6 * x) / L          # dN1/dx (per metre)
-    D2, D4 = 1 - 4 * x + 3 * x2, 3 * x2 - 2 * x   # dN2/dξ, dN4/dξ (N2 L, N4 L multiply slopes)
-    W[:, 0, 0], W[:, 0, 6] = a, b
-    W[:, 3, 3], W[:, 3, 9] = a, b
-    # uy (duy/dx = rz)
-    W[:, 1, 1], W[:, 1, 5] = h * N1 + g * a, h * N2 * L
-    W[:, 1, 7], W[:, 1, 11] = h * N3 + g * b, h * N4 * L
-    # uz (duz/dx = -ry)
-    W[:, 2, 2], W[:, 2, 4] = h * N1 + g * a, -h * N2 * L
-    W[:, 2, 8], W[:, 2, 10] = h * N3 + g * b, -h * N4 * L
-    # ry = -duz/dx
-    W[:, 4, 2], W[:, 4, 4] = -h * D1, h * D2 + g * a
-    W[:, 4, 8], W[:, 4, 10] = h * D1, h * D4 + g * b
-    # rz = duy/dx
-    W[:, 5, 1], W[:, 5, 5] = h * D1, h * D2 + g * a
-    W[:, 5, 7], W[:, 5, 11] = -h * D1, h * D4 + g * b
-    return W
+    @property
+    def damping_ratios(self) -> np.ndarray:
+        """ζ_i = c_i / (2 ω_i)."""
+        return self.damping / (2.0 * self.omegas)
 
 
 @dataclass(frozen=True, eq=False)
-class BridgeModes:
+class BridgeModes(ModalQuantities):
     """Modal model of the bridge (mass-normalised modes below ``parameters.mode_cutoff``).
 
     Extra fields beyond the public contract: ``energy_fractions`` (n_modes, len(CLASSES)) strain
@@ -168,7 +125,7 @@ class BridgeModes:
     shapes_full: np.ndarray = field(default=None, repr=False)
     fe: FEModel = field(default=None, repr=False)
     calibration: dict = field(default=None, repr=False)
-    _segments: _DeckSegments = field(default=None, repr=False)
+    deck: DeckLine = field(default=None, repr=False)
 
     def __getstate__(self):
         """Pickled without ``fe`` (None after unpickling; ``bridge_modes(parameters)`` has it):
@@ -178,56 +135,20 @@ class BridgeModes:
         state["fe"] = None
         return state
 
-    @property
-    def n_modes(self) -> int:
-        return len(self.frequencies_hz)
-
-    @property
-    def omegas(self) -> np.ndarray:
-        """Circular frequencies ω_i = 2π f_i (rad/s)."""
-        return 2.0 * math.pi * self.frequencies_hz
-
-    @property
-    def damping_ratios(self) -> np.ndarray:
-        """ζ_i = c_i / (2 ω_i)."""
-        return self.damping / (2.0 * self.omegas)
-
-    def _locate(self, x):
-        x = np.atleast_1d(np.asarray(x, dtype=float)).ravel()
-        seg = self._segments
-        inside = (x >= self.deck_start) & (x <= self.deck_end)
-        s = np.clip(np.searchsorted(seg.x0, x, side="right") - 1, 0, len(seg.x0) - 1)
-        xi = np.clip((x - seg.x0[s]) / seg.length[s], 0.0, 1.0)
-        return x, inside, s, xi
-
     def section_shapes(self, x) -> np.ndarray:
         """(6, len(x), n_modes): ux, uy, uz, rx, ry, rz at the section centre at deck position(s) x
-        (same interpolation as :meth:`track_shapes`; zero outside [deck_start, deck_end])."""
-        x, inside, s, xi = self._locate(x)
-        seg = self._segments
-        W = _section_weights(xi, seg.length[s], seg.hermite[s])
-        W[~inside] = 0.0
-        return _per_segment(W, s, seg.values).transpose(1, 0, 2)
+        (:meth:`pem.deck_line.DeckLine.section_shapes`; zero outside [deck_start, deck_end])."""
+        return self.deck.section_shapes(x)
 
     def track_shapes(self, x) -> np.ndarray:
         """Mode shapes at the track above deck position(s) x: array (3, len(x), n_modes):
         [0] vertical displacement at the track centre  = uz + e*rx,
         [1] lateral displacement at the rail top       = uy - h*rx,
         [2] roll (rotation about x)                    = rx.
-        Zero outside [deck_start, deck_end]. Within a beam: cubic Hermite interpolation of uz, uy
-        from the nodal translations and bending rotations (sign-consistent: duz/dx = -ry, duy/dx = rz),
-        linear interpolation of rx. Across a gap between two beam ends: linear interpolation between
-        the two beam-end values (the rail bridges the gap)."""
-        x, inside, s, xi = self._locate(x)
-        seg = self._segments
-        W = _section_weights(xi, seg.length[s], seg.hermite[s])
-        e, h = self.parameters.eccentricity, self.parameters.track_height
-        Wt = np.empty((len(x), 3, 12))
-        Wt[:, 0] = W[:, 2] + e * W[:, 3]
-        Wt[:, 1] = W[:, 1] - h * W[:, 3]
-        Wt[:, 2] = W[:, 3]
-        Wt[~inside] = 0.0
-        return _per_segment(Wt, s, seg.values).transpose(1, 0, 2)
+        Zero outside [deck_start, deck_end]; interpolated along the deck line between the FE deck
+        nodes (:class:`pem.deck_line.DeckLine`: cubic Hermite within a beam, linear across the
+        gap between two beam ends, where the rail bridges the gap)."""
+        return self.deck.track_shapes(x, self.parameters.eccentricity, self.parameters.track_height)
 
     def midspan(self, span: int) -> float:
         """x of mid-span of ``span`` (1-based)."""
@@ -249,25 +170,12 @@ class BridgeModes:
         return np.nonzero((fr.argmax(axis=1) == j) & (fr[:, j] > DOMINANCE))[0]
 
 
-def _deck_segments(fe: FEModel, shapes_full: np.ndarray) -> _DeckSegments:
-    x0, length, herm, a_nodes, b_nodes = [], [], [], [], []
-    for k, idx in enumerate(fe.span_nodes):
-        xs = fe.nodes[idx, 0]
-        for a, b, xa, xb in zip(idx[:-1], idx[1:], xs[:-1], xs[1:]):
-            x0.append(xa); length.append(xb - xa); herm.append(True)
-            a_nodes.append(a); b_nodes.append(b)
-        if k + 1 < len(fe.span_nodes):
-            nxt = fe.span_nodes[k + 1]
-            xa, xb = xs[-1], fe.nodes[nxt[0], 0]
-            if xb - xa > 1e-12:
-                x0.append(xa); length.append(xb - xa); herm.append(False)
-                a_nodes.append(idx[-1]); b_nodes.append(nxt[0])
-    a_nodes, b_nodes = np.array(a_nodes), np.array(b_nodes)
-    d = np.arange(6)
-    dofs = np.concatenate([6 * a_nodes[:, None] + d, 6 * b_nodes[:, None] + d], axis=1)
-    values = np.ascontiguousarray(shapes_full[dofs])            # (n_seg, 12, n_modes)
-    values.flags.writeable = False
-    return _DeckSegments(np.array(x0), np.array(length), np.array(herm, dtype=bool), values)
+def _deck_line(fe: FEModel, shapes_full: np.ndarray) -> DeckLine:
+    """The deck line through the deck nodes of every span, in order, each span a piece."""
+    nodes = np.concatenate([np.asarray(idx) for idx in fe.span_nodes])
+    piece = np.concatenate([np.full(len(idx), k) for k, idx in enumerate(fe.span_nodes)])
+    dofs = 6 * nodes[:, None] + np.arange(6)
+    return DeckLine.from_stations(fe.nodes[nodes, 0], piece, shapes_full[dofs])
 
 
 def _describe(fe: FEModel, fractions: np.ndarray, shapes_full: np.ndarray):
@@ -335,12 +243,10 @@ def _bridge_modes(p: BridgeParameters, calibration: str) -> BridgeModes:
     damping = a0 + a1 * w**2
     for arr in (f, damping, fractions, dominant, shapes_full):
         arr.flags.writeable = False
-    segments = _deck_segments(fe, shapes_full)
-    x_first = fe.nodes[fe.span_nodes[0][0], 0]
-    x_last = fe.nodes[fe.span_nodes[-1][-1], 0]
+    deck = _deck_line(fe, shapes_full)
     return BridgeModes(
         parameters=p, section=section, frequencies_hz=f, damping=damping,
-        descriptions=descriptions, deck_start=float(x_first), deck_end=float(x_last),
+        descriptions=descriptions, deck_start=deck.deck_start, deck_end=deck.deck_end,
         energy_fractions=fractions, dominant=dominant, shapes_full=shapes_full, fe=fe,
-        calibration=info, _segments=segments,
+        calibration=info, deck=deck,
     )

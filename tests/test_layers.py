@@ -35,6 +35,7 @@ LAZY = {
     "pem/outputs.py": {"pandas"},
     "pem/pseudo_excitation.py": {"xarray"},
     "pem/results.py": {"xarray"},
+    "pem/bridges/modal_file.py": {"xarray"},
     "montecarlo/runner.py": {"xarray"},
     "pem/parallel.py": {"joblib", "joblib.externals.loky", "tqdm.auto", "dask", "dask.distributed"},
     "montecarlo/pytest_plugin.py": {"pem.case", "pem.pseudo_excitation", "montecarlo.runner", "montecarlo.gates"},

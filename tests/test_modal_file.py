@@ -1,0 +1,171 @@
+"""pem.bridges.modal_file: the built-in bridge written to a modal file and read back is the same
+bridge; a bad file is refused with one line naming the file, the variable and what is allowed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import pem
+from pem.bridges import modal_file
+from pem.bridges.modal_file import content_hash, modal_dataset, read_modal_file, write_modal_file
+from pem.case import CaseError
+from pem.deck_line import DeckLine
+from pem.model import case_bridge
+
+from cases import small
+
+
+@pytest.fixture(scope="module")
+def paper():
+    case = pem.load_case("paper", small(16))
+    return case, case_bridge(case)
+
+
+@pytest.fixture(scope="module")
+def written(paper, tmp_path_factory):
+    case, bridge = paper
+    path = tmp_path_factory.mktemp("modal") / "bridge_modes.nc"
+    write_modal_file(path, bridge, name="paper bridge", source="pemvbi FE", source_hash="abc")
+    return path
+
+
+def _read(path, bridge):
+    return read_modal_file(path, eccentricity=bridge.parameters.eccentricity,
+                           track_height=bridge.parameters.track_height)
+
+
+def test_round_trip_is_the_built_in_bridge(paper, written):
+    """Frequencies, damping, bearings and every shape along the deck (stations, between them,
+    across the joints, outside the deck) equal the built-in bridge's: the stations are its deck
+    nodes with all six components, so the deck line is the same piecewise cubic."""
+    _, bridge = paper
+    back = _read(written, bridge)
+    assert isinstance(back, pem.bridge.ModalBridge)
+    np.testing.assert_array_equal(back.frequencies_hz, bridge.frequencies_hz)
+    np.testing.assert_allclose(back.damping, bridge.damping, rtol=1e-14)
+    np.testing.assert_array_equal(back.bearings(), bridge.bearings())
+    assert (back.deck_start, back.deck_end) == (bridge.deck_start, bridge.deck_end)
+    x = np.linspace(bridge.deck_start - 2.0, bridge.deck_end + 2.0, 7919)
+    x = np.concatenate([x, bridge.bearings(), bridge.deck.x])
+    np.testing.assert_array_equal(back.track_shapes(x), bridge.track_shapes(x))
+    np.testing.assert_array_equal(back.section_shapes(x), bridge.section_shapes(x))
+    for span in range(1, back.n_spans + 1):
+        assert back.midspan(span) == pytest.approx(bridge.midspan(span), abs=1e-12)
+    assert back.descriptions == bridge.descriptions
+    for cls in ("span_vertical", "span_lateral", "span_torsion"):
+        np.testing.assert_array_equal(back.modes_of_class(cls), bridge.modes_of_class(cls))
+    assert (back.name, back.source, back.source_hash) == ("paper bridge", "pemvbi FE", "abc")
+
+
+def test_slopes_estimated_without_rotations_converge_at_second_order(paper):
+    """Without ry and rz the slopes come from uz and uy by second-order differences: on a
+    station grid refined by 2 the shape error along the deck falls by more than 3."""
+    _, bridge = paper
+    errors = []
+    for step in (4, 2):
+        ds = modal_dataset(bridge, name="coarse")
+        keep = np.zeros(ds.sizes["station"], bool)
+        for k in np.unique(ds["piece"].values):
+            idx = np.flatnonzero(ds["piece"].values == k)
+            keep[idx[::step]] = True
+            keep[idx[-1]] = True
+        ds = ds.isel(station=keep).drop_vars(["ry", "rz"])
+        ds.attrs["content_hash"] = content_hash(ds)
+        back = modal_file.bridge_from_dataset(ds, eccentricity=bridge.parameters.eccentricity,
+                                              track_height=bridge.parameters.track_height)
+        x = np.linspace(bridge.deck_start, bridge.deck_end, 4001)
+        ref, got = bridge.section_shapes(x)[2], back.section_shapes(x)[2]  # uz
+        errors.append(np.abs(got - ref).max() / np.abs(ref).max())
+    assert errors[1] < errors[0] / 3, errors
+
+
+def test_deck_line_interpolates_a_cubic_exactly():
+    """A cubic with its slopes at the stations is reproduced between them (Hermite), a joint is
+    linear between the two pieces' end values, and the deck is zero outside."""
+    x = np.array([0.0, 1.0, 3.0, 3.5, 5.0])
+    piece = np.array([0, 0, 0, 1, 1])
+    u = lambda s: 0.2 * s**3 - s**2 + 0.5 * s + 1.0
+    du = lambda s: 0.6 * s**2 - 2 * s + 0.5
+    shapes = np.zeros((5, 6, 1))
+    shapes[:, 2, 0], shapes[:, 4, 0] = u(x), -du(x)          # uz, ry = -duz/dx
+    line = DeckLine.from_stations(x, piece, shapes)
+    s = np.linspace(0.0, 3.0, 31)
+    np.testing.assert_allclose(line.section_shapes(s)[2, :, 0], u(s), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(line.section_shapes(s)[4, :, 0], -du(s), rtol=1e-12, atol=1e-12)
+    mid = line.section_shapes([3.25])[2, 0, 0]
+    assert mid == pytest.approx(0.5 * (u(3.0) + u(3.5)), rel=1e-14)
+    assert not np.any(line.section_shapes([-0.1, 5.1]))
+
+
+def _broken(ds, change):
+    ds = ds.copy(deep=True)
+    change(ds)
+    if "content_hash" not in getattr(change, "keep", ()):
+        ds.attrs["content_hash"] = content_hash(ds)
+    return ds
+
+
+def _set(name, index, value):
+    def change(ds):
+        v = ds[name].values.copy()
+        v[index] = value
+        ds[name].values = v
+    return change
+
+
+def _attr(name, value):
+    def change(ds):
+        ds[name].attrs["units"] = value
+    return change
+
+
+def _drop(name):
+    return lambda ds: ds.__delitem__(name)
+
+
+def _tamper(ds):
+    ds["uz"].values = ds["uz"].values * (1 + 1e-9)
+
+
+_tamper.keep = ("content_hash",)
+
+
+@pytest.mark.parametrize("change, needle", [
+    (_drop("uz"), "variable uz missing"),
+    (_attr("uz", "m"), "variable uz in units 'm': must be 'm kg-1/2'"),
+    (_attr("frequency", "rad/s"), "variable frequency in units 'rad/s': must be 'Hz'"),
+    (_set("uy", (0, 3), np.nan), "variable uy has values that are not finite"),
+    (_set("frequency", 1, 0.5), "variable frequency: must be > 0 and strictly increasing"),
+    (_set("damping_ratio", 2, -0.01), "variable damping_ratio = -0.01 at mode 2: must be in [0, 1)"),
+    (_set("x", 3, -1.0), "variable x: stations must increase"),
+    (_set("piece", -1, 7), "variable piece: must be integers 0, 1, ..."),
+    (_set("bearings", (0, 0), -50.0), "variable bearings: each span's two bearings must lie on the deck"),
+    (_tamper, "attribute content_hash does not match"),
+])
+def test_bad_file_is_refused_with_one_line(paper, tmp_path, change, needle):
+    _, bridge = paper
+    ds = _broken(modal_dataset(bridge, name="paper"), change)
+    path = tmp_path / "bad.nc"
+    ds.to_netcdf(path, engine="h5netcdf")
+    with pytest.raises(CaseError) as err:
+        _read(path, bridge)
+    message = str(err.value)
+    assert "\n" not in message and message.startswith(repr(str(path))), message
+    assert needle in message, message
+
+
+def test_shapes_of_other_stations_and_missing_file_are_refused(paper, tmp_path):
+    _, bridge = paper
+    ds = modal_dataset(bridge, name="paper")
+    bad = xr.Dataset({k: v for k, v in ds.data_vars.items() if k != "uy"}, attrs=ds.attrs)
+    bad["uy"] = (("mode", "other"), ds["uy"].values[:, :-1])
+    bad["uy"].attrs["units"] = "m kg-1/2"
+    bad.attrs["content_hash"] = content_hash(bad)
+    path = tmp_path / "stations.nc"
+    bad.to_netcdf(path, engine="h5netcdf")
+    with pytest.raises(CaseError, match=r"variable uy has dimensions \('mode', 'other'\): must be \('mode', 'station'\)"):
+        _read(path, bridge)
+    with pytest.raises(CaseError, match="file not found"):
+        _read(tmp_path / "absent.nc", bridge)
