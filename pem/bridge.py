@@ -77,6 +77,10 @@ class ModalBridge(Protocol):
     def section_shapes(self, x) -> np.ndarray:
         """(6, len(x), n_modes): ux, uy, uz, rx, ry, rz of the section centre at positions x."""
 
+    @property
+    def n_spans(self) -> int:
+        """Number of spans, each with its mid-span (:meth:`midspan`)."""
+
     def midspan(self, span: int) -> float:
         """x of mid-span of span ``span`` (1-based), m."""
 
@@ -134,6 +138,10 @@ class BridgeModes(ModalQuantities):
         state = dict(self.__dict__)
         state["fe"] = None
         return state
+
+    @property
+    def n_spans(self) -> int:
+        return self.parameters.n_spans
 
     def section_shapes(self, x) -> np.ndarray:
         """(6, len(x), n_modes): ux, uy, uz, rx, ry, rz at the section centre at deck position(s) x

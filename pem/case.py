@@ -282,6 +282,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "bridge": {
         "rigid": Field("bool", "-", "true: no bridge, the whole track is rigid"),
+        "source": Field("str", "-", "where the bridge's modes come from: fe = the built-in finite-element model of "
+                        "the keys below, modal = the modal file bridge.modal_file (its frequencies, damping ratios and "
+                        "shapes; the case's span geometry must describe its spans)", choices=("fe", "modal")),
+        "modal_file": Field("path", "-", 'modal file of the bridge (netCDF, written by pemvbi bridge export), read '
+                            'with bridge.source = "modal"; "" for none'),
         # simply supported spans of 5 to 200 m (steel trusses), girders of 1 to 100 t/m, E*A of
         # 30 GPa x 0.03 m^2 to 210 GPa x 50 m^2, span frequencies 0.3 to 200 Hz (narrowed by
         # the span length, see _check_consistency)
@@ -695,6 +700,12 @@ def _check_consistency(c: dict) -> None:
 
     if not br["rigid"]:
         _check_bridge(br, an["gravity"])
+    if br["source"] == "modal" and not br["modal_file"]:
+        raise CaseError('bridge.source = "modal": needs bridge.modal_file, the path of a modal file '
+                        '(pemvbi bridge export writes one)')
+    if br["source"] == "fe" and br["modal_file"]:
+        raise CaseError(f'bridge.modal_file = {_fmt(br["modal_file"])}: read only with bridge.source = "modal" '
+                        f'(bridge.source = "fe" builds the finite-element bridge); "" for none')
 
     if out["span"] > br["n_spans"]:
         raise CaseError(

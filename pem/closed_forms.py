@@ -103,6 +103,10 @@ class SimplySupportedModes:
     def deck_end(self) -> float:
         return self.length
 
+    @property
+    def n_spans(self) -> int:
+        return 1
+
     def _phi(self, x):
         x = np.atleast_1d(np.asarray(x, dtype=float))
         n = np.arange(1, self.n_modes + 1)

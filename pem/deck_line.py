@@ -121,6 +121,10 @@ class DeckLine:
             arr.flags.writeable = False
         return cls(np.array(x0), np.array(length), np.array(herm, dtype=bool), values, x, piece, shapes)
 
+    def select(self, modes) -> "DeckLine":
+        """The deck line of the modes ``modes`` (indices or a boolean mask) only."""
+        return DeckLine.from_stations(self.x, self.piece, np.asarray(self.shapes)[:, :, modes])
+
     @property
     def deck_start(self) -> float:
         """x of the first station, m."""

@@ -10,7 +10,9 @@ beam end of the bridge (x = 0), on rigid track; the train runs in +x at ``analys
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -20,6 +22,7 @@ from . import bridge_calibration, coupling
 from . import case as case_mod
 from .bridge import BridgeModes, bridge_modes
 from .bridge_fe import BridgeModelError, BridgeParameters
+from .bridges.modal_file import ModalFileBridge, read_modal_file
 from .outputs import OutputSet, build_outputs
 from .results import Result, case_attrs, case_of
 from .spectra import track_spectra
@@ -74,6 +77,8 @@ def case_bridge(case: dict) -> BridgeModes | None:
     """
     if case["bridge"]["rigid"]:
         return None
+    if case["bridge"]["source"] == "modal":
+        return _modal_bridge(case)
     try:
         return bridge_modes(BridgeParameters.from_case(case))
     except BridgeModelError as exc:
@@ -85,6 +90,44 @@ def case_bridge(case: dict) -> BridgeModes | None:
                                                        for k in others)
                         + ": another target, or other values of these keys, are needed")
         raise case_mod.CaseError(message) from None
+
+
+def _modal_bridge(case: dict) -> ModalFileBridge:
+    """The bridge of ``bridge.modal_file`` (:mod:`pem.bridges.modal_file`), its modes below
+    ``bridge.mode_cutoff``, checked against the case's span geometry: as many spans, each span's
+    bearings where ``bridge.span_length``, ``bridge.overhang`` and ``bridge.gap`` put them and the
+    deck from x = 0 to :func:`pem.case.bridge_length` (to 1 mm)."""
+    b = case["bridge"]
+    path = Path(b["modal_file"])
+    stat = path.stat()
+    track = case["track"]
+    bridge = _read_modal(str(path.resolve()), stat.st_mtime_ns, stat.st_size,
+                         float(track["eccentricity"]), float(track["height"]))
+    name = f"bridge.modal_file = {case_mod.format_value(b['modal_file'])}"
+    lowest = float(bridge.frequencies_hz[0])
+    bridge = bridge.below(float(b["mode_cutoff"]))
+    if bridge.n_modes == 0:
+        raise case_mod.CaseError(f"bridge.mode_cutoff = {case_mod.format_value(b['mode_cutoff'])}: must be > the "
+                                 f"lowest mode of {name}, {lowest:.6g} Hz")
+    p = BridgeParameters.from_case(case)
+    expected = np.array([[p.span_start(k) + p.overhang, p.span_start(k) + p.overhang + p.span_length]
+                         for k in range(p.n_spans)])
+    deck = (0.0, case_mod.bridge_length(case))
+    if bridge.bearings_x.shape != expected.shape or not np.allclose(bridge.bearings_x, expected, rtol=0, atol=1e-3) \
+            or not np.allclose((bridge.deck_start, bridge.deck_end), deck, rtol=0, atol=1e-3):
+        found = ", ".join(f"{a:g}-{c:g}" for a, c in bridge.bearings_x)
+        raise case_mod.CaseError(
+            f"{name}: its {bridge.n_spans} spans (bearings at {found} m, deck {bridge.deck_start:g} to "
+            f"{bridge.deck_end:g} m) are not those of bridge.n_spans = {b['n_spans']}, bridge.span_length = "
+            f"{case_mod.format_value(b['span_length'])}, bridge.overhang = {case_mod.format_value(b['overhang'])}, "
+            f"bridge.gap = {case_mod.format_value(b['gap'])} m: the case's span geometry must describe the file's")
+    return bridge
+
+
+@functools.lru_cache(maxsize=8)
+def _read_modal(path: str, mtime_ns: int, size: int, eccentricity: float, track_height: float) -> ModalFileBridge:
+    """:func:`pem.bridges.modal_file.read_modal_file`, cached by the file's path, time and size."""
+    return read_modal_file(path, eccentricity=eccentricity, track_height=track_height)
 
 
 def check_inputs(case: dict) -> None:
@@ -144,6 +187,7 @@ def clear_caches() -> None:
     model is built from nothing (for timing the model's build)."""
     bridge_calibration.clear_cache()
     bridge_modes.cache_clear()
+    _read_modal.cache_clear()
     coupling.clear_cache()
 
 

@@ -201,7 +201,7 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0, deck_cutoff: float =
     shapes = deck = lowpass = None
     midspan_x = None
     if system.bridge is not None:
-        n_spans = getattr(getattr(system.bridge, "parameters", None), "n_spans", 1)
+        n_spans = system.bridge.n_spans
         span = span or (n_spans + 1) // 2
         midspan_x = system.bridge.midspan(span)
         sec = system.bridge.section_shapes(np.array([midspan_x]))  # (6, 1, n_modes)

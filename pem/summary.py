@@ -45,14 +45,18 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
         lines.append(("system DOFs", f"{unit.n_free * n_cars}"))
         return lines
     bm = case_bridge(case)
-    fe = bm.fe
+    if case["bridge"]["source"] == "modal":
+        lines.append(("bridge", f"modal file {case['bridge']['modal_file']} ({bm.name}; {len(bm.deck.x)} "
+                                f"stations; content hash {bm.content_hash[:16]})"))
+    else:
+        fe = bm.fe
+        lines.append(("bridge FE DOFs", f"{fe.n_reduced} (after bearing constraints; {fe.n_full} nodal)"))
     lines += [
-        ("bridge FE DOFs", f"{fe.n_reduced} (after bearing constraints; {fe.n_full} nodal)"),
         ("bridge modes kept", f"{bm.n_modes} below {case['bridge']['mode_cutoff']:g} Hz"),
         ("system DOFs", f"{unit.n_free * n_cars + bm.n_modes}"),
         ("lowest bridge mode", f"{bm.frequencies_hz[0]:.3f} Hz ({bm.descriptions[0]})"),
     ]
-    cal = bm.calibration or {}
+    cal = getattr(bm, "calibration", None) or {}
     for cls, fr in (cal.get("calibrated_frequencies") or {}).items():
         note = (cal.get("fallback") or {}).get(cls)
         extra = (f" (assembled model; stiffness calibrated on the {note} instead: the target is "

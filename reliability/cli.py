@@ -74,7 +74,8 @@ class Command:
 COMMANDS: list[Command] = []
 
 #: Help of command groups (``pemvbi case ...``).
-GROUPS: dict[tuple[str, ...], str] = {("case",): "show or check a case file"}
+GROUPS: dict[tuple[str, ...], str] = {("case",): "show or check a case file",
+                                       ("bridge",): "the bridge's modal file"}
 
 
 def command(*path: str, help: str, parents: Sequence[argparse.ArgumentParser] = (),
@@ -176,18 +177,20 @@ def _case_check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _case_runner(name: str, function: str, help: str) -> None:
-    """Register ``pemvbi <name> --case CASE [--set ...] --out DIR`` -> reliability.commands.<function>."""
+def _case_runner(name: str | tuple[str, ...], function: str, help: str) -> None:
+    """Register ``pemvbi <name...> --case CASE [--set ...] --out DIR`` -> reliability.commands.<function>."""
 
     def run(args: argparse.Namespace) -> int:
         case = _checked(_load(args.case, args.set))
         getattr(computing_module("reliability.commands"), function)(case, ensure_dir(args.out))
         return 0
 
-    command(name, help=help, parents=(CASE_OPTIONS, OUT_OPTIONS))(run)
+    command(*((name,) if isinstance(name, str) else name), help=help, parents=(CASE_OPTIONS, OUT_OPTIONS))(run)
 
 
 _case_runner("modes", "run_modes", "compute and write the bridge modes")
+_case_runner(("bridge", "export"), "run_bridge_export",
+             "write the case's bridge as a modal file, DIR/bridge_modes.nc (read with bridge.source = \"modal\")")
 _case_runner("deterministic", "run_deterministic",
              "compute and write the deterministic (mean) response of the train crossing the bridge")
 

@@ -17,6 +17,7 @@ from montecarlo.hsm import HarmonicSuperposition
 from montecarlo.runner import run_mc, save_mc
 from pem import case as case_mod
 from pem import runfolder
+from pem.bridges.modal_file import write_modal_file
 from pem.io import ensure_dir, write_csv
 from pem.model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
 from pem.parallel import dask_client
@@ -56,6 +57,20 @@ def run_modes(case: dict, out_dir) -> None:
     f, d = modes_table(case)
     write_csv(Path(out) / "modes.csv",
               {"mode": np.arange(1, len(f) + 1), "frequency_hz": f, "description": np.array(d, dtype=object)})
+
+
+def run_bridge_export(case: dict, out_dir) -> Path:
+    """Write ``out_dir/bridge_modes.nc``, the modal file (:mod:`pem.bridges.modal_file`) of the
+    case's bridge: its modes below ``bridge.mode_cutoff`` at the deck's stations, named by the
+    case, with the case's hash as its source hash. Returns the file's path."""
+    bridge = case_bridge(case)
+    if bridge is None:
+        raise case_mod.CaseError("bridge.rigid = true: there is no bridge to export")
+    source = ("pemvbi finite-element bridge" if case["bridge"]["source"] == "fe"
+              else f"modal file {case['bridge']['modal_file']}")
+    return write_modal_file(Path(ensure_dir(out_dir)) / "bridge_modes.nc", bridge,
+                            name=f"{case_mod.bridge_length(case):g} m, {case['bridge']['n_spans']} spans",
+                            source=source, source_hash=case_mod.case_hash(case))
 
 
 def run_deterministic(case: dict, out_dir) -> None:

@@ -80,7 +80,7 @@ def test_api_reference_lists_every_module():
     text = (DOCS / "api.rst").read_text(encoding="utf-8")
     listed = set(re.findall(r"^   ([a-z_.]+)$", text, flags=re.M))
     modules = {".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__")
-               for pkg in ("pem", "montecarlo", "reliability") for p in (REPO / pkg).glob("*.py")}
+               for pkg in ("pem", "montecarlo", "reliability") for p in (REPO / pkg).rglob("*.py")}
     assert listed == modules
 
 

@@ -3,18 +3,25 @@ bridge; a bad file is refused with one line naming the file, the variable and wh
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import xarray as xr
 
 import pem
+from reliability import cli
 from pem.bridges import modal_file
 from pem.bridges.modal_file import content_hash, modal_dataset, read_modal_file, write_modal_file
 from pem.case import CaseError
 from pem.deck_line import DeckLine
 from pem.model import case_bridge
+from reliability.commands import run_bridge_export
 
-from cases import small
+from cases import cli_sets, small
 
 
 @pytest.fixture(scope="module")
@@ -169,3 +176,71 @@ def test_shapes_of_other_stations_and_missing_file_are_refused(paper, tmp_path):
         _read(path, bridge)
     with pytest.raises(CaseError, match="file not found"):
         _read(tmp_path / "absent.nc", bridge)
+
+
+# --------------------------------------------------------------------------- the case's bridge.source
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pemvbi(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "reliability.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600, env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+@pytest.mark.slow
+def test_pem_from_the_exported_modal_file_equals_the_built_in_run(tmp_path):
+    """``pemvbi bridge export`` writes the paper bridge's modal file; ``pemvbi pem`` in a fresh
+    process with ``bridge.source = "modal"`` gives the built-in run's sigma, PSD and cov(P, Q)
+    to the float32 columns' resolution (about 1e-6 of sigma, tests/test_precision.py; the
+    damping passes through its ratios) and its mean to float64 round-off."""
+    sets = cli_sets(small(24))
+    r = _pemvbi("bridge", "export", *sets, "--out", "modal", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    modal = tmp_path / "modal" / "bridge_modes.nc"
+    r = _pemvbi("pem", *sets, "--set", "bridge.source=modal", "--set", f"bridge.modal_file={modal}",
+                "--jobs", "1", "--out", "run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    got = pem.PEMResult.load(tmp_path / "run" / "pem.nc")
+    ref = pem.run_pem(pem.load_case("paper", small(24)))
+    assert got.names == ref.names and got.case["bridge"]["source"] == "modal"
+    for name in ("std", "std_rate", "psd", "pq_cov"):
+        a, b = np.asarray(getattr(got, name), float), np.asarray(getattr(ref, name), float)
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 * np.abs(b).max(), err_msg=name)
+    np.testing.assert_allclose(got.mean, ref.mean, rtol=1e-12, atol=1e-12 * np.abs(ref.mean).max())
+
+
+def test_export_reads_back_through_the_case(tmp_path, small_case):
+    """The exported file as the case's bridge: the same modes below the cut-off, and a lower
+    cut-off keeps fewer of them."""
+    case = small_case(16)
+    path = run_bridge_export(case, tmp_path)
+    built = case_bridge(case)
+    modal = case_bridge(pem.load_case("paper", [*small(16), "bridge.source=modal", f"bridge.modal_file={path}"]))
+    np.testing.assert_array_equal(modal.frequencies_hz, built.frequencies_hz)
+    assert modal.source_hash == pem.case.case_hash(case)
+    fewer = case_bridge(pem.load_case("paper", [*small(16), "bridge.source=modal", f"bridge.modal_file={path}",
+                                                "bridge.mode_cutoff=40"]))
+    np.testing.assert_array_equal(fewer.frequencies_hz, built.frequencies_hz[built.frequencies_hz < 40])
+    np.testing.assert_array_equal(fewer.track_shapes([10.0]), built.track_shapes([10.0])[..., built.frequencies_hz < 40])
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["bridge.source=modal"], 'bridge.source = "modal": needs bridge.modal_file'),
+    (["bridge.modal_file=MODAL"], 'bridge.modal_file = "MODAL": read only with bridge.source = "modal"'),
+    (["bridge.source=modal", "bridge.modal_file=MODAL", "bridge.span_length=30"],
+     "are not those of bridge.n_spans = 2, bridge.span_length = 30.0"),
+    (["bridge.source=modal", "bridge.modal_file=MODAL", "bridge.n_spans=3"], "its 2 spans"),
+    (["bridge.source=modal", "bridge.modal_file=MODAL", "bridge.mode_cutoff=2", "outputs.deck_filter_cutoff=1.5"],
+     "bridge.mode_cutoff = 2.0: must be > the lowest mode of bridge.modal_file"),
+    (["bridge.source=modal", "bridge.modal_file=absent.nc"], "bridge.modal_file = \"absent.nc\": file not found"),
+])
+def test_case_errors_of_the_modal_source_are_one_line_exit_2(tmp_path, monkeypatch, capsys, extra, needle):
+    monkeypatch.chdir(tmp_path)
+    path = run_bridge_export(pem.load_case("paper", small(16)), tmp_path)
+    sets = cli_sets([*small(16), *(e.replace("MODAL", str(path)) for e in extra)])
+    capsys.readouterr()
+    status = cli.main(["case", "check", "paper", *sets])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and err.startswith("pemvbi: error: "), err
+    assert needle.replace("MODAL", str(path)) in err, err

@@ -45,7 +45,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +122,19 @@ class ModalFileBridge(ModalQuantities):
     def bearings(self) -> np.ndarray:
         """x of all bearings, ascending (2 per span)."""
         return np.sort(self.bearings_x.ravel())
+
+    def below(self, cutoff_hz: float) -> "ModalFileBridge":
+        """The bridge of the modes below ``cutoff_hz`` (Hz) only."""
+        keep = self.frequencies_hz < cutoff_hz
+        if keep.all():
+            return self
+        f, c = self.frequencies_hz[keep], self.damping[keep]
+        for arr in (f, c):
+            arr.flags.writeable = False
+        pick = np.flatnonzero(keep)
+        return replace(self, frequencies_hz=f, damping=c, deck=self.deck.select(keep),
+                       descriptions=tuple(self.descriptions[i] for i in pick),
+                       mode_classes=tuple(self.mode_classes[i] for i in pick))
 
     def modes_of_class(self, cls: str) -> np.ndarray:
         """Indices of the modes of class ``cls`` (the file's ``mode_class``)."""
