@@ -14,6 +14,9 @@ Modules, one per concept:
 * :mod:`reliability.comparison` -- PEM against Monte Carlo at one speed;
 * :mod:`reliability.findings` -- the paper's findings checked: dominant frequencies in every
   reading of its PSD figures, the factors' normality, the common range;
+* :mod:`reliability.safety` -- a design's safety as numbers to assert (first passage and
+  utilisation over factors and speeds), the fixture ``pemvbi_safety`` of
+  :mod:`reliability.pytest_plugin`;
 * :mod:`reliability.verdict` -- the verdict of one speed: the governing factor, the limits, PEM
   against Monte Carlo;
 * :mod:`reliability.plots`, :mod:`reliability.report`, :mod:`reliability.sweep` -- figures, the
@@ -27,7 +30,8 @@ The public API, re-exported here: :func:`analyse` and :class:`SpeedAnalysis` (PE
 Monte Carlo at one speed), :func:`run_report` and :func:`run_sweep` (the HTML report and the
 speed sweep), :func:`write_report` (the report of analyses made before), :func:`factor_distributions` (the safety factors' distributions from a PEM result),
 :func:`three_sigma_envelope`, :func:`table6` and :func:`dominant_frequencies` (the paper's
-statements on dominant frequencies, checked).
+statements on dominant frequencies, checked) and :func:`safety_check` (first passage and
+extreme values of every factor at every speed).
 """
 
 from pem.exports import lazy_exports
@@ -36,7 +40,7 @@ from pem.exports import lazy_exports
 EXPORTS = {
     "analyse": "comparison", "SpeedAnalysis": "comparison", "run_report": "report", "write_report": "report",
     "run_sweep": "sweep", "factor_distributions": "factors", "three_sigma_envelope": "envelopes",
-    "table6": "sigma_bins", "dominant_frequencies": "findings",
+    "table6": "sigma_bins", "dominant_frequencies": "findings", "safety_check": "safety",
 }
 
 __all__ = list(EXPORTS)

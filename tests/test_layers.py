@@ -39,6 +39,7 @@ LAZY = {
     "montecarlo/runner.py": {"xarray"},
     "pem/parallel.py": {"joblib", "joblib.externals.loky", "tqdm.auto", "dask", "dask.distributed"},
     "montecarlo/pytest_plugin.py": {"pem.case", "pem.pseudo_excitation", "montecarlo.runner", "montecarlo.gates"},
+    "reliability/pytest_plugin.py": {"reliability.safety"},
 }
 
 
@@ -155,6 +156,7 @@ HEAVY = ("numba", "matplotlib", "xarray", "pandas", "joblib", "dask", "pem.model
 @pytest.mark.parametrize("module, absent", [
     ("reliability.cli", HEAVY),
     ("montecarlo.pytest_plugin", HEAVY),
+    ("reliability.pytest_plugin", HEAVY),
     ("pem", HEAVY + ("pem.case",)),
     ("reliability", HEAVY),
     ("montecarlo", HEAVY),
