@@ -249,6 +249,52 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _girder(text: str) -> list[int]:
+    """One girder's deck nodes: ``A:B`` (the tags A to B) or ``A,B,C``."""
+    try:
+        if ":" in text:
+            a, b = (int(t) for t in text.split(":"))
+            nodes = list(range(a, b + 1))
+        else:
+            nodes = [int(t) for t in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be node tags A:B or A,B,C") from None
+    if len(nodes) < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: a girder needs at least 2 deck nodes")
+    return nodes
+
+
+def _span_bearings(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(t) for t in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be X1,X2, the x of a span's two bearings in m") from None
+    return a, b
+
+
+def _opensees_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("script", type=Path, metavar="SCRIPT.py", help="an OpenSeesPy script that builds the bridge")
+    p.add_argument("--deck-nodes", type=_girder, nargs="+", default=None, metavar="A:B",
+                   help="each girder's deck nodes in order along the track, A:B or A,B,C (default: the "
+                        "script's DECK_NODES)")
+    p.add_argument("--bearings", type=_span_bearings, nargs="+", default=None, metavar="X1,X2",
+                   help="each span's two bearings, x in m (default: the script's BEARINGS)")
+    p.add_argument("--modes", type=_positive_int, default=200, metavar="N", help="the lowest modes kept (default 200)")
+    p.add_argument("--damping-ratio", type=float, default=0.01, metavar="ZETA",
+                   help="every mode's damping ratio, or Rayleigh's with --rayleigh-frequencies (default 0.01)")
+    p.add_argument("--rayleigh-frequencies", type=_positive_float, nargs=2, default=None, metavar=("F1", "F2"),
+                   help="Rayleigh damping: the damping ratio at these two frequencies, Hz")
+
+
+@command("bridge", "from-opensees", help="write the modal file DIR/bridge_modes.nc of an OpenSeesPy model",
+         parents=(OUT_OPTIONS,), configure=_opensees_options)
+def _bridge_from_opensees(args: argparse.Namespace) -> int:
+    computing_module("reliability.commands").run_bridge_from_opensees(
+        args.script, ensure_dir(args.out), n_modes=args.modes, damping_ratio=args.damping_ratio,
+        rayleigh_frequencies=args.rayleigh_frequencies, deck_nodes=args.deck_nodes, bearings=args.bearings)
+    return 0
+
+
 def _irregularity_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--length", type=_positive_float, required=True, metavar="M",
                    help="track length of the sample, m")

@@ -18,6 +18,7 @@ from montecarlo.runner import run_mc, save_mc
 from pem import case as case_mod
 from pem import runfolder
 from pem.bridges.modal_file import write_modal_file
+from pem.bridges.opensees import modal_file_from_script
 from pem.io import ensure_dir, write_csv
 from pem.model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
 from pem.parallel import dask_client
@@ -71,6 +72,13 @@ def run_bridge_export(case: dict, out_dir) -> Path:
     return write_modal_file(Path(ensure_dir(out_dir)) / "bridge_modes.nc", bridge,
                             name=f"{case_mod.bridge_length(case):g} m, {case['bridge']['n_spans']} spans",
                             source=source, source_hash=case_mod.case_hash(case))
+
+
+def run_bridge_from_opensees(script, out_dir, **options) -> Path:
+    """Write ``out_dir/bridge_modes.nc``, the modal file of the OpenSeesPy model that ``script``
+    builds (:func:`pem.bridges.opensees.modal_file_from_script` with ``options``). Returns the
+    file's path."""
+    return modal_file_from_script(script, Path(ensure_dir(out_dir)) / "bridge_modes.nc", **options)
 
 
 def run_deterministic(case: dict, out_dir) -> None:

@@ -36,6 +36,7 @@ LAZY = {
     "pem/pseudo_excitation.py": {"xarray"},
     "pem/results.py": {"xarray"},
     "pem/bridges/modal_file.py": {"xarray"},
+    "pem/bridges/opensees.py": {"openseespy.opensees"},
     "montecarlo/runner.py": {"xarray"},
     "pem/parallel.py": {"joblib", "joblib.externals.loky", "tqdm.auto", "dask", "dask.distributed"},
     "montecarlo/pytest_plugin.py": {"pem.case", "pem.pseudo_excitation", "montecarlo.runner", "montecarlo.gates"},

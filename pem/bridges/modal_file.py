@@ -56,7 +56,7 @@ from ..case import CaseError
 from ..deck_line import COMPONENTS, DeckLine
 from ..io import atomic_save_netcdf, read_netcdf
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "UNITS", "ModalFileBridge", "content_hash", "modal_dataset",
+__all__ = ["FORMAT", "FORMAT_VERSION", "UNITS", "ModalFileBridge", "content_hash", "modal_dataset", "dataset_of_arrays",
            "write_modal_file", "read_modal_file", "bridge_from_dataset"]
 
 FORMAT = "pemvbi-bridge-modes"
@@ -162,22 +162,36 @@ def modal_dataset(bridge, *, name: str, source: str = "", source_hash: str = "")
     """The modal file's dataset (module docstring) of a bridge with a deck line: the built-in
     :class:`pem.bridge.BridgeModes` (its FE deck nodes as the stations, all six components, its
     strain-energy classes) or a :class:`ModalFileBridge`."""
+    deck = bridge.deck
+    return dataset_of_arrays(
+        frequency=bridge.frequencies_hz, damping_ratio=bridge.damping_ratios, x=deck.x, piece=deck.piece,
+        shapes=deck.shapes, bearings=np.asarray(bridge.bearings(), float).reshape(-1, 2),
+        descriptions=bridge.descriptions, mode_classes=_classes(bridge), name=name, source=source,
+        source_hash=source_hash)
+
+
+def dataset_of_arrays(*, frequency, damping_ratio, x, piece, shapes, bearings, descriptions=None,
+                      mode_classes=None, name: str, source: str = "", source_hash: str = ""):
+    """The modal file's dataset from arrays: ``frequency`` and ``damping_ratio`` (n_modes,),
+    ``x`` and ``piece`` (n_stations,), ``shapes`` (n_stations, 6, n_modes) with the components
+    ux, uy, uz, rx, ry, rz, ``bearings`` (n_spans, 2), optional ``descriptions`` and
+    ``mode_classes`` (n_modes,), the attributes; with its content hash."""
     import xarray as xr  # a slow import, kept off the command line's start-up and error path
 
-    deck = bridge.deck
-    shapes = np.asarray(deck.shapes)                     # (station, 6, mode)
-    zeta = np.asarray(bridge.damping_ratios, float)
+    shapes = np.asarray(shapes, float)
     data = {
-        "frequency": ("mode", np.asarray(bridge.frequencies_hz, float)),
-        "damping_ratio": ("mode", zeta),
-        "x": ("station", np.asarray(deck.x, float)),
-        "piece": ("station", np.asarray(deck.piece, np.int64)),
-        "bearings": (("span", "end"), np.asarray(bridge.bearings(), float).reshape(-1, 2)),
+        "frequency": ("mode", np.asarray(frequency, float)),
+        "damping_ratio": ("mode", np.asarray(damping_ratio, float)),
+        "x": ("station", np.asarray(x, float)),
+        "piece": ("station", np.asarray(piece, np.int64)),
+        "bearings": (("span", "end"), np.asarray(bearings, float)),
         **{c: (("mode", "station"), shapes[:, k, :].T) for k, c in enumerate(COMPONENTS)},
-        "description": ("mode", np.array(bridge.descriptions, dtype=object)),
-        "mode_class": ("mode", np.array(_classes(bridge), dtype=object)),
     }
-    ds = xr.Dataset({k: v for k, v in data.items()})
+    if descriptions is not None:
+        data["description"] = ("mode", np.array(list(descriptions), dtype=object))
+    if mode_classes is not None:
+        data["mode_class"] = ("mode", np.array(list(mode_classes), dtype=object))
+    ds = xr.Dataset(data)
     for k, unit in UNITS.items():
         ds[k].attrs["units"] = unit
     ds.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, name=str(name), source=str(source),

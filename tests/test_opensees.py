@@ -1,0 +1,95 @@
+"""pem.bridges.opensees: the paper bridge modelled in OpenSeesPy (docs/examples), read through
+its modal file, is the built-in bridge; the command's bad input is one line with exit status 2."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pem
+from pem.bridges.modal_file import read_modal_file
+from pem.bridges.opensees import rayleigh_ratios
+from pem.model import case_bridge
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "docs" / "examples" / "opensees_paper_bridge.py"
+
+
+def _pemvbi(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "reliability.cli", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600, env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+@pytest.fixture(scope="module")
+def modal(tmp_path_factory):
+    """``pemvbi bridge from-opensees`` of the example: its modes with Rayleigh damping of 1 % at
+    7 and 15 Hz, the paper case's."""
+    out = tmp_path_factory.mktemp("opensees")
+    r = _pemvbi("bridge", "from-opensees", str(SCRIPT), "--modes", "130", "--damping-ratio", "0.01",
+                "--rayleigh-frequencies", "7", "15", "--out", str(out), cwd=out)
+    assert r.returncode == 0, r.stderr + r.stdout
+    return out / "bridge_modes.nc"
+
+
+def test_opensees_paper_bridge_is_the_built_in_bridge(modal):
+    """Every mode below the cut-off within 0.1 % in frequency (the issue's bound), the damping the
+    same Rayleigh law, and the deck shapes mass-normalised alike. Two models that differ by a
+    small relative change d of the operator (measured by the largest relative frequency
+    difference) mix a mode with its neighbours by d over their relative frequency gap, to first
+    order: each mode's shape error times its gap stays below 2 d (omega^2 changes by 2 d)."""
+    built = case_bridge(pem.load_case("paper"))
+    os_bridge = read_modal_file(modal, eccentricity=2.5, track_height=1.5).below(150.0)
+    assert os_bridge.n_modes == built.n_modes
+    f = built.frequencies_hz
+    np.testing.assert_allclose(os_bridge.frequencies_hz, f, rtol=1e-3)
+    np.testing.assert_allclose(os_bridge.damping_ratios, built.damping_ratios, rtol=1e-3)
+    np.testing.assert_allclose(os_bridge.deck.x, built.deck.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(os_bridge.bearings(), built.bearings(), rtol=0, atol=1e-9)
+    d = np.abs(os_bridge.frequencies_hz / f - 1).max()
+    a, b = built.deck.shapes, os_bridge.deck.shapes  # (station, 6, mode)
+    for m in range(built.n_modes):
+        gap = np.min(np.abs(np.delete(f, m) / f[m] - 1))
+        sign = np.sign(np.sum(a[:, :, m] * b[:, :, m]))
+        err = np.linalg.norm(sign * b[:, :, m] - a[:, :, m]) / np.linalg.norm(a[:, :, m])
+        assert err * gap <= 2 * d, (m, f[m], err, gap, d)
+
+
+def test_rayleigh_ratios_are_the_built_in_law():
+    built = case_bridge(pem.load_case("paper"))
+    np.testing.assert_allclose(rayleigh_ratios(built.frequencies_hz, 0.01, 7.0, 15.0), built.damping_ratios,
+                               rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_pem_through_the_opensees_modal_file_within_one_percent(modal):
+    """The PEM at 300 km/h on the OpenSees bridge: every output's sigma(t) within 1 % of the
+    built-in run at every step where sigma exceeds 5 % of its maximum."""
+    base = {"train.n_cars": 2, "analysis.speed_kmh": 300.0, "track.n_frequencies": 50}
+    ref = pem.run_pem(pem.load_case("paper", base), psd_outputs=())
+    got = pem.run_pem(pem.load_case("paper", {**base, "bridge.source": "modal", "bridge.modal_file": str(modal)}),
+                      psd_outputs=())
+    assert got.names == ref.names
+    mask = ref.std > 0.05 * ref.std.max(axis=1, keepdims=True)
+    rel = np.abs(got.std[mask] / ref.std[mask] - 1)
+    assert rel.max() < 0.01, rel.max()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["missing.py"], "OpenSees script 'missing.py': file not found"),
+    ([str(SCRIPT), "--deck-nodes", "1:17", "999:1000"], "deck node 999: not a node of the OpenSees model"),
+    ([str(SCRIPT), "--deck-nodes", "5"], "'5': a girder needs at least 2 deck nodes"),
+    ([str(SCRIPT), "--bearings", "1.0"], "'1.0': must be X1,X2"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
+    """A bad script or node is one line ``pemvbi: error: ...``; a malformed option is argparse's
+    usage error, as for every command; exit status 2 and no file either way."""
+    r = _pemvbi("bridge", "from-opensees", *args, "--out", "o", cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.startswith("pemvbi") and "error:" in x]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not (tmp_path / "o" / "bridge_modes.nc").exists()
