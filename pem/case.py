@@ -1089,7 +1089,7 @@ def schema_markdown() -> str:
             if f.kind == "bool":
                 allowed = "true, false"
             elif f.kind == "path":
-                allowed = '"" or a CSV file'
+                allowed = '"" or a file path'
             elif f.kind == "str" and not f.choices:
                 allowed = "non-empty"
             rows.append(f"| `{table}.{key}` | {kinds[f.kind]} | {f.unit} | {allowed} | {f.description} |")

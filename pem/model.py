@@ -66,9 +66,10 @@ def case_car(case: dict) -> VehicleUnit:
                     gravity=float(case["analysis"]["gravity"]))
 
 
-def case_bridge(case: dict) -> BridgeModes | None:
-    """The bridge modes of a validated case, calibrated and cached (:func:`pem.bridge.bridge_modes`);
-    None on rigid track.
+def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
+    """The bridge modes of a validated case, cached: with ``bridge.source = "fe"`` the calibrated
+    finite-element bridge (:func:`pem.bridge.bridge_modes`), with ``"modal"`` the modal file's
+    (:func:`_modal_bridge`); None on rigid track.
 
     A bridge that the model cannot realise (:class:`pem.bridge_fe.BridgeModelError`: a span frequency
     target that the calibration cannot reach, no mode below the cutoff) is a failure of the case's
@@ -101,11 +102,9 @@ def _modal_bridge(case: dict) -> ModalFileBridge:
     path = Path(b["modal_file"])
     stat = path.stat()
     track = case["track"]
-    bridge = _read_modal(str(path.resolve()), stat.st_mtime_ns, stat.st_size,
-                         float(track["eccentricity"]), float(track["height"]))
+    bridge, lowest = _read_modal(str(path.resolve()), stat.st_mtime_ns, stat.st_size,
+                                 float(track["eccentricity"]), float(track["height"]), float(b["mode_cutoff"]))
     name = f"bridge.modal_file = {case_mod.format_value(b['modal_file'])}"
-    lowest = float(bridge.frequencies_hz[0])
-    bridge = bridge.below(float(b["mode_cutoff"]))
     if bridge.n_modes == 0:
         raise case_mod.CaseError(f"bridge.mode_cutoff = {case_mod.format_value(b['mode_cutoff'])}: must be > the "
                                  f"lowest mode of {name}, {lowest:.6g} Hz")
@@ -125,9 +124,13 @@ def _modal_bridge(case: dict) -> ModalFileBridge:
 
 
 @functools.lru_cache(maxsize=8)
-def _read_modal(path: str, mtime_ns: int, size: int, eccentricity: float, track_height: float) -> ModalFileBridge:
-    """:func:`pem.bridges.modal_file.read_modal_file`, cached by the file's path, time and size."""
-    return read_modal_file(path, eccentricity=eccentricity, track_height=track_height)
+def _read_modal(path: str, mtime_ns: int, size: int, eccentricity: float, track_height: float,
+                cutoff_hz: float) -> tuple[ModalFileBridge, float]:
+    """The file's bridge below ``cutoff_hz`` (:func:`pem.bridges.modal_file.read_modal_file`) and its
+    lowest frequency, cached by the file's path, time and size and the cut-off: one bridge object
+    per file, whose rail tables (:mod:`pem.coupling`) are then built once."""
+    bridge = read_modal_file(path, eccentricity=eccentricity, track_height=track_height)
+    return bridge.below(cutoff_hz), float(bridge.frequencies_hz[0])
 
 
 def check_inputs(case: dict) -> None:

@@ -29,7 +29,7 @@ from pem.vehicle import vehicle_modes
 from .report import Report, run_report
 from .sweep import run_sweep
 
-__all__ = ["run_modes", "run_deterministic", "modes_table", "run_pem_command", "run_irregularity",
+__all__ = ["run_modes", "run_bridge_export", "run_bridge_from_opensees", "run_deterministic", "modes_table", "run_pem_command", "run_irregularity",
            "run_mc_command", "run_report_command", "run_sweep_command"]
 
 

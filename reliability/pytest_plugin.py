@@ -34,7 +34,7 @@ def pytest_addoption(parser):
 
 @pytest.fixture(scope="session")
 def pemvbi_safety(pemvbi_case, request):
-    from reliability.safety import safety_check
+    from reliability.safety import safety_check  # the model's import, only where the fixture is used
 
     o = request.config.option
     speeds = o.pemvbi_speeds

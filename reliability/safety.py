@@ -50,6 +50,9 @@ class Governing(float):
         self.what, self.row, self.context = what, dict(row), tuple(context)
         return self
 
+    def __reduce__(self):
+        return (Governing, (float(self), self.what, self.row, self.context))
+
     def explain(self) -> str:
         """One line: the number, its factor, speed, place, and the extreme value against the limit."""
         r = self.row

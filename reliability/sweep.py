@@ -28,6 +28,7 @@ import pandas as pd
 from pem import case as case_mod
 from pem import runfolder
 from pem.io import atomic_write_text, ensure_dir
+from pem.model import case_bridge
 from pem.parallel import run_tasks
 from pem.pseudo_excitation import plan_pem
 
@@ -40,12 +41,23 @@ from .units import shown_by_factor
 __all__ = ["resonance_speeds", "run_sweep", "sweep_speed"]
 
 
+def _first_vertical(case: dict) -> float:
+    """The first vertical span frequency, Hz: the case's target, or with a modal file its first
+    mode of class span_vertical (the target where the file classifies none)."""
+    if case["bridge"]["source"] == "modal":
+        bridge = case_bridge(case)
+        idx = bridge.modes_of_class("span_vertical")
+        if len(idx):
+            return float(bridge.frequencies_hz[idx[0]])
+    return float(case["bridge"]["vertical_frequency"])
+
+
 def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float]]:
     """(i, v in km/h) with v = f d / i inside the range of ``speeds_kmh`` (f: first vertical span
     frequency, d: car length)."""
     if case["bridge"]["rigid"]:
         return []
-    f, d = float(case["bridge"]["vertical_frequency"]), float(case["train"]["car_length"])
+    f, d = _first_vertical(case), float(case["train"]["car_length"])
     lo, hi = min(speeds_kmh), max(speeds_kmh)
     out = []
     for i in range(1, 100):

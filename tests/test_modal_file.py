@@ -83,8 +83,8 @@ def test_slopes_estimated_without_rotations_converge_at_second_order(paper):
         back = modal_file.bridge_from_dataset(ds, eccentricity=bridge.parameters.eccentricity,
                                               track_height=bridge.parameters.track_height)
         x = np.linspace(bridge.deck_start, bridge.deck_end, 4001)
-        ref, got = bridge.section_shapes(x)[2], back.section_shapes(x)[2]  # uz
-        errors.append(np.abs(got - ref).max() / np.abs(ref).max())
+        ref, got = bridge.section_shapes(x), back.section_shapes(x)
+        errors.append(max(np.abs(got[c] - ref[c]).max() / np.abs(ref[c]).max() for c in (1, 2)))  # uy, uz
     assert errors[1] < errors[0] / 3, errors
 
 
@@ -150,6 +150,9 @@ _tamper.keep = ("content_hash",)
     (_set("piece", -1, 7), "variable piece: must be integers 0, 1, ..."),
     (_set("bearings", (0, 0), -50.0), "variable bearings: each span's two bearings must lie on the deck"),
     (_tamper, "attribute content_hash does not match"),
+    (lambda ds: ds.attrs.update(format_version=1.7), "attribute format_version = 1.7: must be the integer 1"),
+    (lambda ds: ds.attrs.update(format="other"), "attribute format = 'other': must be 'pemvbi-bridge-modes'"),
+    (_set("bearings", slice(1, None), [0.55, 32.05]), "each span after the one before"),
 ])
 def test_bad_file_is_refused_with_one_line(paper, tmp_path, change, needle):
     _, bridge = paper
@@ -161,6 +164,16 @@ def test_bad_file_is_refused_with_one_line(paper, tmp_path, change, needle):
     message = str(err.value)
     assert "\n" not in message and message.startswith(repr(str(path))), message
     assert needle in message, message
+
+
+def test_a_deck_of_fewer_than_two_stations_is_refused(paper, tmp_path):
+    _, bridge = paper
+    ds = modal_dataset(bridge, name="paper").isel(station=slice(0, 0))
+    ds.attrs["content_hash"] = content_hash(ds)
+    path = tmp_path / "empty.nc"
+    ds.to_netcdf(path, engine="h5netcdf")
+    with pytest.raises(CaseError, match="dimension station has size 0: a deck needs at least 2 stations"):
+        _read(path, bridge)
 
 
 def test_shapes_of_other_stations_and_missing_file_are_refused(paper, tmp_path):

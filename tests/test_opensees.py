@@ -54,7 +54,7 @@ def test_opensees_paper_bridge_is_the_built_in_bridge(modal):
     a, b = built.deck.shapes, os_bridge.deck.shapes  # (station, 6, mode)
     for m in range(built.n_modes):
         gap = np.min(np.abs(np.delete(f, m) / f[m] - 1))
-        sign = np.sign(np.sum(a[:, :, m] * b[:, :, m]))
+        sign = 1.0 if np.sum(a[:, :, m] * b[:, :, m]) >= 0 else -1.0
         err = np.linalg.norm(sign * b[:, :, m] - a[:, :, m]) / np.linalg.norm(a[:, :, m])
         assert err * gap <= 2 * d, (m, f[m], err, gap, d)
 

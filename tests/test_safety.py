@@ -54,9 +54,13 @@ def test_safety_fixture_passes_a_safe_design_and_reports_an_unsafe_one(pytester)
     fails with the governing factor, its speed, its extreme value against the limit, and every
     factor at every speed."""
     pytester.makepyfile("""
+        import pickle
+
         def test_meets_a_loose_bound(pemvbi_safety):
-            assert pemvbi_safety.first_passage_max() <= 1.0
-            assert len(pemvbi_safety.to_dataframe()) == 2 * 6
+            t = pemvbi_safety.to_dataframe()
+            assert len(t) == 2 * t["factor"].nunique() and t["factor"].nunique() == 6
+            u = pemvbi_safety.utilisation_max()
+            assert u < 10.0 and pickle.loads(pickle.dumps(u)).explain() == u.explain()
 
         def test_fails_a_bound_no_design_meets(pemvbi_safety):
             assert pemvbi_safety.utilisation_max() < 1e-9

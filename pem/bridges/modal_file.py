@@ -239,8 +239,9 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
     if ds.attrs.get("format") != FORMAT:
         _fail(f"attribute format = {ds.attrs.get('format')!r}: must be {FORMAT!r}")
     version = ds.attrs.get("format_version")
-    if version is None or int(version) != FORMAT_VERSION:
-        _fail(f"attribute format_version = {version!r}: must be {FORMAT_VERSION}")
+    if not (isinstance(version, (int, np.integer)) and int(version) == FORMAT_VERSION):
+        shown = version.item() if isinstance(version, np.generic) else version
+        _fail(f"attribute format_version = {shown!r}: must be the integer {FORMAT_VERSION}")
     missing = [v for v in REQUIRED if v not in ds.variables]
     if missing:
         _fail(f"variable {missing[0]} missing: a modal file has {', '.join(REQUIRED)}")
@@ -269,6 +270,8 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
         _fail(f"variable damping_ratio = {zeta[k]:g} at mode {k}: must be in [0, 1)")
     x = np.asarray(ds["x"].values, float)
     piece = np.asarray(ds["piece"].values)
+    if x.size < 2:
+        _fail(f"dimension station has size {x.size}: a deck needs at least 2 stations")
     if not np.array_equal(piece, np.round(piece)) or piece[0] != 0 or np.any(np.diff(piece) < 0) \
             or np.any(np.diff(piece) > 1):
         _fail("variable piece: must be integers 0, 1, ... in order along the stations")
@@ -283,9 +286,9 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
     bearings = np.asarray(ds["bearings"].values, float)
     if bearings.shape[0] == 0 or np.any(bearings[:, 1] <= bearings[:, 0]) \
             or np.any(bearings < x[0]) or np.any(bearings > x[-1]) \
-            or np.any(np.diff(bearings[:, 0]) <= 0):
+            or np.any(bearings[1:, 0] < bearings[:-1, 1]):
         _fail(f"variable bearings: each span's two bearings must lie on the deck [{x[0]:g}, {x[-1]:g}] m, "
-              "the second after the first, the spans in order")
+              "the second after the first, each span after the one before")
     stored = ds.attrs.get("content_hash")
     if stored != content_hash(ds):
         _fail("attribute content_hash does not match the variables: the file is damaged or was changed "

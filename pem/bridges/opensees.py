@@ -3,8 +3,8 @@ r"""A modal file from a user's OpenSeesPy model (the optional extra ``pemvbi[ope
 The user's script builds the bridge in OpenSeesPy's domain (SI units, x along the track, z up)
 and names its deck nodes: one list of node tags per girder (deck piece), in order along the
 track, on the section centre line. :func:`modes_of_model` solves the eigenproblem of the model
-as it stands (``eigen('-fullGenLapack', n)``, whose eigenvectors OpenSees returns
-mass-normalised, phi^T M phi = 1) and reads the six components of every mode at the deck nodes
+as it stands (``eigen('-genBandArpack', n)``, whose eigenvectors OpenSees returns
+mass-normalised, phi^T M phi = 1, also with consistent element masses) and reads the six components of every mode at the deck nodes
 (``nodeEigenvector``: ux, uy, uz, rx, ry, rz, the signs of :mod:`pem.deck_line`). The modes'
 damping ratios are the user's: one ratio for every mode, or Rayleigh damping
 
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..case import CaseError
-from .modal_file import dataset_of_arrays
+from .modal_file import bridge_from_dataset, dataset_of_arrays
 from ..io import atomic_save_netcdf
 
 __all__ = ["rayleigh_ratios", "modes_of_model", "modal_file_from_script"]
@@ -120,7 +120,10 @@ def modal_file_from_script(script, out_path, *, n_modes: int = 200, damping_rati
     script = Path(script)
     if not script.is_file():
         raise CaseError(f"OpenSees script {os.fspath(script)!r}: file not found")
-    namespace = runpy.run_path(str(script), run_name="__pemvbi_opensees__")
+    try:
+        namespace = runpy.run_path(str(script), run_name="__pemvbi_opensees__")
+    except Exception as exc:  # the user's script failed: one line, as any bad input
+        raise CaseError(f"OpenSees script {os.fspath(script)!r}: {type(exc).__name__}: {exc}") from None
     deck_nodes = namespace.get("DECK_NODES") if deck_nodes is None else deck_nodes
     bearings = namespace.get("BEARINGS") if bearings is None else bearings
     if deck_nodes is None or bearings is None:
@@ -133,4 +136,8 @@ def modal_file_from_script(script, out_path, *, n_modes: int = 200, damping_rati
                            bearings=np.asarray(bearings, float).reshape(-1, 2), name=name or script.stem,
                            source=f"OpenSeesPy script {script.name}",
                            source_hash=hashlib.sha256(script.read_bytes()).hexdigest()[:16])
+    try:  # the file must be one that the reader takes
+        bridge_from_dataset(ds, eccentricity=0.0, track_height=0.0)
+    except CaseError as exc:
+        raise CaseError(f"the modes of OpenSees script {os.fspath(script)!r} make no valid modal file: {exc}") from None
     return atomic_save_netcdf(out_path, ds)
