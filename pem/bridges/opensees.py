@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bridge_fe import rayleigh_coefficients
 from ..case import CaseError
 from .modal_file import bridge_from_dataset, dataset_of_arrays
 from ..io import atomic_save_netcdf
@@ -38,8 +39,7 @@ __all__ = ["rayleigh_ratios", "modes_of_model", "modal_file_from_script"]
 def rayleigh_ratios(frequencies_hz, damping_ratio: float, f1: float, f2: float) -> np.ndarray:
     """Rayleigh damping ratios zeta_i of modes at ``frequencies_hz`` with ``damping_ratio`` at the
     frequencies ``f1`` and ``f2`` (Hz; module docstring)."""
-    w1, w2 = 2 * math.pi * f1, 2 * math.pi * f2
-    a0, a1 = 2 * damping_ratio * w1 * w2 / (w1 + w2), 2 * damping_ratio / (w1 + w2)
+    a0, a1 = rayleigh_coefficients(damping_ratio, f1, f2)
     w = 2 * math.pi * np.asarray(frequencies_hz, float)
     return a0 / (2 * w) + a1 * w / 2
 
