@@ -160,16 +160,11 @@ class BridgeModes(ModalQuantities):
 
     def midspan(self, span: int) -> float:
         """x of mid-span of ``span`` (1-based)."""
-        p = self.parameters
-        if not 1 <= int(span) <= p.n_spans:
-            raise ValueError(f"span must be in 1..{p.n_spans}")
-        return p.span_start(int(span) - 1) + p.overhang + 0.5 * p.span_length
+        return self.parameters.layout.midspan(span)
 
     def bearings(self) -> np.ndarray:
-        """x of all bearings, ascending (2 per span)."""
-        p = self.parameters
-        return np.array([p.span_start(k) + p.overhang + j * p.span_length
-                         for k in range(p.n_spans) for j in (0, 1)])
+        """x of all bearings, ascending (2 per span; a continuous girder's inner bearing twice)."""
+        return self.parameters.layout.bearings.ravel()
 
     def modes_of_class(self, cls: str) -> np.ndarray:
         """Indices of the modes whose dominant strain-energy class is ``cls`` (a key of CLASSES)."""
@@ -179,9 +174,9 @@ class BridgeModes(ModalQuantities):
 
 
 def _deck_line(fe: FEModel, shapes_full: np.ndarray) -> DeckLine:
-    """The deck line through the deck nodes of every span, in order, each span a piece."""
-    nodes = np.concatenate([np.asarray(idx) for idx in fe.span_nodes])
-    piece = np.concatenate([np.full(len(idx), k) for k, idx in enumerate(fe.span_nodes)])
+    """The deck line through the deck nodes of every girder, in order, each girder a piece."""
+    nodes = np.concatenate([np.asarray(idx) for idx in fe.girder_nodes])
+    piece = np.concatenate([np.full(len(idx), k) for k, idx in enumerate(fe.girder_nodes)])
     dofs = 6 * nodes[:, None] + np.arange(6)
     return DeckLine.from_stations(fe.nodes[nodes, 0], piece, shapes_full[dofs])
 

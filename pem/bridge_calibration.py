@@ -27,6 +27,12 @@ the lateral class: with 15 m × 4 m piers the lowest lateral-bending mode is a c
 mode (≈ 40 % of its strain energy in the piers) that saturates near 22 Hz as EI_lateral grows, and
 then a pier-dominated mode takes its place.  ``basis="span"`` calibrates all three on the single
 span.
+
+Every span has the same section.  On a bridge of unequal spans or continuous girders the target
+of a class is still its lowest mode on the assembled model, which lies in the longest span; the
+closed-form start and the single span on rigid bearings take the longest span.  A stiffness given
+in the parameters (``EI_vertical``, ``GJ``, ``EI_lateral``: the case key ``bridge.section``) is not
+calibrated: its class is left out of the sweeps, and its status is "given".
 """
 
 from __future__ import annotations
@@ -229,7 +235,7 @@ def _run_calibration(p: BridgeParameters, tol: float, max_iter: int, basis: str 
     def span_level(classes):
         nonlocal ev1, u1
         if ev1 is None:
-            ev1 = _Evaluator(build_fe(dataclasses.replace(p, n_spans=1), sec0), targets, [], p,
+            ev1 = _Evaluator(build_fe(p.one_span(), sec0), targets, [], p,
                              label="one span on rigid bearings")
         u1, st1 = _solve_scales(ev1, classes, u1, tol, max_iter)
         failed = [c for c, (s, b) in enumerate(zip(st1, classes)) if b and s != "converged"]
@@ -240,10 +246,12 @@ def _run_calibration(p: BridgeParameters, tol: float, max_iter: int, basis: str 
                         f"lowest mode of its class jumps past the target as the stiffness grows")
         return u1
 
-    bad = [basis == "span"] * 3
+    # a stiffness given in p is not calibrated: its class keeps the closed form's scale 1
+    given = [name in p.given_section for _, name, _ in _TARGETS]
+    bad = [basis == "span" and not g for g in given]
     u = span_level(bad) if any(bad) else np.zeros(3)
     while True:
-        u, status = _solve_scales(ev, [not b for b in bad], u, tol, max_iter)
+        u, status = _solve_scales(ev, [not (b or g) for b, g in zip(bad, given)], u, tol, max_iter)
         new = [s == "infeasible" for s in status]
         if not any(new):
             break
@@ -252,8 +260,8 @@ def _run_calibration(p: BridgeParameters, tol: float, max_iter: int, basis: str 
         bad = [b or n for b, n in zip(bad, new)]
         u = np.where(bad, span_level(bad), u)
     fallback = {c: "single span on rigid bearings" for c, b in zip(_SPAN_CLASSES, bad) if b}
-    status = ["span-level" + (" (assembled-model target infeasible)" if basis == "assembled" else "")
-              if b else s for s, b in zip(status, bad)]
+    span_level_status = "span-level" + (" (assembled-model target infeasible)" if basis == "assembled" else "")
+    status = ["given" if g else span_level_status if b else s for s, b, g in zip(status, bad, given)]
     s = np.exp(u)
     section = dataclasses.replace(sec0, EI_vertical=float(sec0.EI_vertical * s[0]),
                                   GJ=float(sec0.GJ * s[1]), EI_lateral=float(sec0.EI_lateral * s[2]))

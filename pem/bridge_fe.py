@@ -1,6 +1,6 @@
 r"""Finite-element model of the case-study bridge: parameters, mesh, bearings and eigen-analysis.
 
-The bridge of Zhang et al. (2021), Section 3, Table 3 and Fig. 3: ``n_spans`` simply supported
+By default the bridge of Zhang et al. (2021), Section 3, Table 3 and Fig. 3: ``n_spans`` simply supported
 spans (31.5 m bearing to bearing, 0.55 m from beam end to bearing, 0.10 m gap) on circular column
 piers (15 m high, 4 m diameter, E = 35.5 GPa), fixed at their bases, with rigid abutments.  The
 paper gives the span mass (42 t/m) and target frequencies (first vertical 7 Hz, first torsional
@@ -14,16 +14,21 @@ travel, y to the left (as seen in the direction of travel), z up; right-handed. 
 
 Geometry
 --------
-Span k (0-based) occupies x ∈ [x_k, x_k + L + 2o], x_k = k (L + 2o + g), with L = span_length,
-o = overhang, g = gap.  Its bearings are at x_k + o and x_k + o + L.  The deck (section centre) is
-at z = 0.  Each span is meshed by beam elements between its two beam ends with nodes at the beam
-ends, at both bearings, and uniformly between the bearings with an even number of elements
-(so that mid-span is a node): with o > 0, one element per overhang and ``elements_per_span − 2``
-between the bearings (rounded up to even); with o = 0, ``elements_per_span`` (rounded up to even).
+The spans, girders, bearings and piers are placed by :class:`pem.bridge_layout.SpanLayout`:
+spans of lengths L_i bearing to bearing (``span_lengths``, or ``n_spans`` of ``span_length``),
+grouped into girders (``girders``: spans per girder; one span each by default, the paper's simply
+supported spans), each girder reaching the overhang o beyond its first and last bearing, the gap g
+between adjacent girders.  The deck (section centre) is at z = 0.  Each girder is meshed by beam
+elements between its two beam ends with nodes at the beam ends, at every bearing, and uniformly
+between adjacent bearings with an even number of elements per span (so that mid-span is a node):
+with o > 0, ``elements_per_span − 2`` between the bearings of a span (rounded up to even) and one
+element per overhang; with o = 0, ``elements_per_span`` (rounded up to even).
 
-Between spans k and k+1 stands one pier at the midpoint of the two adjacent bearings,
-x_p = x_k + L + 2o + g/2 (which is also the middle of the gap; the rigid links are ±(o + g/2) long), a vertical circular column from
-z = −pier_height (fixed base) to its top node at z = 0, meshed with ``elements_per_pier`` elements.
+Between spans i and i+1 stands one pier (:attr:`pem.bridge_layout.SpanLayout.pier_x`): under the
+common bearing of a continuous girder, or at the midpoint of the two adjacent bearings where two
+girders end (the middle of the gap; the rigid links are ±(o + g/2) long).  A pier is a vertical
+circular column from z = −pier_height (fixed base) to its top node at z = 0, meshed with
+``elements_per_pier`` elements.
 Pier section: A = πD²/4, I = πD⁴/64 (both axes), J = πD⁴/32, G = E/(2(1+ν)), mass ρA per length,
 torsional mass moment ρJ per length.  For n_spans = 1 there are no piers.
 
@@ -31,18 +36,21 @@ Element matrices: :mod:`pem.beam` (3D Euler–Bernoulli, consistent mass; Przemi
 
 Bearings and constraints
 ------------------------
-Each span-end bearing node b is tied to its support point, eliminating DOFs by a transformation
+Each bearing node b is tied to its support point, eliminating DOFs by a transformation
 u_full = T u_reduced (exact constraints, no stiff springs):
 
-* abutment (first bearing of span 1, last bearing of the last span): tied to rigid ground;
-* pier top node t, through a rigid horizontal link r = (x_b − x_p, 0, 0):
+* abutment (the first bearing of the first span, the last bearing of the last span): tied to
+  rigid ground;
+* pier top node t, through a rigid horizontal link r = (x_b − x_p, 0, 0) (r = 0 under a
+  continuous girder):
   u_b = u_t + θ_t × r, i.e. ux_b = ux_t, uy_b = uy_t + r_x rz_t, uz_b = uz_t − r_x ry_t, and
   rx_b = rx_t.
 
-Tied at both bearings of every span: uz, uy, rx (vertical, lateral, torsional support).
-Tied at the first bearing (smaller x) of every span only: ux (fixed bearing; the other one slides).
-Free at both bearings: ry, rz (simply supported in bending).  So span 1 is held longitudinally
-by the first abutment and span k+1 by pier k.
+Tied at every bearing: uz, uy, rx (vertical, lateral, torsional support).
+Tied at the first bearing (smaller x) of every girder only: ux (fixed bearing; the others slide).
+Free at every bearing: ry, rz (the girder turns freely over its supports in bending).  So the
+first girder is held longitudinally by the first abutment and a girder starting at pier k by
+pier k.
 
 Modelling assumptions (all stated here on purpose):
 
@@ -53,8 +61,9 @@ Modelling assumptions (all stated here on purpose):
   section centre), torsional mass moment I_m for rx, rotary inertia of bending neglected;
 * the track (eccentricity e, rail-top height h) enters only through :meth:`pem.bridge.BridgeModes.track_shapes`,
   not through the mass or stiffness (the mass is not offset);
-* span EA is taken from the parameters (not calibrated); span EI_vertical, EI_lateral, GJ are
-  calibrated (:mod:`pem.bridge_calibration`).
+* every span has the same section; span EA is taken from the parameters (not calibrated); span
+  EI_vertical, EI_lateral, GJ are given (``EI_vertical``, ``EI_lateral``, ``GJ``) or calibrated
+  (:mod:`pem.bridge_calibration`).
 
 Eigen-analysis
 --------------
@@ -76,9 +85,15 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from . import beam
+from .bridge_layout import SpanLayout, girders_of
+from .closed_forms import span_frequencies
 
-__all__ = ["BridgeParameters", "BridgeModelError", "SpanSection", "FEModel", "CLASSES", "CLASS_NAMES", "DOMINANCE",
-           "span_closed_form_section", "rayleigh_coefficients", "build_fe", "span_node_x", "eigenmodes",
+#: The span stiffnesses that can be given instead of calibrated (BridgeParameters fields, the
+#: sub-keys of the case key ``bridge.section``).
+SECTION_KEYS = ("EI_vertical", "EI_lateral", "GJ")
+
+__all__ = ["SECTION_KEYS", "BridgeParameters", "BridgeModelError", "SpanSection", "FEModel", "CLASSES", "CLASS_NAMES", "DOMINANCE",
+           "span_closed_form_section", "rayleigh_coefficients", "build_fe", "girder_node_x", "eigenmodes",
            "eigenmodes_by_plane", "plane_partitions", "strain_energy_fractions", "first_of_class"]
 
 #: Strain-energy classes (keys of :attr:`FEModel.K_components`), in this order everywhere.
@@ -144,16 +159,38 @@ class BridgeParameters:
     mode_cutoff: float = 150.0           # Hz
     eccentricity: float = 2.5     # e: track centre offset from section centre, + to the left (m)
     track_height: float = 1.5     # h: rail top above section centre (m)
+    span_lengths: tuple[float, ...] = ()   # m, unequal spans from the first; () = n_spans of span_length
+    girders: tuple[int, ...] = ()          # spans per girder from the first; () = every span simply supported (all ones become ())
+    EI_vertical: float | None = None       # N m^2, given instead of calibrated to vertical_frequency
+    EI_lateral: float | None = None        # N m^2, given instead of calibrated to lateral_frequency
+    GJ: float | None = None                # N m^2, given instead of calibrated to torsional_frequency
 
     def __post_init__(self) -> None:
         rf = tuple(float(f) for f in self.rayleigh_frequencies)
         if len(rf) != 2:
             raise ValueError("rayleigh_frequencies must have two entries")
         object.__setattr__(self, "rayleigh_frequencies", rf)
+        if self.span_lengths:
+            # the spans decide the count; span_length is the longest (the calibration's start)
+            lengths = tuple(float(L) for L in self.span_lengths)
+            object.__setattr__(self, "span_lengths", lengths)
+            object.__setattr__(self, "n_spans", len(lengths))
+            object.__setattr__(self, "span_length", max(lengths))
+        # every span its own girder is the default, ()
+        girders = tuple(int(c) for c in self.girders)
+        object.__setattr__(self, "girders", () if set(girders) == {1} else girders)
         if int(self.n_spans) < 1:
             raise ValueError("n_spans must be >= 1")
-        if self.span_length <= 0 or self.overhang < 0 or self.gap < 0:
+        if min(self.span_lengths or (self.span_length,)) <= 0 or self.overhang < 0 or self.gap < 0:
             raise ValueError("span_length > 0, overhang >= 0, gap >= 0 required")
+        if self.girders and (min(self.girders) < 1 or sum(self.girders) != int(self.n_spans)):
+            raise ValueError(f"girders {list(self.girders)} must be positive and sum to n_spans = {self.n_spans}")
+        for name in ("EI_vertical", "EI_lateral", "GJ"):
+            value = getattr(self, name)
+            if value is not None:
+                if not float(value) > 0:
+                    raise ValueError(f"{name} must be > 0")
+                object.__setattr__(self, name, float(value))
         if int(self.elements_per_pier) < 1:
             raise ValueError("elements_per_pier must be >= 1")
         if int(self.elements_per_span) < (4 if self.overhang > 0 else 2):
@@ -162,20 +199,27 @@ class BridgeParameters:
     @classmethod
     def from_case(cls, case: Mapping[str, Any]) -> "BridgeParameters":
         """From a case dictionary (the TOML case file): ``case["bridge"]`` keys named as the fields
-        (keys that are not fields, e.g. "rigid", are ignored) and ``case["track"]["eccentricity"]``,
+        (keys that are not fields, e.g. "rigid", are ignored), ``bridge.continuity`` (girders),
+        ``bridge.section`` (the given stiffnesses) and ``case["track"]["eccentricity"]``,
         ``case["track"]["height"]``.  Missing keys keep their defaults."""
         names = {f.name: f for f in dataclasses.fields(cls)}
+        bridge = dict(case.get("bridge", {}) or {})
         kw: dict[str, Any] = {}
-        for key, value in dict(case.get("bridge", {}) or {}).items():
-            if key not in names or key in ("eccentricity", "track_height"):
+        for key, value in bridge.items():
+            if key not in names or key in ("eccentricity", "track_height", "girders") + SECTION_KEYS:
                 continue
-            if key == "rayleigh_frequencies":
+            if key in ("rayleigh_frequencies", "span_lengths"):
                 value = tuple(float(v) for v in value)
             elif key in ("n_spans", "elements_per_span", "elements_per_pier"):
                 value = int(value)
             else:
                 value = float(value)
             kw[key] = value
+        n_spans = len(kw["span_lengths"]) if kw.get("span_lengths") else kw.get("n_spans", cls.n_spans)
+        if "continuity" in bridge:
+            kw["girders"] = girders_of(bridge["continuity"], n_spans)
+        for key, value in dict(bridge.get("section", {}) or {}).items():
+            kw[key] = float(value)
         track = dict(case.get("track", {}) or {})
         if "eccentricity" in track:
             kw["eccentricity"] = float(track["eccentricity"])
@@ -183,19 +227,32 @@ class BridgeParameters:
             kw["track_height"] = float(track["height"])
         return cls(**kw)
 
-    # geometry helpers -------------------------------------------------------------------
+    # geometry ---------------------------------------------------------------------------
     @property
-    def span_pitch(self) -> float:
-        """Distance between corresponding points of adjacent spans, L + 2o + g (32.7 m)."""
-        return self.span_length + 2.0 * self.overhang + self.gap
+    def layout(self) -> SpanLayout:
+        """Where the spans, girders, bearings and piers are (:class:`pem.bridge_layout.SpanLayout`)."""
+        spans = self.span_lengths or (float(self.span_length),) * int(self.n_spans)
+        return SpanLayout(spans, self.girders or (1,) * int(self.n_spans), self.overhang, self.gap)
 
-    def span_start(self, k: int) -> float:
-        """x of the first beam end of span k (0-based)."""
-        return k * self.span_pitch
+    @property
+    def given_section(self) -> dict[str, float]:
+        """The span stiffnesses given instead of calibrated: a subset of EI_vertical, EI_lateral, GJ."""
+        return {k: getattr(self, k) for k in SECTION_KEYS if getattr(self, k) is not None}
 
-    def pier_x(self, k: int) -> float:
-        """x of pier k (0-based), between spans k and k+1: midpoint of the adjacent bearings."""
-        return self.span_start(k) + self.span_length + 2.0 * self.overhang + 0.5 * self.gap
+    @property
+    def span_frequencies(self) -> dict[str, float]:
+        """The first vertical, lateral and torsional span frequencies (Hz): the targets, or for a
+        given stiffness the simply supported closed form on the longest span
+        (:func:`pem.closed_forms.span_frequencies`)."""
+        inertias = {"mass_per_length": self.mass_per_length,
+                    "torsional_inertia_per_length": self.torsional_inertia_per_length}
+        targets = {k: getattr(self, k) for k in ("vertical_frequency", "lateral_frequency", "torsional_frequency")}
+        return span_frequencies(self.layout.longest_span, targets, inertias, self.given_section)
+
+    def one_span(self) -> "BridgeParameters":
+        """The longest span alone on rigid bearings, with this bridge's section parameters."""
+        return dataclasses.replace(self, n_spans=1, span_length=self.layout.longest_span,
+                                   span_lengths=(), girders=())
 
 
 @dataclass(frozen=True)
@@ -213,10 +270,11 @@ class SpanSection:
 
 def span_closed_form_section(p: BridgeParameters) -> SpanSection:
     """Closed-form starting values from the target frequencies (docs/paper_corrections.md,
-    section 4), L bearing to bearing:
-    EI = m (2L² f/π)², GJ = I_m (2L f)²."""
-    L, m, Im = p.span_length, p.mass_per_length, p.torsional_inertia_per_length
-    return SpanSection(
+    section 4), L the longest span bearing to bearing:
+    EI = m (2L² f/π)², GJ = I_m (2L f)²; a stiffness given in ``p`` (:attr:`BridgeParameters.given_section`)
+    is taken as given."""
+    L, m, Im = p.layout.longest_span, p.mass_per_length, p.torsional_inertia_per_length
+    section = SpanSection(
         EI_vertical=m * (2.0 * L**2 * p.vertical_frequency / math.pi) ** 2,
         EI_lateral=m * (2.0 * L**2 * p.lateral_frequency / math.pi) ** 2,
         GJ=Im * (2.0 * L * p.torsional_frequency) ** 2,
@@ -224,6 +282,7 @@ def span_closed_form_section(p: BridgeParameters) -> SpanSection:
         m=m,
         I_m=Im,
     )
+    return dataclasses.replace(section, **p.given_section)
 
 
 def rayleigh_coefficients(zeta: float, f1: float, f2: float) -> tuple[float, float]:
@@ -258,7 +317,8 @@ class FEModel:
     element_owner: np.ndarray         # (n_el,) span or pier index (0-based)
     element_dofs: np.ndarray          # (n_el, 12)
     element_K: np.ndarray             # (n_el, 12, 12) global element stiffness
-    span_nodes: tuple                 # per span: node indices sorted by x
+    girder_nodes: tuple               # per girder: node indices sorted by x
+    span_nodes: tuple                 # per span: node indices sorted by x (shared bearing nodes in a girder)
     pier_nodes: tuple                 # per pier: node indices base -> top
     bearing_nodes: np.ndarray         # (n_spans, 2) node indices of the two bearings
     T: sp.csr_matrix
@@ -281,46 +341,61 @@ class FEModel:
         return 6 * int(node) + int(d)
 
 
-def span_node_x(p: BridgeParameters, k: int) -> np.ndarray:
-    x0, L, o = p.span_start(k), p.span_length, p.overhang
-    if o > 0:
-        n_mid = int(p.elements_per_span) - 2
-    else:
-        n_mid = int(p.elements_per_span)
+def girder_node_x(p: BridgeParameters, girder: int) -> tuple[np.ndarray, np.ndarray]:
+    """x of the nodes of girder ``girder`` (0-based), ascending, and the positions of its bearings
+    among them: (first bearing, then each span's last bearing), one more than its spans."""
+    lay = p.layout
+    start, end = lay.girder_ends[girder]
+    first = int(np.sum(lay.girders[:girder]))
+    n_mid = int(p.elements_per_span) - (2 if p.overhang > 0 else 0)
     n_mid += n_mid % 2
-    mid = x0 + o + L * np.arange(n_mid + 1) / n_mid
-    if o > 0:
-        return np.concatenate([[x0], mid, [x0 + L + 2 * o]])
-    return mid
+    bearings = lay.bearings
+    pieces = [np.array([start])] if p.overhang > 0 else []
+    at = [len(pieces)]
+    for n, i in enumerate(range(first, first + lay.girders[girder])):
+        j = np.arange(0 if n == 0 else 1, n_mid + 1)
+        pieces.append(bearings[i, 0] + lay.spans[i] * j / n_mid)
+        at.append(at[-1] + n_mid)
+    if p.overhang > 0:
+        pieces.append(np.array([end]))
+    return np.concatenate(pieces), np.array(at)
 
 
 def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
     """Assemble the constrained FE model of the bridge (see the module docstring)."""
-    ns = int(p.n_spans)
+    lay = p.layout
+    ns = lay.n_spans
     coords: list[tuple[float, float, float]] = []
     elems: list[tuple[int, int]] = []
     kind: list[int] = []
     owner: list[int] = []
-    span_nodes = []
+    girder_nodes, span_nodes = [], []
     bearing_nodes = np.zeros((ns, 2), dtype=int)
-    for k in range(ns):
-        xs = span_node_x(p, k)
+    first_span = np.concatenate([[0], np.cumsum(lay.girders)]).astype(int)
+    for g in range(lay.n_girders):
+        xs, at = girder_node_x(p, g)
         idx = np.arange(len(coords), len(coords) + len(xs))
         coords.extend((float(x), 0.0, 0.0) for x in xs)
-        span_nodes.append(idx)
-        for a, b in zip(idx[:-1], idx[1:]):
+        girder_nodes.append(idx)
+        spans = range(first_span[g], first_span[g + 1])
+        for n, k in enumerate(spans):
+            bearing_nodes[k] = (idx[at[n]], idx[at[n + 1]])
+            # a span's nodes: bearing to bearing, and the overhang where it ends a girder
+            lo = 0 if n == 0 else at[n]
+            hi = len(xs) - 1 if n == len(spans) - 1 else at[n + 1]
+            span_nodes.append(idx[lo:hi + 1])
+        # an element belongs to the span whose bearings enclose it (an overhang to the end span)
+        span_of = np.searchsorted(at[1:-1], np.arange(len(xs) - 1), side="right")
+        for e, (a, b) in enumerate(zip(idx[:-1], idx[1:])):
             elems.append((int(a), int(b)))
             kind.append(0)
-            owner.append(k)
-        off = 1 if p.overhang > 0 else 0
-        bearing_nodes[k] = (idx[off], idx[len(xs) - 1 - off])
+            owner.append(int(spans[span_of[e]]))
     pier_nodes = []
     H, npe = p.pier_height, int(p.elements_per_pier)
-    for k in range(ns - 1):
-        xp = p.pier_x(k)
+    for k, xp in enumerate(lay.pier_x):
         zs = -H + H * np.arange(npe + 1) / npe
         idx = np.arange(len(coords), len(coords) + npe + 1)
-        coords.extend((xp, 0.0, float(z)) for z in zs)
+        coords.extend((float(xp), 0.0, float(z)) for z in zs)
         pier_nodes.append(idx)
         for a, b in zip(idx[:-1], idx[1:]):
             elems.append((int(a), int(b)))
@@ -366,12 +441,13 @@ def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
     for pn in pier_nodes:
         for d in range(6):
             slave[6 * int(pn[0]) + d] = []
+    girder_start = set(first_span[:-1].tolist())
     for k in range(ns):
         for side in (0, 1):
             b = int(bearing_nodes[k, side])
             pier = (k - 1) if side == 0 else k       # supporting pier index, or abutment
             on_ground = pier < 0 or pier >= ns - 1
-            tied = [1, 2, 3] + ([0] if side == 0 else [])
+            tied = [1, 2, 3] + ([0] if side == 0 and k in girder_start else [])
             if on_ground:
                 for d in tied:
                     slave[6 * b + d] = []
@@ -410,7 +486,7 @@ def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
     return FEModel(
         parameters=p, section=section, nodes=nodes, elements=elements,
         element_kind=np.array(kind), element_owner=np.array(owner), element_dofs=el_dofs,
-        element_K=el_K, span_nodes=tuple(span_nodes), pier_nodes=tuple(pier_nodes),
+        element_K=el_K, girder_nodes=tuple(girder_nodes), span_nodes=tuple(span_nodes), pier_nodes=tuple(pier_nodes),
         bearing_nodes=bearing_nodes, T=T, master_dofs=master, M=M, K=K,
         K_components=K_components,
     )

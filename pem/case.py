@@ -67,7 +67,7 @@ Public API
 :class:`CaseError`, :data:`SCHEMA`, :func:`load_case`, :func:`loads_case`,
 :func:`validate_case`, :func:`render_case`, :func:`case_hash`,
 :func:`speed_ms`, :func:`n_wheelsets`, :func:`train_length`,
-:func:`bridge_length`, :func:`duration_s`, :func:`n_steps`,
+:func:`bridge_length`, :func:`span_layout`, :func:`span_frequencies_of`, :func:`duration_s`, :func:`n_steps`,
 :func:`excitation_band_hz`, :func:`case_summary`, :func:`paper_text`,
 :func:`builtin_cases`, :func:`schema_markdown`, :func:`format_value`,
 :func:`span_frequency_bounds`.
@@ -88,6 +88,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .bridge_fe import SECTION_KEYS
+from .bridge_layout import SpanLayout, girders_of
+from .closed_forms import SECTION_FREQUENCY, span_frequencies
 from .deck import span_cutoff
 
 __all__ = [
@@ -110,6 +113,8 @@ __all__ = [
     "n_wheelsets",
     "train_length",
     "bridge_length",
+    "span_layout",
+    "span_frequencies_of",
     "duration_s",
     "n_steps",
     "excitation_band_hz",
@@ -169,7 +174,10 @@ class Field:
     """Schema of one case key.
 
     kind: ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"float2"`` (list of two
-    numbers) or ``"duration"`` (number of seconds or ``"auto"``).
+    numbers), ``"floats"`` (list of numbers, as many as ``bridge.n_spans`` allows, or none),
+    ``"continuity"`` (one of ``choices`` or a list of positive integers), ``"section"`` (inline
+    table of numbers keyed by :data:`pem.bridge_fe.SECTION_KEYS`) or ``"duration"`` (number of
+    seconds or ``"auto"``).
     lo / hi: bounds (None: unbounded; every number key has both); lo_open / hi_open: exclusive
     bounds.
     choices: allowed strings (``"str"`` only).  even: integer must be even.
@@ -294,6 +302,15 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "span_length": _between("m", "span length, bearing to bearing", 5.0, 200.0),
         "overhang": _between("m", "beam end to bearing", 0.0, 5.0),
         "gap": _between("m", "gap between adjacent beam ends", 0.0, 2.0),
+        "span_lengths": Field("floats", "m", "unequal spans, bearing to bearing, from the first; [] for "
+                              "bridge.n_spans spans of bridge.span_length (a list sets bridge.n_spans to its count "
+                              "and bridge.span_length to its longest span)", lo=5.0, hi=200.0),
+        "continuity": Field("continuity", "-", 'the girders: "simple" (every span simply supported), "continuous" '
+                            '(one girder continuous over every pier) or the spans of each girder from the first, '
+                            'e.g. [3, 2]', choices=("simple", "continuous")),
+        "section": Field("section", "N*m^2", "span stiffnesses given instead of calibrated to the frequency "
+                         "targets: an inline table of any of " + ", ".join(SECTION_KEYS)
+                         + "; {} calibrates all three", lo=1e4, hi=1e17),
         "mass_per_length": _between("kg/m", "span mass per length, with secondary load", 1e3, 1e5),
         "torsional_inertia_per_length": _between(
             "kg*m^2/m", "span mass moment of inertia about x per length", 1e2, 3e7),
@@ -660,6 +677,33 @@ def _check_value(table: str, key: str, f: Field, value: Any) -> Any:
             raise CaseError(f"{name}: the two frequencies must be distinct{unit}")
         return [a, b]
 
+    if f.kind == "floats":
+        most = int(SCHEMA["bridge"]["n_spans"].hi)
+        if (not isinstance(value, list) or len(value) > most
+                or not all(_is_number(v) and math.isfinite(v) and _in_range(f, v) for v in value)):
+            raise CaseError(f"{name}: must be a list of at most {most} numbers, each {rng}{unit}, or []")
+        return [float(v) for v in value]
+
+    if f.kind == "continuity":
+        if isinstance(value, str) and value in f.choices:
+            return value
+        if (not isinstance(value, list) or not value
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value)):
+            raise CaseError(f"{name}: must be {rng} or a list of positive integers (the spans of each girder)")
+        return list(value)
+
+    if f.kind == "section":
+        if not isinstance(value, Mapping):
+            raise CaseError(f"{name}: must be an inline table of any of {', '.join(SECTION_KEYS)}, e.g. "
+                            f"{{EI_vertical = 2.0e11}}, or {{}}")
+        for sub, v in value.items():
+            if sub not in SECTION_KEYS:
+                raise CaseError(f"{table}.{key}.{sub} = {_fmt(v)}: unknown stiffness; allowed: "
+                                f"{', '.join(SECTION_KEYS)}")
+            if not _is_number(v) or not math.isfinite(v) or not _in_range(f, v):
+                raise CaseError(f"{table}.{key}.{sub} = {_fmt(v)}: must be a number {rng}{unit}")
+        return {sub: float(value[sub]) for sub in SECTION_KEYS if sub in value}
+
     if f.kind == "float":
         if not _is_number(value):
             raise CaseError(f"{name}: must be a number {rng}{unit}")
@@ -706,6 +750,11 @@ def _check_consistency(c: dict) -> None:
     if br["source"] == "fe" and br["modal_file"]:
         raise CaseError(f'bridge.modal_file = {_fmt(br["modal_file"])}: read only with bridge.source = "modal" '
                         f'(bridge.source = "fe" builds the finite-element bridge); "" for none')
+
+    if isinstance(br["continuity"], list) and sum(br["continuity"]) != br["n_spans"]:
+        raise CaseError(f"bridge.continuity = {_fmt(br['continuity'])}: the spans of the girders must sum to "
+                        f"bridge.n_spans = {br['n_spans']}" + (" (the count of bridge.span_lengths)"
+                                                                if br["span_lengths"] else ""))
 
     if out["span"] > br["n_spans"]:
         raise CaseError(
@@ -802,11 +851,13 @@ def span_frequency_bounds(bridge: Mapping, gravity: float) -> dict[str, tuple[fl
 def _check_bridge(br: Mapping, gravity: float) -> None:
     """Cross-key checks of a (not rigid) bridge: geometry, girder and piers."""
     L, o = br["span_length"], br["overhang"]
+    shortest = min(br["span_lengths"] or [L])
+    span_key = "the shortest of bridge.span_lengths" if br["span_lengths"] else "bridge.span_length"
     if 0.0 < o < OVERHANG_MIN:
         raise CaseError(f"bridge.overhang = {_fmt(o)}: must be 0 or in [{_num(OVERHANG_MIN)}, "
                         f"{_num(SCHEMA['bridge']['overhang'].hi)}] m (an overhang is one beam element)")
-    _check_between(f"bridge.overhang = {_fmt(o)}", o, 0.0, L / 4, "m",
-                   f"at most a quarter of bridge.span_length = {_fmt(L)} m")
+    _check_between(f"bridge.overhang = {_fmt(o)}", o, 0.0, shortest / 4, "m",
+                   f"at most a quarter of {span_key} = {_fmt(shortest)} m")
     if o > 0 and br["elements_per_span"] < 4:
         raise CaseError(f"bridge.elements_per_span = {br['elements_per_span']}: must be >= 4 with "
                         f"bridge.overhang = {_fmt(o)} m > 0 (one element per overhang, two at least "
@@ -819,9 +870,20 @@ def _check_bridge(br: Mapping, gravity: float) -> None:
                    f"a radius of gyration sqrt(I_m / bridge.mass_per_length) = {radius:.4g} m; allowed "
                    f"{_num(GIRDER_RADIUS[0])} to {_num(GIRDER_RADIUS[1])} m")
 
+    longest = "the longest of bridge.span_lengths" if br["span_lengths"] else "bridge.span_length"
+    frequencies = span_frequencies_of(br)
+    by_frequency = {key: name for name, key in SECTION_FREQUENCY.items()}
     for key, (lo, hi) in span_frequency_bounds(br, gravity).items():
-        _check_between(f"bridge.{key} = {_fmt(br[key])}", br[key], lo, hi, "Hz",
-                       f"what a simply supported girder of bridge.span_length = {_fmt(L)} m can have")
+        given = by_frequency[key] if by_frequency[key] in br["section"] else None
+        what = (f"bridge.section.{given} = {_fmt(br['section'][given])}" if given
+                else f"bridge.{key} = {_fmt(br[key])}")
+        why = (f"a simply supported girder of {longest} = {_fmt(L)} m with it has {frequencies[key]:.6g} Hz, "
+               f"which must be in [{_fmt_up(lo)}, {_fmt_down(hi)}] Hz") if given else \
+            f"what a simply supported girder of {longest} = {_fmt(L)} m can have"
+        if given and not lo <= frequencies[key] <= hi:
+            raise CaseError(f"{what}: out of reach ({why})")
+        if not given:
+            _check_between(what, br[key], lo, hi, "Hz", why)
 
     if br["n_spans"] > 1:
         # a pier carries half of each adjacent span: one span's weight, against the Euler load of a
@@ -844,7 +906,8 @@ def validate_case(case: Mapping) -> dict:
     """Validate a complete case (every table and key) and return a normalised deep copy.
 
     Normalisation: integers given for float keys become floats, lists of two numbers
-    become lists of two floats.  Raises :class:`CaseError` on the first problem.
+    become lists of two floats; with ``bridge.span_lengths`` given, ``bridge.n_spans`` and
+    ``bridge.span_length`` become its count and its longest span.  Raises :class:`CaseError` on the first problem.
     """
     if not isinstance(case, Mapping):
         raise CaseError(f"a case must be a mapping of tables, not {type(case).__name__}")
@@ -865,6 +928,9 @@ def validate_case(case: Mapping) -> dict:
             if key not in content:
                 raise CaseError(f"{table}.{key}: missing key ({f.description})")
             out[table][key] = _check_value(table, key, f, content[key])
+    br = out["bridge"]
+    if br["span_lengths"]:
+        br["n_spans"], br["span_length"] = len(br["span_lengths"]), max(br["span_lengths"])
     _check_consistency(out)
     return out
 
@@ -1001,9 +1067,23 @@ def deck_cutoff(case: Mapping) -> float:
     """Cut-off of the deck accelerations' low-pass filter, Hz: ``outputs.deck_filter_cutoff``, or
     where that is 0 the code's cut-off of a span of the bridge's frequency targets
     (:func:`pem.deck.span_cutoff`, EN 1990 A2.4.4.2.1(4)P)."""
-    b = case["bridge"]
+    f = span_frequencies_of(case["bridge"])
     return float(case["outputs"]["deck_filter_cutoff"]) or span_cutoff(
-        b["vertical_frequency"], b["lateral_frequency"], b["torsional_frequency"])
+        f["vertical_frequency"], f["lateral_frequency"], f["torsional_frequency"])
+
+
+def span_frequencies_of(bridge: Mapping) -> dict[str, float]:
+    """The first vertical, lateral and torsional span frequencies (Hz) of the case's ``bridge``
+    table: its targets, or for a stiffness given in ``bridge.section`` the simply supported closed
+    form on the longest span (:func:`pem.closed_forms.span_frequencies`)."""
+    return span_frequencies(bridge["span_length"], bridge, bridge, bridge["section"])
+
+
+def span_layout(case: Mapping) -> SpanLayout:
+    """Where the case's spans, girders, bearings and piers are (:class:`pem.bridge_layout.SpanLayout`)."""
+    b = case["bridge"]
+    spans = b["span_lengths"] or [b["span_length"]] * int(b["n_spans"])
+    return SpanLayout(spans, girders_of(b["continuity"], len(spans)), b["overhang"], b["gap"])
 
 
 def bridge_length(case: Mapping) -> float:
@@ -1011,8 +1091,7 @@ def bridge_length(case: Mapping) -> float:
     b = case["bridge"]
     if b["rigid"]:
         return 0.0
-    n = b["n_spans"]
-    return n * (b["span_length"] + 2.0 * b["overhang"]) + (n - 1) * b["gap"]
+    return span_layout(case).deck_length
 
 
 def duration_s(case: Mapping) -> float:
@@ -1052,8 +1131,7 @@ def case_summary(case: Mapping) -> list[tuple[str, str]]:
     if case["bridge"]["rigid"]:
         bridge = "0 m (rigid track, no bridge)"
     else:
-        b = case["bridge"]
-        bridge = f"{bridge_length(case):.3f} m ({b['n_spans']} spans of {b['span_length']:g} m)"
+        bridge = f"{bridge_length(case):.3f} m ({span_layout(case).describe()})"
     if an["duration"] == "auto":
         duration = f"{duration_s(case):.4f} s (auto: until the last wheelset has left the bridge)"
     else:
@@ -1079,9 +1157,11 @@ def schema_markdown() -> str:
     """The schema as a Markdown table (key, type, unit, allowed, description), for the case reference
     (docs/case_reference.md)."""
     kinds = {"float": "float", "int": "int", "bool": "bool", "str": "string", "path": "path",
-             "float2": "[float, float]", "duration": 'float or "auto"'}
+             "float2": "[float, float]", "duration": 'float or "auto"', "floats": "[float, ...]",
+             "continuity": "string or [int, ...]", "section": "inline table"}
     rows = ["| key | type | unit | allowed | description |", "|---|---|---|---|---|"]
-    extra = {"float2": ", distinct", "duration": ', or "auto"'}
+    extra = {"float2": ", distinct", "duration": ', or "auto"', "floats": ", or []",
+             "continuity": ", or positive integers summing to bridge.n_spans", "section": " each, or {}"}
     for table, fields in SCHEMA.items():
         for key, f in fields.items():
             allowed = f.range_text() or "any finite"

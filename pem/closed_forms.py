@@ -7,6 +7,8 @@
   v0 = 2 P L^3 / (pi^4 EI), alpha = V / (2 f1 L), tau = V t / L, 0 <= tau <= 1 (undamped).
 * :func:`ss_beam_frequency` -- f_n = (n^2 pi / (2 L^2)) sqrt(EI/m) (bending) and
   f_n = (n / (2L)) sqrt(GJ/I_m) (torsion).
+* :func:`span_frequencies` -- the first vertical, lateral and torsional frequencies of a span:
+  the targets, or :func:`ss_beam_frequency` of the stiffnesses given instead.
 * :func:`ss_midspan_influence` -- static mid-span deflection of a simply supported beam with
   overhangs under a unit downward load at x (bearing-to-bearing coordinate).
 * :class:`SimplySupportedModes` -- exact modes of a simply supported Euler-Bernoulli span
@@ -25,6 +27,8 @@ import numpy as np
 __all__ = [
     "fryba_midspan",
     "ss_beam_frequency",
+    "span_frequencies",
+    "SECTION_FREQUENCY",
     "ss_midspan_influence",
     "SimplySupportedModes",
 ]
@@ -54,6 +58,31 @@ def ss_beam_frequency(n, length: float, stiffness: float, inertia: float, kind: 
     if kind == "torsion":
         return n / (2 * length) * np.sqrt(stiffness / inertia)
     raise ValueError(f"kind = {kind!r}: must be 'bending' or 'torsion'")
+
+
+#: Section stiffness -> the span frequency it decides.
+SECTION_FREQUENCY = {"EI_vertical": "vertical_frequency", "EI_lateral": "lateral_frequency",
+                     "GJ": "torsional_frequency"}
+#: Section stiffness -> (the inertia that goes with it, the kind of :func:`ss_beam_frequency`).
+_SECTION_INERTIA = {"EI_vertical": ("mass_per_length", "bending"), "EI_lateral": ("mass_per_length", "bending"),
+                    "GJ": ("torsional_inertia_per_length", "torsion")}
+
+
+def span_frequencies(span_length: float, targets, inertias, section) -> dict[str, float]:
+    """First vertical, lateral and torsional frequencies (Hz) of a span of ``span_length`` (m).
+
+    ``targets``: a mapping with ``vertical_frequency``, ``lateral_frequency``,
+    ``torsional_frequency`` (Hz), the calibration's targets; ``inertias``: ``mass_per_length``
+    (kg/m) and ``torsional_inertia_per_length`` (kg m^2/m); ``section``: the stiffnesses given
+    instead of calibrated, any of ``EI_vertical``, ``EI_lateral``, ``GJ`` (N m^2), whose frequency
+    is :func:`ss_beam_frequency` of the simply supported span.
+    """
+    out = {key: float(targets[key]) for key in SECTION_FREQUENCY.values()}
+    for name, value in dict(section).items():
+        inertia, kind = _SECTION_INERTIA[name]
+        out[SECTION_FREQUENCY[name]] = float(ss_beam_frequency(1, float(span_length), float(value),
+                                                               float(inertias[inertia]), kind))
+    return out
 
 
 def ss_midspan_influence(x, length: float, EI: float) -> np.ndarray:

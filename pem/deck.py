@@ -103,7 +103,8 @@ def bridge_cutoff(bridge) -> float:
     one member)."""
     p = getattr(bridge, "parameters", None)
     if p is not None:
-        return span_cutoff(p.vertical_frequency, p.lateral_frequency, p.torsional_frequency)
+        f = p.span_frequencies
+        return span_cutoff(f["vertical_frequency"], f["lateral_frequency"], f["torsional_frequency"])
     f = np.sort(np.asarray(bridge.frequencies_hz, float))
     return code_cutoff(f[0], f[min(2, len(f) - 1)])
 

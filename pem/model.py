@@ -96,8 +96,8 @@ def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
 def _modal_bridge(case: dict) -> ModalFileBridge:
     """The bridge of ``bridge.modal_file`` (:mod:`pem.bridges.modal_file`), its modes below
     ``bridge.mode_cutoff``, checked against the case's span geometry: as many spans, each span's
-    bearings where ``bridge.span_length``, ``bridge.overhang`` and ``bridge.gap`` put them and the
-    deck from x = 0 to :func:`pem.case.bridge_length` (to 1 mm)."""
+    bearings where the case's :func:`pem.case.span_layout` puts them and the deck from x = 0 to
+    its last beam end (to 1 mm)."""
     b = case["bridge"]
     path = Path(b["modal_file"])
     stat = path.stat()
@@ -108,18 +108,19 @@ def _modal_bridge(case: dict) -> ModalFileBridge:
     if bridge.n_modes == 0:
         raise case_mod.CaseError(f"bridge.mode_cutoff = {case_mod.format_value(b['mode_cutoff'])}: must be > the "
                                  f"lowest mode of {name}, {lowest:.6g} Hz")
-    p = BridgeParameters.from_case(case)
-    expected = np.array([[p.span_start(k) + p.overhang, p.span_start(k) + p.overhang + p.span_length]
-                         for k in range(p.n_spans)])
-    deck = (0.0, case_mod.bridge_length(case))
+    layout = case_mod.span_layout(case)
+    expected = layout.bearings
+    deck = (0.0, layout.deck_length)
     if bridge.bearings_x.shape != expected.shape or not np.allclose(bridge.bearings_x, expected, rtol=0, atol=1e-3) \
             or not np.allclose((bridge.deck_start, bridge.deck_end), deck, rtol=0, atol=1e-3):
         found = ", ".join(f"{a:g}-{c:g}" for a, c in bridge.bearings_x)
         raise case_mod.CaseError(
             f"{name}: its {bridge.n_spans} spans (bearings at {found} m, deck {bridge.deck_start:g} to "
-            f"{bridge.deck_end:g} m) are not those of bridge.n_spans = {b['n_spans']}, bridge.span_length = "
-            f"{case_mod.format_value(b['span_length'])}, bridge.overhang = {case_mod.format_value(b['overhang'])}, "
-            f"bridge.gap = {case_mod.format_value(b['gap'])} m: the case's span geometry must describe the file's")
+            f"{bridge.deck_end:g} m) are not those of the case, {layout.describe()} (bridge.n_spans = {b['n_spans']}, "
+            f"bridge.span_length = {case_mod.format_value(b['span_length'])}, bridge.span_lengths = "
+            f"{case_mod.format_value(b['span_lengths'])}, bridge.continuity = {case_mod.format_value(b['continuity'])}, "
+            f"bridge.overhang = {case_mod.format_value(b['overhang'])}, bridge.gap = {case_mod.format_value(b['gap'])} m): "
+            f"the case's span geometry must describe the file's")
     return bridge
 
 

@@ -146,9 +146,9 @@ def span_window(case: dict, time: np.ndarray) -> np.ndarray:
     bridge = case_bridge(case)
     if bridge is None:
         return time > 0
-    b = case["bridge"]
-    half = 0.5 * float(b["span_length"]) + float(b["overhang"])
-    mid = bridge.midspan(case_mod.reported_span(case))
+    span = case_mod.reported_span(case)
+    half = 0.5 * case_mod.span_layout(case).spans[span - 1] + float(case["bridge"]["overhang"])
+    mid = bridge.midspan(span)
     x = axle_positions0(case)[:, None] + case_mod.speed_ms(case) * time[None, :]
     return np.any(np.abs(x - mid) <= half, axis=0)
 

@@ -225,8 +225,8 @@ def test_track_shapes_continuity_at_nodes_and_gaps(paper):
     assert np.allclose(sec, paper.shapes_full[6 * n:6 * n + 6], atol=1e-14)
     # across the gap: linear between the two beam-end values
     p = paper.parameters
-    x_end = p.span_start(0) + p.span_length + 2 * p.overhang
-    x_next = p.span_start(1)
+    x_end, x_next = p.layout.girder_ends[0, 1], p.layout.girder_ends[1, 0]
+    assert x_next - x_end == pytest.approx(p.gap)
     mid = paper.track_shapes([0.5 * (x_end + x_next)])[:, 0]
     ends = paper.track_shapes([x_end, x_next])
     assert np.allclose(mid, 0.5 * (ends[:, 0] + ends[:, 1]), atol=1e-14)

@@ -44,7 +44,7 @@ def test_schema_keys_equal_paper_keys(paper_raw):
 
 
 def test_schema_entries_complete_and_paper_values_in_schema(paper_raw):
-    kinds = {"float", "int", "bool", "str", "path", "float2", "duration"}
+    kinds = {"float", "int", "bool", "str", "path", "float2", "duration", "floats", "continuity", "section"}
     for table, fields in SCHEMA.items():
         for key, f in fields.items():
             assert f.kind in kinds, (table, key)

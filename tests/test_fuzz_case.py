@@ -25,6 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from reliability import cli
+from pem.bridge_fe import SECTION_KEYS
 from pem.case import SCHEMA, Field, format_value as toml
 
 #: Overrides that make the bridge cheap to calibrate (two spans, a coarse mesh); the key under
@@ -45,7 +46,12 @@ PAIRS = [
     ("bridge.pier_diameter", "bridge.lateral_frequency", True),
     ("bridge.pier_height", "bridge.pier_diameter", True),
     ("bridge.overhang", "bridge.elements_per_span", True),
+    ("bridge.span_lengths", "bridge.continuity", True),
+    ("bridge.span_lengths", "bridge.overhang", True),
+    ("bridge.section", "bridge.span_lengths", True),
+    ("bridge.section", "bridge.mass_per_length", True),
     ("bridge.n_spans", "outputs.span", False),
+    ("bridge.span_lengths", "outputs.span", False),
     ("train.n_cars", "outputs.wheelset", False),
     ("train.car_length", "vehicle.half_bogie_spacing", False),
     ("vehicle.half_wheelbase", "vehicle.half_bogie_spacing", False),
@@ -109,6 +115,14 @@ def key_values(f: Field, psd_files: list[str]) -> st.SearchStrategy:
                         st.floats(f.lo if f.lo is not None else -1e3, f.hi if f.hi is not None else 1e3))
     if f.kind == "float2":
         return st.lists(numbers, min_size=2, max_size=2).map(toml)
+    if f.kind == "floats":
+        return st.lists(numbers, max_size=4).map(toml)
+    if f.kind == "continuity":
+        counts = st.lists(st.one_of(st.integers(-1, 4), st.sampled_from([True, 1.0])), min_size=1, max_size=3)
+        return st.one_of(st.sampled_from(['"simple"', '"continuous"', '"Continuous"', "[]"]), counts.map(toml))
+    if f.kind == "section":
+        names = st.sampled_from(list(SECTION_KEYS) + ["EI", "ei_vertical"])
+        return st.dictionaries(names, numbers, max_size=3).map(toml)
     if f.kind == "duration":
         return st.one_of(numbers.map(toml), st.just('"auto"'))
     return numbers.map(toml)

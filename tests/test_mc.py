@@ -72,7 +72,12 @@ def test_dask_local_cluster_equals_loky(small):
     assert _same(loky, dask)
 
 
-@pytest.mark.parametrize("extra", [SMALL, ["track.n_frequencies=100"]], ids=["small", "paper-350"])
+#: The small case on a girder continuous over three unequal spans.
+CONTINUOUS = cases.small(24, "bridge.span_lengths=[24, 32, 24]", 'bridge.continuity="continuous"')
+
+
+@pytest.mark.parametrize("extra", [SMALL, ["track.n_frequencies=100"], CONTINUOUS],
+                         ids=["small", "paper-350", "continuous-3"])
 @pytest.mark.slow
 def test_accuracy_gates_pass_and_have_power(extra):
     """MC (100 samples, fixed seed) against the PEM on the same grid: every output's gate passes;

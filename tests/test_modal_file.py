@@ -235,14 +235,16 @@ def test_export_reads_back_through_the_case(tmp_path, small_case):
     fewer = case_bridge(pem.load_case("paper", [*small(16), "bridge.source=modal", f"bridge.modal_file={path}",
                                                 "bridge.mode_cutoff=40"]))
     np.testing.assert_array_equal(fewer.frequencies_hz, built.frequencies_hz[built.frequencies_hz < 40])
-    np.testing.assert_array_equal(fewer.track_shapes([10.0]), built.track_shapes([10.0])[..., built.frequencies_hz < 40])
+    # the shapes are products over a different number of modes (other BLAS shapes): equal to round-off
+    ref = built.track_shapes([10.0])[..., built.frequencies_hz < 40]
+    np.testing.assert_allclose(fewer.track_shapes([10.0]), ref, rtol=0, atol=1e-14 * np.abs(ref).max())
 
 
 @pytest.mark.parametrize("extra, needle", [
     (["bridge.source=modal"], 'bridge.source = "modal": needs bridge.modal_file'),
     (["bridge.modal_file=MODAL"], 'bridge.modal_file = "MODAL": read only with bridge.source = "modal"'),
     (["bridge.source=modal", "bridge.modal_file=MODAL", "bridge.span_length=30"],
-     "are not those of bridge.n_spans = 2, bridge.span_length = 30.0"),
+     "are not those of the case, 2 simply supported spans of 30 m (bridge.n_spans = 2, bridge.span_length = 30.0"),
     (["bridge.source=modal", "bridge.modal_file=MODAL", "bridge.n_spans=3"], "its 2 spans"),
     (["bridge.source=modal", "bridge.modal_file=MODAL", "bridge.mode_cutoff=2", "outputs.deck_filter_cutoff=1.5"],
      "bridge.mode_cutoff = 2.0: must be > the lowest mode of bridge.modal_file"),

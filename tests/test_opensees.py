@@ -10,14 +10,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.optimize
 
 import pem
 from pem.bridges.modal_file import read_modal_file
 from pem.bridges.opensees import rayleigh_ratios
 from pem.model import case_bridge
+from test_continuous import EI_L, EI_V, GJ, I_M, M, continuous_beam_frequencies, torsion_discrete_frequencies
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "docs" / "examples" / "opensees_paper_bridge.py"
+CONTINUOUS = REPO / "docs" / "examples" / "opensees_continuous_girder.py"
+#: The case of the continuous girder of CONTINUOUS, built in: on piers 1 m high and 20 m across
+#: (the stiffest the case allows: their axial and torsional compliance shifts a frequency by
+#: < 5e-5, see tests/test_continuous.py), with the script's section.
+GIRDER = {"bridge.span_lengths": [24.0, 32.0, 24.0], "bridge.continuity": "continuous", "bridge.overhang": 0.0,
+          "bridge.gap": 0.0, "bridge.section": {"EI_vertical": 4.0e11, "EI_lateral": 5.0e12, "GJ": 4.0e11},
+          "bridge.pier_height": 1.0, "bridge.pier_diameter": 20.0, "bridge.pier_youngs_modulus": 3e11,
+          "bridge.damping_ratio": 0.01, "bridge.rayleigh_frequencies": [7.0, 15.0]}
 
 
 def _pemvbi(*args, cwd):
@@ -34,6 +44,63 @@ def modal(tmp_path_factory):
                 "--rayleigh-frequencies", "7", "15", "--out", str(out), cwd=out)
     assert r.returncode == 0, r.stderr + r.stdout
     return out / "bridge_modes.nc"
+
+
+@pytest.fixture(scope="module")
+def continuous(tmp_path_factory):
+    """``pemvbi bridge from-opensees`` of the continuous girder, Rayleigh damping as GIRDER's."""
+    out = tmp_path_factory.mktemp("continuous")
+    r = _pemvbi("bridge", "from-opensees", str(CONTINUOUS), "--modes", "60", "--damping-ratio", "0.01",
+                "--rayleigh-frequencies", "7", "15", "--out", str(out), cwd=out)
+    assert r.returncode == 0, r.stderr + r.stdout
+    return out / "bridge_modes.nc"
+
+
+def test_opensees_continuous_girder_against_the_continuous_beam(continuous):
+    """Every mode below 140 Hz of the OpenSees girder on rigid supports is one of the closed
+    forms: vertical and lateral bending of the continuous beam (to the element's error
+    (k h)^4 / 720, tests/test_continuous.py), torsion of each fixed-fixed span exactly as linear elements
+    with consistent mass discretise them (to 1e-9), and the girder's axial modes (fixed at the first
+    support, free at the far end: (2n - 1) c / (4 L)) to the linear element's error (k h)^2 / 24
+    (consistent mass above, lumped below)."""
+    spans, f_max, h = (24.0, 32.0, 24.0), 140.0, 2.0   # h: the longest element, 32 m / 16
+    bridge = read_modal_file(continuous, eccentricity=0.0, track_height=0.0)
+    f = bridge.frequencies_hz[bridge.frequencies_hz < f_max]
+
+    def bend(EI):
+        exact = continuous_beam_frequencies(spans, EI, M, f_max)
+        k = ((2 * np.pi * exact) ** 2 * M / EI) ** 0.25
+        return exact, (k * h) ** 4 / 720
+
+    c = np.sqrt(3.2e11 / M)  # the axial wave speed, sqrt(EA / m)
+    axial = (2 * np.arange(1, 20) - 1) * c / (4 * 80.0)
+    axial = axial[axial < f_max]
+    torsion = torsion_discrete_frequencies(spans, 16, GJ, I_M, f_max)
+    families = [bend(EI_V), bend(EI_L), (torsion, np.full(len(torsion), 1e-9)),
+                (axial, (2 * np.pi * axial / c * h) ** 2 / 24)]
+    exact = np.concatenate([e for e, _ in families])
+    tol = np.concatenate([t for _, t in families])
+    assert len(f) == len(exact), (f, exact)
+    # each closed form has its own model mode within its tolerance: one to one, nearest in log f
+    # per tolerance (the axial modes' larger error can change the order of the two lists)
+    rows, cols = scipy.optimize.linear_sum_assignment(np.abs(np.log(f[None, :] / exact[:, None])) / tol[:, None])
+    err = np.abs(f[cols] / exact[rows] - 1)
+    assert np.all(err <= tol[rows]), np.c_[exact[rows], f[cols], err, tol[rows]]
+
+
+def test_opensees_continuous_girder_is_the_built_in_one(continuous):
+    """The built-in girder of the case keys (on the stiffest piers the case allows) has the
+    OpenSees girder's span modes below 140 Hz within 0.1 %, and the case reads the OpenSees
+    girder's modal file: its spans are the case's."""
+    base = {"train.n_cars": 1, "analysis.approach_length": 5.0, **GIRDER}
+    built = case_bridge(pem.load_case("paper", base))
+    span_modes = np.sort(built.frequencies_hz[np.concatenate(
+        [built.modes_of_class(c) for c in ("span_vertical", "span_lateral", "span_torsion", "span_axial")])])
+    from_file = case_bridge(pem.load_case("paper", {**base, "bridge.source": "modal",
+                                                    "bridge.modal_file": str(continuous)}))
+    f = from_file.frequencies_hz[from_file.frequencies_hz < 140.0]
+    np.testing.assert_allclose(span_modes[:len(f)], f, rtol=1e-3)
+    np.testing.assert_allclose(from_file.bearings(), built.bearings(), rtol=0, atol=1e-9)
 
 
 def test_opensees_paper_bridge_is_the_built_in_bridge(modal):
