@@ -25,8 +25,8 @@ EI_V, EI_L, GJ = 4.0e11, 5.0e12, 4.0e11
 
 
 def rigid_supports(**kw) -> BridgeParameters:
-    """The three spans on piers so stiff that they are rigid supports (axial stiffness EA/H of
-    1e20 N/m against a girder's 1e7 N/m: a support settles by 1e-13 of the span's deflection),
+    """The three spans on the stiffest piers the case allows (1 m high, 20 m across, E = 300 GPa:
+    an axial stiffness E A / H of 9.4e13 N/m against the long span's 48 EI / L^3 of 5.9e8 N/m),
     no overhangs, the track on the centre line and the given section (no calibration)."""
     base = dict(span_lengths=SPANS, girders=(3,), overhang=0.0, gap=0.0, mass_per_length=M,
                 torsional_inertia_per_length=I_M, EI_vertical=EI_V, EI_lateral=EI_L, GJ=GJ,
