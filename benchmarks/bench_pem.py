@@ -49,7 +49,7 @@ def loop_flops(model, n_columns):
     s, u = model.system, model.system.unit
     nf, nm, U = u.n_free, s.n_modes, s.n_units
     # the vehicle products L and B, per plane group of the unit (pem.integrator.PlaneLayout)
-    per_col_unit = 2 * sum(g["L"].size + g["B"].size for g in s.constants.layout.groups) + 12 * nf
+    per_col_unit = 2 * sum(g["L"][0].size + g["B"][0].size for g in s.constants.layout.groups) + 12 * nf
     total = 0.0
     n_act = 1 if s.mirror_units else U
     for n in range(1, model.n_steps + 1):

@@ -27,6 +27,34 @@ Case-file format
   ``[limits]``, ``[outputs]``.  Every key must be one of the keys of
   ``paper.toml``; an unknown table or key is an error (so a typo is never
   silently ignored).
+* Consist: ``[vehicle]`` and ``train.n_cars`` give a train of identical cars
+  ``train.car_length`` apart (the short form).  A mixed consist lists its vehicle
+  types in ``[[train.vehicles]]`` tables, in order from the front (schema
+  :data:`VEHICLE_TABLE`): each a ``count`` of consecutive cars, optionally a
+  ``name``, a ``car_length`` and any ``[vehicle]`` key but
+  :data:`SHARED_VEHICLE_KEYS`; a key a table does not give comes from
+  ``[vehicle]`` (``car_length`` from ``train.car_length``), so a trailer table
+  can be just ``count = 6``.  ``train.n_cars`` is then the sum of the counts (a
+  given ``train.n_cars`` must equal it).  Example, a power car at each end of six
+  trailers (the trailers are the ``[vehicle]`` car)::
+
+      [[train.vehicles]]
+      name = "power car"
+      count = 1
+      car_body_mass = 48000.0
+      car_length = 26.0
+
+      [[train.vehicles]]
+      name = "trailer"
+      count = 6
+
+      [[train.vehicles]]
+      name = "power car"
+      count = 1
+      car_body_mass = 48000.0
+      car_length = 26.0
+
+  :func:`vehicle_types` and :func:`cars` give the consist of either form.
 * Types: numbers are floats unless stated otherwise; an integer is accepted
   where a float is expected (``speed_kmh = 300``) but a float is not accepted
   where an integer is expected (``n_cars = 2.5``); booleans are ``true`` /
@@ -53,8 +81,9 @@ Conventions
   (right-handed).
 * Wheelsets are numbered from the front of the train: wheelset 1 is the
   leading wheelset of car 1; a car's wheelsets are at
-  ``+-half_bogie_spacing +- half_wheelbase`` from its centre, cars are
-  ``car_length`` apart.
+  ``+-half_bogie_spacing +- half_wheelbase`` from its centre; car i's centre
+  trails car i - 1's by ``(car_length_{i-1} + car_length_i) / 2``, so cars of
+  one length are ``car_length`` apart (:func:`car_centres`).
 * "Left" and "right" are as seen in the direction of travel.
 * Time: at t = 0 the first wheelset is ``analysis.approach_length`` before the
   first beam end of the bridge, on rigid track; the approach and the exit are
@@ -66,7 +95,8 @@ Public API
 ----------
 :class:`CaseError`, :data:`SCHEMA`, :func:`load_case`, :func:`loads_case`,
 :func:`validate_case`, :func:`render_case`, :func:`case_hash`,
-:func:`speed_ms`, :func:`n_wheelsets`, :func:`train_length`,
+:func:`speed_ms`, :func:`n_wheelsets`, :class:`VehicleType`, :data:`VEHICLE_TABLE`,
+:func:`vehicle_types`, :func:`cars`, :func:`car_centres`, :func:`consist_text`, :func:`train_length`,
 :func:`bridge_length`, :func:`duration_s`, :func:`n_steps`,
 :func:`excitation_band_hz`, :func:`case_summary`, :func:`paper_text`,
 :func:`builtin_cases`, :func:`schema_markdown`, :func:`format_value`,
@@ -108,6 +138,13 @@ __all__ = [
     "speed_ms",
     "reported_span",
     "n_wheelsets",
+    "VehicleType",
+    "VEHICLE_TABLE",
+    "SHARED_VEHICLE_KEYS",
+    "vehicle_types",
+    "cars",
+    "car_centres",
+    "consist_text",
     "train_length",
     "bridge_length",
     "duration_s",
@@ -277,7 +314,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "train": {
         # up to two coupled 16-car sets; cars of 5 m (short wagons) to 50 m
-        "n_cars": _count("number of identical cars", 1, 32),
+        "n_cars": _count("number of cars (derived from the [[train.vehicles]] tables when they are given)", 1, 32),
         "car_length": _between("m", "car centre to car centre", 5.0, 50.0),
     },
     "bridge": {
@@ -385,6 +422,25 @@ SCHEMA: dict[str, dict[str, Field]] = {
 
 #: The tables of a case, in order.
 TABLES: tuple[str, ...] = tuple(SCHEMA)
+
+#: Keys of ``[vehicle]`` that every car shares: the lateral distance g0 between the two
+#: wheel-rail contact points belongs to the track's contact geometry, and the cross-level
+#: spectrum is converted to roll with it (:mod:`pem.spectra`).
+SHARED_VEHICLE_KEYS: tuple[str, ...] = ("contact_spacing",)
+
+#: Schema of a ``[[train.vehicles]]`` table (one vehicle type of a mixed consist): its name, its
+#: count of consecutive cars, its car length and any ``[vehicle]`` key but
+#: :data:`SHARED_VEHICLE_KEYS`.  A key it does not give comes from ``[vehicle]`` (``car_length``:
+#: from ``train.car_length``; ``name``: ``"vehicle K"`` for the K-th table); ``count`` is required.
+VEHICLE_TABLE: dict[str, Field] = {
+    "name": Field("str", "-", 'name of the vehicle type, e.g. "power car" (reported)'),
+    "count": _count("number of consecutive cars of this type", 1, SCHEMA["train"]["n_cars"].hi),
+    "car_length": _between("m", "car centre to car centre, as train.car_length (the car's length over "
+                           "its couplers)", SCHEMA["train"]["car_length"].lo, SCHEMA["train"]["car_length"].hi),
+    **{k: f for k, f in SCHEMA["vehicle"].items() if k not in SHARED_VEHICLE_KEYS},
+}
+#: The keys of a table that are not ``[vehicle]`` keys.
+CONSIST_KEYS: tuple[str, ...] = ("name", "count", "car_length")
 
 
 # --------------------------------------------------------------------------- formatting
@@ -529,8 +585,14 @@ def _unknown_table(table: str, value: Any, key: str | None = None) -> CaseError:
     return CaseError(f"{where}: unknown table {table!r}{hint}; allowed tables: {', '.join(TABLES)}")
 
 
+def _table_keys(table: str) -> list[str]:
+    """The keys a case file may give in ``[table]``: its schema's, and ``vehicles`` in ``[train]``
+    (the ``[[train.vehicles]]`` tables)."""
+    return list(SCHEMA[table]) + (["vehicles"] if table == "train" else [])
+
+
 def _unknown_key(table: str, key: str, value: Any) -> CaseError:
-    allowed = list(SCHEMA[table])
+    allowed = _table_keys(table)
     close = difflib.get_close_matches(key, allowed, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     return CaseError(f"{table}.{key} = {_fmt(value)}: unknown key{hint}; "
@@ -548,7 +610,7 @@ def _merge(base: dict, data: Mapping, origin: str) -> None:
         if not isinstance(content, Mapping):
             raise CaseError(f"{table} = {_fmt(content)}: must be a table [{table}] in {origin}")
         for key, value in content.items():
-            if key not in SCHEMA[table]:
+            if key not in _table_keys(table):
                 raise _unknown_key(table, key, value)
             base[table][key] = copy.deepcopy(value)
 
@@ -574,7 +636,7 @@ def _override(key: Any, value: Any, shown: str) -> tuple[str, str, Any]:
     table, name = parts
     if table not in SCHEMA:
         raise _unknown_table(table, value, name)
-    if name not in SCHEMA[table]:
+    if name not in _table_keys(table):
         raise _unknown_key(table, name, value)
     return table, name, value
 
@@ -686,17 +748,11 @@ def _check_consistency(c: dict) -> None:
             f"{_fmt(tr['wavelength_min'])} and track.wavelength_max = {_fmt(tr['wavelength_max'])} (m) "
             f"for the loglinear grid")
 
-    reach = veh["half_bogie_spacing"] + veh["half_wheelbase"]
-    if not reach < trn["car_length"] / 2:
-        raise CaseError(
-            f"vehicle.half_bogie_spacing + vehicle.half_wheelbase = {_fmt(veh['half_bogie_spacing'])} + "
-            f"{_fmt(veh['half_wheelbase'])} = {_num(reach)} m: must be < train.car_length / 2 = "
-            f"{_num(trn['car_length'] / 2)} m (the wheelsets must lie inside the car)")
-
-    if not veh["half_wheelbase"] < veh["half_bogie_spacing"]:
-        raise CaseError(
-            f"vehicle.half_wheelbase = {_fmt(veh['half_wheelbase'])}: must be < vehicle.half_bogie_spacing = "
-            f"{_fmt(veh['half_bogie_spacing'])} m (the two bogies of a car must not overlap)")
+    tables = trn.get("vehicles")
+    shapes = ([("vehicle", veh, "train", trn)] if tables is None else
+              [(f"train.vehicles[{i}]", t, f"train.vehicles[{i}]", t) for i, t in enumerate(tables, 1)])
+    for where, v, where_length, length in shapes:
+        _check_car(where, v, where_length, length["car_length"])
 
     if not br["rigid"]:
         _check_bridge(br, an["gravity"])
@@ -750,6 +806,21 @@ def _check_consistency(c: dict) -> None:
             f"analysis.dt = {_fmt(an['dt'])}: {steps} time steps over the duration of {duration_s(c):.6g} s "
             f"(analysis.duration = {_fmt(an['duration'])}, analysis.speed_kmh = {_fmt(an['speed_kmh'])}); "
             f"at most {MAX_STEPS} allowed: dt must be >= {_fmt_up(duration_s(c) / MAX_STEPS)} s")
+
+
+def _check_car(where: str, veh: Mapping, where_length: str, car_length: float) -> None:
+    """A car's geometry: its wheelsets inside its length, its bogies apart (``where``: the table of
+    the vehicle keys, ``where_length`` that of ``car_length``, as the messages name them)."""
+    reach = veh["half_bogie_spacing"] + veh["half_wheelbase"]
+    if not reach < car_length / 2:
+        raise CaseError(
+            f"{where}.half_bogie_spacing + {where}.half_wheelbase = {_fmt(veh['half_bogie_spacing'])} + "
+            f"{_fmt(veh['half_wheelbase'])} = {_num(reach)} m: must be < {where_length}.car_length / 2 = "
+            f"{_num(car_length / 2)} m (the wheelsets must lie inside the car)")
+    if not veh["half_wheelbase"] < veh["half_bogie_spacing"]:
+        raise CaseError(
+            f"{where}.half_wheelbase = {_fmt(veh['half_wheelbase'])}: must be < {where}.half_bogie_spacing = "
+            f"{_fmt(veh['half_bogie_spacing'])} m (the two bogies of a car must not overlap)")
 
 
 #: E/rho and G/rho of steel (m^2/s^2), the stiffest structural material per mass: a girder's
@@ -858,14 +929,52 @@ def validate_case(case: Mapping) -> dict:
             raise CaseError(f"[{table}]: missing table" if content is None
                             else f"{table} = {_fmt(content)}: must be a table")
         for key, value in content.items():
-            if key not in fields:
+            if key not in _table_keys(table):
                 raise _unknown_key(table, key, value)
         out[table] = {}
         for key, f in fields.items():
             if key not in content:
                 raise CaseError(f"{table}.{key}: missing key ({f.description})")
             out[table][key] = _check_value(table, key, f, content[key])
+    if "vehicles" in case["train"]:
+        out["train"]["vehicles"] = _check_vehicles(case["train"]["vehicles"], out["vehicle"], out["train"])
     _check_consistency(out)
+    return out
+
+
+def _check_vehicles(tables: Any, vehicle: Mapping, train: Mapping) -> list[dict]:
+    """The ``[[train.vehicles]]`` tables checked and completed (every key of
+    :data:`VEHICLE_TABLE`, the missing ones from ``[vehicle]`` and ``train.car_length``), and
+    ``train.n_cars`` against the sum of their counts."""
+    if not isinstance(tables, list) or not tables:
+        raise CaseError(f"train.vehicles = {_fmt(tables)}: must be one or more [[train.vehicles]] tables "
+                        f"(each a vehicle type: count, car_length, name and [vehicle] keys), in order from the front")
+    out = []
+    for i, table in enumerate(tables, 1):
+        where = f"train.vehicles[{i}]"
+        if not isinstance(table, Mapping):
+            raise CaseError(f"{where} = {_fmt(table)}: must be a table [[train.vehicles]] (a vehicle type)")
+        for key, value in table.items():
+            if key in SHARED_VEHICLE_KEYS:
+                raise CaseError(f"{where}.{key} = {_fmt(value)}: not a key of a vehicle type: every car shares "
+                                f"vehicle.{key} (the track's contact geometry; the cross-level spectrum is "
+                                f"converted with it)")
+            if key not in VEHICLE_TABLE:
+                close = difflib.get_close_matches(key, list(VEHICLE_TABLE), n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise CaseError(f"{where}.{key} = {_fmt(value)}: unknown key{hint}; allowed keys in "
+                                f"[[train.vehicles]]: {', '.join(VEHICLE_TABLE)}")
+        if "count" not in table:
+            raise CaseError(f"{where}.count: missing key ({VEHICLE_TABLE['count'].description})")
+        given = {"name": f"vehicle {i}", "car_length": train["car_length"], **vehicle, **table}
+        out.append({key: _check_value(where, key, f, given[key]) for key, f in VEHICLE_TABLE.items()})
+    total, n_cars = sum(t["count"] for t in out), train["n_cars"]
+    if total > SCHEMA["train"]["n_cars"].hi:
+        raise CaseError(f"train.vehicles = {total} cars (the sum of the counts): must be at most "
+                        f"{SCHEMA['train']['n_cars'].hi} (the bound of train.n_cars)")
+    if n_cars != total:
+        raise CaseError(f"train.n_cars = {n_cars}: must equal the sum of the train.vehicles counts, {total} "
+                        f"(or be left out: it is derived from them)")
     return out
 
 
@@ -873,9 +982,26 @@ def _build(data: Mapping | None, origin: str, overrides) -> dict:
     case = _paper_data()
     if data is not None:
         _merge(case, data, origin)
-    for table, key, value in _overrides(overrides):
+    changes = _overrides(overrides)
+    for table, key, value in changes:
         case[table][key] = value
+    given = [k for t, k, _ in changes if t == "train"] + list((data or {}).get("train", {}))
+    _derive_n_cars(case["train"], "n_cars" in given)
     return validate_case(case)
+
+
+def _derive_n_cars(train: dict, given: bool) -> None:
+    """With ``[[train.vehicles]]`` tables whose counts are integers, and ``train.n_cars`` not given
+    by the case file or an override, set ``train.n_cars`` to the sum of the counts (a given
+    ``train.n_cars`` must equal it: :func:`validate_case`)."""
+    tables = train.get("vehicles")
+    if given or not isinstance(tables, list):
+        return
+    f, hi = VEHICLE_TABLE["count"], SCHEMA["train"]["n_cars"].hi
+    counts = [t.get("count") for t in tables if isinstance(t, Mapping)]
+    if counts and all(isinstance(c, int) and not isinstance(c, bool) and _in_range(f, c) for c in counts) \
+            and sum(counts) <= hi:  # else the tables' own check names the count
+        train["n_cars"] = sum(counts)
 
 
 def load_case(source: str | os.PathLike = "paper",
@@ -950,6 +1076,8 @@ def render_case(case: Mapping) -> str:
         ending = line[len(body):]
         m_table = _TABLE_LINE.match(body)
         if m_table:
+            if table == "train":
+                lines += _vehicle_tables(case["train"].get("vehicles", ()), ending)
             table = m_table.group(1)
             lines.append(line)
             continue
@@ -972,6 +1100,19 @@ def render_case(case: Mapping) -> str:
     return "".join(lines)
 
 
+def _vehicle_tables(tables: Sequence[Mapping], ending: str) -> list[str]:
+    """The lines of the ``[[train.vehicles]]`` tables, each key with its unit as a comment, a blank
+    line after each table."""
+    lines = []
+    for t in tables:
+        lines.append("[[train.vehicles]]" + ending)
+        for key, f in VEHICLE_TABLE.items():
+            unit = f"  # {f.unit}" if f.unit != "-" else ""
+            lines.append(f"{key} = {_fmt(t[key])}{unit}{ending}")
+        lines.append(ending)
+    return lines
+
+
 # --------------------------------------------------------------------------- derived values
 
 
@@ -991,10 +1132,58 @@ def n_wheelsets(case: Mapping) -> int:
     return 4 * case["train"]["n_cars"]
 
 
+@dataclass(frozen=True)
+class VehicleType:
+    """One vehicle type of a train's consist: ``count`` consecutive cars of ``car_length`` (m, car
+    centre to car centre) with the ``[vehicle]`` keys ``parameters`` (SI units, every key of
+    ``[vehicle]``; :data:`SHARED_VEHICLE_KEYS` the case's own)."""
+
+    name: str
+    count: int
+    car_length: float
+    parameters: Mapping[str, float]
+
+    @property
+    def reach(self) -> float:
+        """Car centre to its outermost wheelset, m: half_bogie_spacing + half_wheelbase."""
+        return self.parameters["half_bogie_spacing"] + self.parameters["half_wheelbase"]
+
+
+def vehicle_types(case: Mapping) -> tuple[VehicleType, ...]:
+    """The consist's vehicle types in order from the front: one per ``[[train.vehicles]]`` table,
+    or for the short form (``[vehicle]`` and ``train.n_cars``) one type of ``train.n_cars`` cars of
+    ``train.car_length``, named ``"vehicle"``."""
+    tr, veh = case["train"], case["vehicle"]
+    tables = tr.get("vehicles")
+    if tables is None:
+        return (VehicleType("vehicle", int(tr["n_cars"]), float(tr["car_length"]), dict(veh)),)
+    return tuple(VehicleType(t["name"], int(t["count"]), float(t["car_length"]),
+                             {k: (veh[k] if k in SHARED_VEHICLE_KEYS else t[k]) for k in SCHEMA["vehicle"]})
+                 for t in tables)
+
+
+def cars(case: Mapping) -> tuple[VehicleType, ...]:
+    """The vehicle type of every car, front car first (the cars of one type share one object)."""
+    return tuple(t for t in vehicle_types(case) for _ in range(t.count))
+
+
+def car_centres(case: Mapping) -> list[float]:
+    """Distance of every car's centre behind the first car's, m, front car first.
+
+    Convention: car i's centre trails car i - 1's by (L_{i-1} + L_i) / 2, L the cars'
+    ``car_length`` (car centre to car centre, i.e. each car's length over its couplers), so cars of
+    one length are that length apart.  Each distance is the correctly rounded sum of the gaps
+    (``math.fsum``): for cars of one length L it is exactly ``i * L`` rounded."""
+    lengths = [c.car_length for c in cars(case)]
+    gaps = [0.5 * (a + b) for a, b in zip(lengths[:-1], lengths[1:])]
+    return [math.fsum(gaps[:i]) for i in range(len(lengths))]
+
+
 def train_length(case: Mapping) -> float:
-    """Distance from the first to the last wheelset, m."""
-    v, t = case["vehicle"], case["train"]
-    return (t["n_cars"] - 1) * t["car_length"] + 2.0 * (v["half_bogie_spacing"] + v["half_wheelbase"])
+    """Distance from the first to the last wheelset, m: the last car's centre behind the first's
+    (:func:`car_centres`) plus the reach of the first and the last car (:attr:`VehicleType.reach`)."""
+    train = cars(case)
+    return car_centres(case)[-1] + (train[0].reach + train[-1].reach)
 
 
 def deck_cutoff(case: Mapping) -> float:
@@ -1060,7 +1249,7 @@ def case_summary(case: Mapping) -> list[tuple[str, str]]:
         duration = f"{duration_s(case):.4f} s"
     return [
         ("speed", f"{an['speed_kmh']:g} km/h = {speed_ms(case):.4f} m/s"),
-        ("cars", str(case["train"]["n_cars"])),
+        ("cars", consist_text(case)),
         ("wheelsets", str(n_wheelsets(case))),
         ("train length (first to last wheelset)", f"{train_length(case):.3f} m"),
         ("bridge length (beam end to beam end)", bridge),
@@ -1073,6 +1262,15 @@ def case_summary(case: Mapping) -> list[tuple[str, str]]:
                             + ")"),
         ("limits", case["limits"]["name"]),
     ]
+
+
+def consist_text(case: Mapping) -> str:
+    """The number of cars, and with ``[[train.vehicles]]`` tables the consist from the front:
+    ``"8 (1 power car of 22 m, 6 trailer of 25 m, 1 power car of 22 m)"``."""
+    n = str(case["train"]["n_cars"])
+    if "vehicles" not in case["train"]:
+        return n
+    return n + " (" + ", ".join(f"{t.count} {t.name} of {t.car_length:g} m" for t in vehicle_types(case)) + ")"
 
 
 def schema_markdown() -> str:
@@ -1093,4 +1291,13 @@ def schema_markdown() -> str:
             elif f.kind == "str" and not f.choices:
                 allowed = "non-empty"
             rows.append(f"| `{table}.{key}` | {kinds[f.kind]} | {f.unit} | {allowed} | {f.description} |")
+        if table == "train":
+            for key in CONSIST_KEYS:
+                f = VEHICLE_TABLE[key]
+                allowed = "non-empty" if f.kind == "str" else f.range_text()
+                rows.append(f"| `train.vehicles[].{key}` | {kinds[f.kind]} | {f.unit} | {allowed} | "
+                            f"{f.description} |")
+            rows.append("| `train.vehicles[].<vehicle key>` | float | as in `[vehicle]` | as in `[vehicle]` | any "
+                        "key of `[vehicle]` but " + ", ".join(f"`{k}`" for k in SHARED_VEHICLE_KEYS)
+                        + " (every car shares it); a key a table does not give comes from `[vehicle]` |")
     return "\n".join(rows) + "\n"

@@ -122,22 +122,25 @@ class PlaneLayout:
       s'' of prescribed coordinate p (= 3 axle + component); ``zg``: the gravity row;
     * ``oR`` (n_p,), ``oy`` (n_free,): rows of R_p and y_f in [R_p; y_f] (and of [Shat A; -W A]);
     * ``aP`` (n_p,): row of p in the rail accelerations A (grouped);
-    * ``groups``: per group (L, L without its s'' columns, B, Z rows, Z rows without s'',
-      product rows, A rows) as slices.
+    * ``groups``: per group (L, L without its s'' columns, B: each a list with one matrix per
+      unit type; Z rows, Z rows without s'', product rows, A rows as slices).
 
-    A unit without such a split is one group.
+    A unit without such a split is one group. The units of a mixed train share one layout: two
+    coordinates are in one group when any type's matrices couple them.
     """
 
     def __init__(self, **kw):
         self.__dict__.update(kw)
 
     @classmethod
-    def of(cls, unit, L, B, tol: float = 1e-9):
-        nf, npu = unit.n_free, unit.n_prescribed
-        E = np.abs(unit.M) + np.abs(unit.C) + np.abs(unit.K)
+    def of(cls, units, Ls, Bs, tol: float = 1e-9):
+        """The layout of the unit types ``units`` (which share their coordinates) with their
+        products L and B (``Ls``, ``Bs``, one per type, :func:`step_constants`)."""
+        nf, npu = units[0].n_free, units[0].n_prescribed
+        E = sum(np.abs(u.M) + np.abs(u.C) + np.abs(u.K) for u in units)
         adj = E > tol * E.max(initial=0.0)
         n_comp, label = connected_components(adj, directed=False)
-        reaction = np.abs(np.asarray(unit.static_reaction, dtype=float))
+        reaction = np.max([np.abs(np.asarray(u.static_reaction, dtype=float)) for u in units], axis=0)
         comps = [(np.nonzero(label[:nf] == c)[0], np.nonzero(label[nf:] == c)[0]) for c in range(n_comp)]
         comps = [c for c in comps if c[0].size or c[1].size]
         g_of = [float(reaction[P].max(initial=0.0)) for _, P in comps]
@@ -155,7 +158,7 @@ class PlaneLayout:
         zX, zV, zS = (np.zeros(npu, int) for _ in range(3))
         oR, oy, aP = np.zeros(npu, int), np.zeros(nf, int), np.zeros(npu, int)
         groups = []
-        Lk, Bk = np.zeros_like(L), np.zeros_like(B)  # what the groups keep of L and B
+        kept = [(np.zeros_like(L), np.zeros_like(B)) for L, B in zip(Ls, Bs)]  # what the groups keep of L and B
         z, o, a = nf, 0, 0
         for k, (F, P) in enumerate(comps):
             z0, o0, a0 = z, o, a
@@ -179,16 +182,19 @@ class PlaneLayout:
             aP[P] = a + np.arange(P.size)
             a += P.size
             cols = np.concatenate(cols)
-            Lg = L[np.ix_(out, cols)]
-            groups.append(dict(L=np.ascontiguousarray(Lg), L_plain=np.ascontiguousarray(Lg[:, :z_plain - z0]),
-                               B=np.ascontiguousarray(B[np.ix_(out, P)]), z=slice(z0, z), z_plain=slice(z0, z_plain),
-                               o=slice(o0, o), a=slice(a0, a)))
-            Lk[np.ix_(out, cols)] = Lg
-            Bk[np.ix_(out, P)] = B[np.ix_(out, P)]
+            Lg = [L[np.ix_(out, cols)] for L in Ls]
+            groups.append(dict(L=[np.ascontiguousarray(x) for x in Lg],
+                               L_plain=[np.ascontiguousarray(x[:, :z_plain - z0]) for x in Lg],
+                               B=[np.ascontiguousarray(B[np.ix_(out, P)]) for B in Bs], z=slice(z0, z),
+                               z_plain=slice(z0, z_plain), o=slice(o0, o), a=slice(a0, a)))
+            for (Lk, Bk), L, B in zip(kept, Ls, Bs):
+                Lk[np.ix_(out, cols)] = L[np.ix_(out, cols)]
+                Bk[np.ix_(out, P)] = B[np.ix_(out, P)]
         # the groups must carry all of L and B (what they drop is round-off)
-        for full, kept, name in ((L, Lk, "L"), (B, Bk, "B")):
-            if np.abs(full - kept).max(initial=0.0) > 1e-9 * np.abs(full).max(initial=1.0):
-                raise RuntimeError(f"plane groups drop a coupling of {name}")  # pragma: no cover
+        for (Lk, Bk), L, B in zip(kept, Ls, Bs):
+            for full, part, name in ((L, Lk, "L"), (B, Bk, "B")):
+                if np.abs(full - part).max(initial=0.0) > 1e-9 * np.abs(full).max(initial=1.0):
+                    raise RuntimeError(f"plane groups drop a coupling of {name}")  # pragma: no cover
         return cls(zx=zx, zv=zv, zX=zX, zV=zV, zS=zS, zg=z_g, oR=oR, oy=oy, aP=aP, groups=groups,
                    n_rows=z)
 
@@ -210,8 +216,8 @@ class StepConstants:
         integrates them (pre-warped for the Fox-Goodwin scheme).
     modal_diagonal : (n_modes,) array
         D_i = 1 + gamma dt c_i + beta dt^2 omega_i^2 of (S.4).
-    masses : (n_free + n_prescribed,) array
-        The unit's lumped masses and inertias (kg, kg m^2).
+    masses : (n_free + n_prescribed, n_units) array
+        Each unit's lumped masses and inertias (kg, kg m^2).
     """
 
     beta_dt2: float
@@ -224,15 +230,17 @@ class StepConstants:
     masses: np.ndarray
 
 
-def step_constants(unit, n_units: int, dt: float, beta: float, modal_damping, modal_stiffness, rail_map,
+def step_constants(units, unit_type, dt: float, beta: float, modal_damping, modal_stiffness, rail_map,
                    low_rank_limit: float) -> StepConstants:
-    """The :class:`StepConstants` of a train of ``n_units`` identical units on a modal bridge.
+    """The :class:`StepConstants` of a train of units on a modal bridge.
 
     Parameters
     ----------
-    unit : pem.vehicle.VehicleUnit
-        Extended matrices of one unit; its mass matrix must be diagonal.
-    n_units : int
+    units : sequence of pem.vehicle.VehicleUnit
+        Extended matrices of each unit type (sharing their coordinates); each mass matrix must be
+        diagonal.
+    unit_type : (n_units,) int array
+        The type (index into ``units``) of every unit, front first.
     dt : float
         Time step, s.
     beta : float
@@ -244,8 +252,24 @@ def step_constants(unit, n_units: int, dt: float, beta: float, modal_damping, mo
     low_rank_limit : float
         The bridge solve's switch to the low-rank form (:mod:`pem.bridge_solve`).
     """
-    nf, npu = unit.n_free, unit.n_prescribed
     gamma = 0.5
+    products = [_unit_products(u, dt, beta, gamma) for u in units]
+    unit_type = np.asarray(unit_type, dtype=int)
+    cb, w2 = np.asarray(modal_damping, float), np.asarray(modal_stiffness, float)
+    Db = 1.0 + gamma * dt * cb + beta * dt**2 * w2
+    inner = sla.block_diag(*[products[k][2] for k in unit_type]) if unit_type.size else np.zeros((0, 0))
+    solve = BridgeSolve(rail_map, dt, Db, inner, units[0].n_prescribed, unit_type.size, low_rank_limit)
+    masses = np.stack([np.diag(units[k].M) for k in unit_type], axis=1) if unit_type.size else \
+        np.zeros((units[0].M.shape[0], 0))
+    layout = PlaneLayout.of(units, [L for L, _, _ in products], [B for _, B, _ in products])
+    return StepConstants(beta * dt**2, gamma * dt, layout, solve, cb, w2, Db, masses)
+
+
+def _unit_products(unit, dt: float, beta: float, gamma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(L, B, Shat) of one unit type (Eqs. (S.3), (S.4)): the elimination of its free
+    accelerations, the map of the rail accelerations to its contact forces and free accelerations,
+    and its inner matrix of the bridge's Schur complement."""
+    nf, npu = unit.n_free, unit.n_prescribed
     Mh = unit.M + gamma * dt * unit.C + beta * dt**2 * unit.K  # M^ of Eq. (S.3)
     Mhff, Mhfp, Mhpf, Mhpp = Mh[:nf, :nf], Mh[:nf, nf:], Mh[nf:, :nf], Mh[nf:, nf:]
     Mff_inv = np.linalg.inv(Mhff) if nf else np.zeros((0, 0))
@@ -253,10 +277,6 @@ def step_constants(unit, n_units: int, dt: float, beta: float, modal_damping, mo
     Shat = Mhpp - Mhpf @ W
     if np.abs(unit.M - np.diag(np.diag(unit.M))).max(initial=0.0) > 0:
         raise ValueError("the unit mass matrix must be diagonal (lumped rigid bodies)")
-    cb, w2 = np.asarray(modal_damping, float), np.asarray(modal_stiffness, float)
-    Db = 1.0 + gamma * dt * cb + beta * dt**2 * w2
-    inner = sla.block_diag(*([Shat] * n_units)) if n_units else np.zeros((0, 0))
-    solve = BridgeSolve(rail_map, dt, Db, inner, npu, n_units, low_rank_limit)
     # Work rows z = [a_f; x~_f; v~_f; X~; V~; g; s''] per unit and column (X~ = Gamma x~_q + s,
     # V~ = Gamma v~_q + s' at the wheelsets, g the gravity weight). The right-hand side of
     # the extended coordinates is h = A z = -K [x~_f; X~] - C [v~_f; V~] - M_:p s''
@@ -277,8 +297,7 @@ def step_constants(unit, n_units: int, dt: float, beta: float, modal_damping, mo
     Yf = Mff_inv @ A[:nf]
     L = np.vstack([A[nf:] - Mhpf @ Yf, Yf])[:, nf:]  # over the logical rows after a_f
     B = np.vstack([Shat, -W])
-    return StepConstants(beta * dt**2, gamma * dt, PlaneLayout.of(unit, L, B), solve, cb, w2, Db,
-                         np.diag(unit.M).copy())
+    return L, B, Shat
 
 
 def harmonic_pairs(system, h: HarmonicColumns, W: int):
@@ -291,9 +310,8 @@ def harmonic_pairs(system, h: HarmonicColumns, W: int):
     so that at step time t the pair's irregularity is s = base exp(i omega t),
     s' = i omega s, s'' = -omega^2 s (real part in the pair's first column, imaginary part
     in the second)."""
-    u = system.unit
     kappa = np.asarray(h.kappa, float)
-    x0 = (system.unit_positions[:, None] + u.axle_offsets[None, :]).T - float(h.x_ref)  # (na, U)
+    x0 = system.axle_positions0.reshape(system.n_units, -1).T - float(h.x_ref)  # (na, U)
     base = np.exp(1j * kappa[None, None, :] * x0[:, :, None]) * np.asarray(h.amplitude, float)
     comp = np.asarray(h.component, dtype=np.int64)
     slab, col = np.divmod(np.asarray(h.columns, dtype=np.int64), W)
@@ -331,9 +349,11 @@ def initial_state(system, S: int, W: int, excitation, gravity_weights, x0, v0):
     """
     u = system.unit
     U, nf, npu, nm = system.n_units, u.n_free, u.n_prescribed, system.n_modes
-    ne, UW, Unf = nf + npu, U * W, U * nf
+    ne, Unf = nf + npu, U * nf
     solve = system.constants.solve
-    lam0 = np.asarray(u.static_reaction, float)[None, :, None, None] * gravity_weights.reshape(S, 1, 1, W)
+    reactions = np.stack([np.asarray(v.static_reaction, float) for v in system.units], axis=1) if U else \
+        np.zeros((npu, 0))
+    lam0 = reactions[None, :, :, None] * gravity_weights.reshape(S, 1, 1, W)
     xf = np.zeros((S, nf, U, W))
     vf = np.zeros_like(xf)
     xq = np.zeros((S, nm, W))
@@ -348,10 +368,10 @@ def initial_state(system, S: int, W: int, excitation, gravity_weights, x0, v0):
     s, sd, sdd = (np.zeros((S, npu, U, W)),) * 3 if e is None else e
     G, rows = system.rail_map(0.0)
     jr, ur = solve.p_row[rows], solve.p_unit[rows]
-    sd2, s2 = sd.reshape(S, npu, UW), s.reshape(S, npu, UW)
-    m_p = system.constants.masses[nf:, None, None]
-    Ff = -(u.C[:nf, nf:] @ sd2 + u.K[:nf, nf:] @ s2).reshape(S, nf, U, W)
-    Fp = -(m_p * sdd) - (u.C[nf:, nf:] @ sd2 + u.K[nf:, nf:] @ s2).reshape(S, npu, U, W) - lam0
+    m_p = system.constants.masses[nf:, :, None]
+    Ff = -(by_type(system, lambda v: v.C[:nf, nf:], sd) + by_type(system, lambda v: v.K[:nf, nf:], s))
+    Fp = -(m_p * sdd) - (by_type(system, lambda v: v.C[nf:, nf:], sd) + by_type(system, lambda v: v.K[nf:, nf:], s)) \
+        - lam0
     F = np.zeros((S, Unf + nm, W))
     F[:, :Unf] = Ff.transpose(0, 2, 1, 3).reshape(S, Unf, W)
     if rows.size:
@@ -375,10 +395,21 @@ def initial_state(system, S: int, W: int, excitation, gravity_weights, x0, v0):
     lam = m_p * (Ap + sdd) + lam0
     E = np.empty((S, ne, U, W))
     E[:, :nf], E[:, nf:] = vf, Vp + sd
-    lam += (u.C[nf:] @ E.reshape(S, ne, UW)).reshape(S, npu, U, W)
+    lam += by_type(system, lambda v: v.C[nf:], E)
     E[:, :nf], E[:, nf:] = xf, Xp + s
-    lam += (u.K[nf:] @ E.reshape(S, ne, UW)).reshape(S, npu, U, W)
+    lam += by_type(system, lambda v: v.K[nf:], E)
     return xf, vf, af, xq, vq, aq, lam
+
+
+def by_type(system, block, X: np.ndarray) -> np.ndarray:
+    """``block(unit) @ X`` of every unit in the slab layout, X (n_slabs, rows, n_units, W): one
+    stacked product per run of units of one type (:attr:`pem.system.TrainBridgeSystem.unit_runs`)."""
+    S, rows, U, W = X.shape
+    Xf = X.reshape(S, rows, U * W)
+    out = np.empty((S, block(system.unit).shape[0], U * W))
+    for k, a, b in system.unit_runs:
+        out[:, :, a * W:b * W] = block(system.unit_types[k]) @ Xf[:, :, a * W:b * W]
+    return out.reshape(S, -1, U, W)
 
 
 @dataclass
@@ -428,8 +459,8 @@ class ColumnStepper:
         lay = self.layout = self.constants.layout
         plain = excitation is None
         #: per plane group (L, rows of z it reads, rows of [R_p; y_f] it writes, B, rows of A)
-        self.groups = [(g["L_plain" if plain else "L"].astype(dtype), g["z_plain" if plain else "z"], g["o"],
-                        g["B"].astype(dtype), g["a"]) for g in lay.groups]
+        self.groups = [([L.astype(dtype) for L in g["L_plain" if plain else "L"]], g["z_plain" if plain else "z"],
+                        g["o"], [B.astype(dtype) for B in g["B"]], g["a"]) for g in lay.groups]
         self.work = [np.zeros((S, lay.n_rows, U, W), dtype) for _ in range(2)]  # alternate between steps
         for Z in self.work:
             Z[:, lay.zg] = gw.reshape(S, 1, W)
@@ -464,8 +495,9 @@ class ColumnStepper:
         # Units that have not reached the bridge yet, from rest, under harmonic columns, differ by
         # a phase only: they are integrated as one (the first of them); the others' rows are its
         # mirror image (MirroredUnits). Units 0 .. n_advanced - 1 are advanced.
-        self.mirror = (system.mirror_units and self.harmonic is not None and x0 is None and v0 is None and U > 1)
-        self.n_advanced = 1 if self.mirror else U
+        self.mirror = (system.mirror_units and self.harmonic is not None and x0 is None and v0 is None
+                       and system.units_needed(np.zeros(0, dtype=int)) < U)
+        self.n_advanced = system.units_needed(np.zeros(0, dtype=int)) if self.mirror else U
         if self.mirror:
             self.unit_phase = system.unit_phases(self.harmonic)
             paired = np.zeros(C, bool)
@@ -557,11 +589,17 @@ class ColumnStepper:
     def eliminate_vehicle(self, n: int) -> None:
         """[R_p; y_f] = L z, one product per plane group (:func:`step_constants`)."""
         S, U, W = self.shape
-        nW = self.n_advanced * W
         z = self.work_flat[n % 2]
         out = self.eliminated.reshape(S, -1, U * W)
-        for L, zrows, orows, _, _ in self.groups:
-            np.matmul(L, z[:, zrows, :nW], out=out[:, orows, :nW])
+        for Ls, zrows, orows, _, _ in self.groups:
+            for k, a, b in self.runs_advanced():
+                np.matmul(Ls[k], z[:, zrows, a:b], out=out[:, orows, a:b])
+
+    def runs_advanced(self) -> list[tuple[int, int, int]]:
+        """(type, first, stop) of the runs of units of one type among the advanced units, as
+        column ranges of a slab's flat row (unit u's columns u W .. (u + 1) W - 1)."""
+        W, m = self.shape[2], self.n_advanced
+        return [(k, a * W, min(b, m) * W) for k, a, b in self.system.unit_runs if a < m]
 
     def solve_bridge(self, ops, n: int) -> int:
         """a_q = S^-1 D d0 + S^-1 Gamma^T R_p (:mod:`pem.bridge_solve`) and A = Gamma a_q at the
@@ -599,9 +637,10 @@ class ColumnStepper:
         S, U, W = self.shape
         nW = self.n_advanced * W
         coupled = self.coupled.reshape(S, -1, U * W)
-        for _, _, orows, B, arows in self.groups:
-            np.matmul(B, self.rail_acc[:, arows.start * U:arows.stop * U].reshape(S, -1, U * W)[:, :, :nW],
-                      out=coupled[:, orows, :nW])
+        for _, _, orows, Bs, arows in self.groups:
+            acc = self.rail_acc[:, arows.start * U:arows.stop * U].reshape(S, -1, U * W)
+            for k, a, b in self.runs_advanced():
+                np.matmul(Bs[k], acc[:, :, a:b], out=coupled[:, orows, a:b])
         lay = self.layout
         kernels.vehicle_finish(self.eliminated.reshape(S, -1, U * W), coupled, lay.oR, lay.oy, self.work_flat[n % 2],
                                self.work_flat[(n + 1) % 2], lay.zx, lay.zv, self.contact.reshape(S, -1, U * W),

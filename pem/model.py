@@ -5,7 +5,8 @@ the bridge modes (:mod:`pem.bridge`), the cars (:mod:`pem.vehicle`), the coupled
 time-variant system (:mod:`pem.system`) and the named outputs (:mod:`pem.outputs`).
 
 Train placement: at t = 0 the first wheelset is ``analysis.approach_length`` before the first
-beam end of the bridge (x = 0), on rigid track; the train runs in +x at ``analysis.speed_kmh``.
+beam end of the bridge (x = 0), on rigid track; the train runs in +x at ``analysis.speed_kmh``;
+the cars follow the consist (:func:`pem.case.cars`) at the centres of :func:`pem.case.car_centres`.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from .newmark import TimeStepError, check_time_step
 from .system import TrainBridgeSystem
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
 
-__all__ = ["Model", "build_model", "case_bridge", "case_car", "check_inputs", "check_case_time_step",
+__all__ = ["Model", "build_model", "case_bridge", "case_car", "case_units", "case_vehicle_units", "check_inputs", "check_case_time_step",
            "axle_positions0", "clear_caches", "wheelset_windows", "wheelset_window", "mean_outputs", "run_deterministic", "DeterministicResult"]
 
 
@@ -61,9 +62,28 @@ class Model:
 
 
 def case_car(case: dict) -> VehicleUnit:
-    """The car unit (:func:`pem.vehicle.car_unit`) of a validated case, at the case's speed."""
-    return car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
-                    gravity=float(case["analysis"]["gravity"]))
+    """The front car's unit (:func:`pem.vehicle.car_unit`) of a validated case, at the case's speed
+    (every car's for the short form; :func:`case_units` gives each car's)."""
+    return case_units(case)[0]
+
+
+def case_vehicle_units(case: dict) -> list[tuple[case_mod.VehicleType, VehicleUnit]]:
+    """Each vehicle type of the consist (:func:`pem.case.vehicle_types`, front first) with its car
+    unit at the case's speed; types of equal parameters share one unit object."""
+    speed, gravity = case_mod.speed_ms(case), float(case["analysis"]["gravity"])
+    made: dict[VehicleParameters, VehicleUnit] = {}
+    out = []
+    for t in case_mod.vehicle_types(case):
+        p = VehicleParameters.of(t.parameters)
+        if p not in made:
+            made[p] = car_unit(p, speed, gravity=gravity)
+        out.append((t, made[p]))
+    return out
+
+
+def case_units(case: dict) -> tuple[VehicleUnit, ...]:
+    """The unit of every car (:func:`case_vehicle_units`), front car first."""
+    return tuple(u for t, u in case_vehicle_units(case) for _ in range(t.count))
 
 
 def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
@@ -149,8 +169,8 @@ def check_case_time_step(case: dict, bridge: BridgeModes | None) -> None:
     ``analysis.integrator`` for the case's train on ``bridge`` (:func:`case_bridge`;
     :func:`pem.newmark.max_time_step`)."""
     try:
-        check_time_step(case_car(case), bridge, len(axle_positions0(case)), float(case["analysis"]["dt"]),
-                        case["analysis"]["integrator"])
+        check_time_step([u for _, u in case_vehicle_units(case)], bridge, len(axle_positions0(case)),
+                        float(case["analysis"]["dt"]), case["analysis"]["integrator"])
     except TimeStepError as exc:
         raise _time_step_error(case, exc) from None
 
@@ -170,19 +190,19 @@ def _time_step_error(case: dict, exc: TimeStepError) -> "case_mod.CaseError":
 
 
 def _train(case: dict):
-    """The car unit and the x of each car's reference point at t = 0 (m), front car first."""
-    a = case["analysis"]
-    unit = case_car(case)
-    car_length = float(case["train"]["car_length"])
-    front = -float(a["approach_length"])
-    return unit, front - unit.axle_offsets[0] - car_length * np.arange(int(case["train"]["n_cars"]))
+    """The unit of every car and the x of each car's reference point at t = 0 (m), front car first:
+    the front car's first wheelset at -analysis.approach_length, car i's centre
+    :func:`pem.case.car_centres` behind the front car's."""
+    units = case_units(case)
+    front = -float(case["analysis"]["approach_length"])
+    return units, front - units[0].axle_offsets[0] - np.array(case_mod.car_centres(case))
 
 
 def axle_positions0(case: dict) -> np.ndarray:
     """x of every wheelset at t = 0 (m), front first (as ``build_model(case).system``), without
     building the bridge."""
-    unit, unit_positions = _train(case)
-    return (unit_positions[:, None] + unit.axle_offsets[None, :]).ravel()
+    units, unit_positions = _train(case)
+    return np.concatenate([p + u.axle_offsets for p, u in zip(unit_positions, units)])
 
 
 def clear_caches() -> None:

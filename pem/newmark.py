@@ -144,8 +144,12 @@ def _top_mode(unit: VehicleUnit, bridge, n_axles: int) -> float:
     return frequency_bound(unit, 0.0, 0.0, n_axles)
 
 
-def check_time_step(unit: VehicleUnit, bridge, n_axles: int, dt: float, scheme: str) -> None:
-    """Raise :class:`TimeStepError` if ``dt`` exceeds :func:`max_time_step`."""
-    dt_max = max_time_step(unit, bridge, n_axles, scheme)
-    if dt > dt_max:
-        raise TimeStepError(dt, dt_max, _top_mode(unit, bridge, n_axles) / (2 * np.pi), scheme)
+def check_time_step(unit, bridge, n_axles: int, dt: float, scheme: str) -> None:
+    """Raise :class:`TimeStepError` if ``dt`` exceeds :func:`max_time_step`; ``unit``: a
+    :class:`pem.vehicle.VehicleUnit`, or a sequence of them (the unit types of a mixed train: the
+    smallest of their limits)."""
+    units = (unit,) if isinstance(unit, VehicleUnit) else tuple(unit)
+    limits = [max_time_step(u, bridge, n_axles, scheme) for u in units]
+    k = int(np.argmin(limits))
+    if dt > limits[k]:
+        raise TimeStepError(dt, limits[k], _top_mode(units[k], bridge, n_axles) / (2 * np.pi), scheme)

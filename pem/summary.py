@@ -6,7 +6,7 @@ modes, the user's PSD tables), so that ``case check`` reports such a failure as 
 
 from __future__ import annotations
 
-from .model import case_bridge, case_car, check_case_time_step
+from .model import case_bridge, case_car, case_vehicle_units, check_case_time_step
 from .spectra import TabulatedSpectrum, track_spectra
 from .vehicle import vehicle_modes
 
@@ -36,10 +36,12 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
                                  f"4 wheelset y) + {unit.n_prescribed} contact coordinates"),
         ("vehicle DOFs, train", f"{unit.n_free * n_cars}"),
     ]
-    f, names = vehicle_modes(unit)
-    for wanted in ("car body bounce", "car body pitch", "car body roll"):
-        if wanted in names:
-            lines.append((wanted, f"{f[names.index(wanted)]:.3f} Hz"))
+    for k, (t, u) in enumerate(case_vehicle_units(case), 1):
+        f, names = vehicle_modes(u)
+        of = f", vehicle type {k} ({t.name})" if "vehicles" in case["train"] else ""
+        for wanted in ("car body bounce", "car body pitch", "car body roll"):
+            if wanted in names:
+                lines.append((wanted + of, f"{f[names.index(wanted)]:.3f} Hz"))
     if case["bridge"]["rigid"]:
         lines.append(("bridge", "rigid track (no bridge DOFs)"))
         lines.append(("system DOFs", f"{unit.n_free * n_cars}"))

@@ -4,7 +4,8 @@ Zhang et al. (2021), Eqs. (2)-(8); corrections of docs/paper_corrections.md, sec
 
 Coupling (assumptions A1-A4)
 ----------------------------
-The train is ``n_units`` identical vehicle units (:mod:`pem.vehicle`) moving at constant speed V.
+The train is ``n_units`` vehicle units (:mod:`pem.vehicle`) moving at constant speed V: identical,
+or of several types (a mixed consist) that share their coordinates.
 The bridge is represented by its mass-normalised modes q (:mod:`pem.bridge`):
 
     q'' + diag(c_i) q' + diag(w_i^2) q = f_q.
@@ -25,7 +26,7 @@ x = [x_f (vehicle free DOFs); q]:
     A(t) = [[A_ff, A_fp Gamma], [Gamma^T A_pf, A_b + Gamma^T A_pp Gamma]],   A in {M, C, K},
     F(t) = -[[I], [Gamma^T]] (M_:p s'' + C_:p s' + K_:p s + g lambda_0),                      (S.2)
 
-where A_ff, A_fp, ... are block-diagonal over units and constant, and g = 1 for a column
+where A_ff, A_fp, ... are block-diagonal over units (each unit's own blocks) and constant, and g = 1 for a column
 that carries the train's weight (the deterministic run) and 0 for a pure irregularity column.
 The three irregularity terms of (S.2) are the pseudo-excitations of Eqs. (12)-(14), applied to
 every wheelset through its own coupling (Eqs. (5)-(8)).
@@ -58,7 +59,7 @@ __all__ = ["TrainBridgeSystem"]
 
 
 class TrainBridgeSystem:
-    """A train of identical units crossing a modal bridge at constant speed.
+    """A train of units crossing a modal bridge at constant speed.
 
     ``mirror_units``: under harmonic columns, advance only the units that have met the bridge
     and the first one that has not, the others mirroring it (see :mod:`pem.integrator`; exact,
@@ -70,8 +71,11 @@ class TrainBridgeSystem:
 
     Parameters
     ----------
-    unit : VehicleUnit
-        Extended matrices of one unit (car or moving loads).
+    unit : VehicleUnit or sequence of VehicleUnit
+        Extended matrices of one unit (car or moving loads), every unit's; or one per unit, front
+        first (a mixed consist: the units of one type are one object). The units must share their
+        coordinates (free labels, axles, contact spacing); their matrices and axle offsets may
+        differ.
     unit_positions : (n_units,) array
         x of each unit's reference point at t = 0, m, front unit first.
     speed : float
@@ -110,13 +114,32 @@ class TrainBridgeSystem:
             raise ValueError(f"speed = {speed}: must be > 0 (m/s)")
         if dt <= 0:
             raise ValueError(f"dt = {dt}: must be > 0 (s)")
-        self.unit = unit
         self.unit_positions = np.asarray(unit_positions, dtype=float)
+        self.n_units = len(self.unit_positions)
+        #: the unit of every position, front first
+        self.units = (unit,) * self.n_units if isinstance(unit, VehicleUnit) else tuple(unit)
+        if len(self.units) != self.n_units:
+            raise ValueError(f"{len(self.units)} units for {self.n_units} unit positions: must be one per position")
+        #: the distinct unit types (by identity), in order of first appearance, and each unit's type
+        self.unit_types = tuple({id(u): u for u in self.units}.values()) or (unit,)
+        where = {id(u): k for k, u in enumerate(self.unit_types)}
+        self.unit_type = np.array([where[id(u)] for u in self.units], dtype=int)
+        #: the front unit: its coordinates (free labels, axles, contact spacing) are every unit's
+        self.unit = self.unit_types[0]
+        for u in self.unit_types[1:]:
+            if (u.free_labels, u.n_axles, u.contact_spacing) != (self.unit.free_labels, self.unit.n_axles,
+                                                                   self.unit.contact_spacing):
+                raise ValueError("the units must share their coordinates: free labels, axles and contact spacing")
+        cut = np.flatnonzero(np.diff(self.unit_type)) + 1
+        starts, stops = np.r_[0, cut], np.r_[cut, self.n_units]
+        #: (type, first unit, stop) of each run of consecutive units of one type, front first
+        self.unit_runs = tuple((int(self.unit_type[a]), int(a), int(b))
+                               for a, b in zip(starts, stops) if b > a)
         self.speed = float(speed)
         self.dt = float(dt)
         self.bridge = bridge
-        self.n_units = len(self.unit_positions)
-        self.axle_positions0 = (self.unit_positions[:, None] + unit.axle_offsets[None, :]).ravel()
+        self.axle_positions0 = np.concatenate(
+            [p + u.axle_offsets for p, u in zip(self.unit_positions, self.units)]) if self.n_units else np.zeros(0)
         self.rail = None if bridge is None else RailShapes(bridge, load_spread)
         if bridge is None:
             self.n_modes = 0
@@ -127,10 +150,10 @@ class TrainBridgeSystem:
             omega2, cb = w**2, np.asarray(bridge.damping, dtype=float)
             if scheme == "fox-goodwin" and self.n_modes:
                 omega2, cb = prewarped_modes(w, cb, self.dt, SCHEMES[scheme])
-        check_time_step(unit, bridge, len(self.axle_positions0), self.dt, scheme)
+        check_time_step(self.unit_types, bridge, len(self.axle_positions0), self.dt, scheme)
         #: the step's constant operators (:class:`pem.integrator.StepConstants`)
-        self.constants = step_constants(unit, self.n_units, self.dt, SCHEMES[scheme], cb, omega2, self.rail_map,
-                                        self._low_rank_limit)
+        self.constants = step_constants(self.unit_types, self.unit_type, self.dt, SCHEMES[scheme], cb, omega2,
+                                        self.rail_map, self._low_rank_limit)
 
     def replaced(self, **changes) -> "TrainBridgeSystem":
         """A new system with the same arguments but ``changes`` (e.g. ``mirror_units=False``)."""
@@ -184,8 +207,12 @@ class TrainBridgeSystem:
         """Units the integrator must advance when the prescribed rows ``rows`` (of
         :meth:`rail_map`) are on the bridge, while the others mirror one (``mirror_units``):
         every unit up to the last one on the bridge, and the next (the mirror's source, which
-        has not met the bridge yet). Units enter front first, so this only grows."""
-        return min(self.n_units, 2 + (int(self.constants.solve.p_unit[rows[-1]]) if rows.size else -1))
+        has not met the bridge yet); and at least every unit up to the first of the last run of
+        one type (:attr:`unit_runs`), since only a unit of the mirror's type can mirror it. Units
+        enter front first, so this only grows."""
+        last_run = self.unit_runs[-1][1] if self.unit_runs else 0
+        on = 2 + (int(self.constants.solve.p_unit[rows[-1]]) if rows.size else -1)
+        return min(self.n_units, max(on, last_run + 1))
 
     # ------------------------------------------------------------------ operators
     def unit_phases(self, h: HarmonicColumns) -> np.ndarray:
@@ -205,12 +232,14 @@ class TrainBridgeSystem:
         if rows.size:
             Gfull[rows] = G
 
-        def blk(S):
-            return sla.block_diag(*([S] * U)) if U else np.zeros((0, 0))
+        def blk(name, r, c):
+            return sla.block_diag(*[getattr(v, name)[r, c] for v in self.units]) if U else np.zeros((0, 0))
 
         out = []
-        for A, diag_b in ((u.M, np.ones(nm)), (u.C, self.constants.modal_damping), (u.K, self.constants.modal_stiffness)):
-            Aff, Afp, Apf, App = (blk(A[:nf, :nf]), blk(A[:nf, nf:]), blk(A[nf:, :nf]), blk(A[nf:, nf:]))
+        f, p = slice(None, nf), slice(nf, None)
+        for name, diag_b in (("M", np.ones(nm)), ("C", self.constants.modal_damping),
+                             ("K", self.constants.modal_stiffness)):
+            Aff, Afp, Apf, App = (blk(name, f, f), blk(name, f, p), blk(name, p, f), blk(name, p, p))
             top = np.hstack([Aff, Afp @ Gfull]) if nf else np.zeros((0, U * nf + nm))
             bottom = np.hstack([Gfull.T @ Apf, np.diag(diag_b) + Gfull.T @ App @ Gfull])
             out.append(np.vstack([top, bottom]))

@@ -124,9 +124,16 @@ class VehicleParameters:
     lateral_creep_coefficient: float = 1.0e7
 
     @classmethod
+    def of(cls, values) -> "VehicleParameters":
+        """The parameters of a mapping with (at least) every field's key, e.g. a case's ``[vehicle]``
+        table or a vehicle type's parameters (:attr:`pem.case.VehicleType.parameters`)."""
+        return cls(**{f.name: float(values[f.name]) for f in fields(cls)})
+
+    @classmethod
     def from_case(cls, case: dict) -> "VehicleParameters":
-        v = case["vehicle"]
-        return cls(**{f.name: float(v[f.name]) for f in fields(cls)})
+        """The parameters of a case's ``[vehicle]`` table (the short form's car; a mixed consist's
+        types: :func:`pem.model.case_vehicle_units`)."""
+        return cls.of(case["vehicle"])
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from pem import runfolder
 from pem.bridges.modal_file import write_modal_file
 from pem.bridges.opensees import modal_file_from_script
 from pem.io import ensure_dir, write_csv
-from pem.model import build_model, case_bridge, case_car, run_deterministic as _run_deterministic
+from pem.model import build_model, case_bridge, case_vehicle_units, run_deterministic as _run_deterministic
 from pem.parallel import dask_client
 from pem.pseudo_excitation import run_pem
 from pem.spectra import frequency_grid, track_spectra
@@ -40,15 +40,18 @@ def _cluster(backend: str, scheduler: str | None, n_jobs: int):
 
 def modes_table(case: dict) -> tuple[np.ndarray, list[str]]:
     """Natural frequencies (Hz) and descriptions: bridge modes kept by the modal reduction,
-    then the modes of one car on rigid track."""
+    then the modes of one car of each vehicle type on rigid track."""
     freqs, desc = [], []
     bm = case_bridge(case)
     if bm is not None:
         freqs.extend(bm.frequencies_hz)
         desc.extend(f"bridge: {d}" for d in bm.descriptions)
-    f, d = vehicle_modes(case_car(case))
-    freqs.extend(f)
-    desc.extend(f"vehicle: {x}" for x in d)
+    types = case_vehicle_units(case)
+    for k, (t, unit) in enumerate(types, 1):
+        f, d = vehicle_modes(unit)
+        freqs.extend(f)
+        of = f"vehicle type {k} ({t.name})" if "vehicles" in case["train"] else "vehicle"
+        desc.extend(f"{of}: {x}" for x in d)
     return np.asarray(freqs), desc
 
 

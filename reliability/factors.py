@@ -37,9 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from pem import case as case_mod
 from pem.outputs import deck_output_names
-from pem.vehicle import VehicleParameters, car_unit
+from pem.model import case_units
 
 from . import distributions as dist
 
@@ -159,10 +158,9 @@ class FactorDistribution:
 
 
 def static_loads(case: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Static wheel load P0 and static axle load P_st of every wheelset (N), from the car model."""
-    unit = car_unit(VehicleParameters.from_case(case), case_mod.speed_ms(case),
-                    gravity=float(case["analysis"]["gravity"]))
-    axle = np.tile(unit.static_reaction.reshape(-1, 3)[:, 0], int(case["train"]["n_cars"]))
+    """Static wheel load P0 and static axle load P_st of every wheelset (N), front first, from each
+    car's model (:func:`pem.model.case_units`: a mixed consist's cars have their own)."""
+    axle = np.concatenate([u.static_reaction.reshape(-1, 3)[:, 0] for u in case_units(case)])
     return axle / 2.0, axle
 
 

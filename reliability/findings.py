@@ -56,7 +56,7 @@ import pandas as pd
 from scipy import signal, stats
 
 from pem import case as case_mod
-from pem.model import axle_positions0, case_bridge, case_car
+from pem.model import axle_positions0, case_bridge, case_vehicle_units
 from pem.vehicle import vehicle_modes
 
 __all__ = ["Statement", "STATEMENTS", "READINGS", "MODE_TOLERANCE", "CARRIES", "SECTION_COMPONENT", "bridge_mode", "statement_bands", "span_window", "excitation_spectrum",
@@ -119,7 +119,9 @@ def statement_bands(case: dict) -> dict[str, dict]:
     band that reads as the statement on this case's model (module docstring)."""
     v = case_mod.speed_ms(case)
     out = {}
-    f_load = v / float(case["train"]["car_length"])
+    lengths = [c.car_length for c in case_mod.cars(case)]
+    d = max(dict.fromkeys(lengths), key=lengths.count)  # the length of most cars (the first of a tie)
+    f_load = v / d
     out["loading"] = dict(frequency=f_load, names=f"V / car length = {f_load:.2f} Hz")
     bridge = case_bridge(case)
     for key, cls, what in (("lateral_mode", "span_lateral", "first lateral span mode"),
@@ -128,8 +130,8 @@ def statement_bands(case: dict) -> dict[str, dict]:
         f = float(bridge.frequencies_hz[idx[0]]) if len(idx) else None
         out[key] = dict(frequency=f, names=f"the model's {what}" + ("" if f is None else f" = {f:.2f} Hz"))
     out["lateral_force"] = dict(frequency=None, band=(10.0, 20.0), names="10-20 Hz")
-    f_car, names = vehicle_modes(case_car(case))
-    vertical = sorted(float(f) for f, n in zip(f_car, names) if n in ("car body bounce", "car body pitch"))
+    vertical = sorted(float(f) for _, unit in case_vehicle_units(case) for f, n in zip(*vehicle_modes(unit))
+                      if n in ("car body bounce", "car body pitch"))
     lo, hi = vertical[0] / 2, 2 * vertical[-1]
     out["car_body"] = dict(frequency=vertical[0], band=(lo, hi),
                            names=f"car body bounce and pitch, {vertical[0]:.2f} and {vertical[-1]:.2f} Hz")

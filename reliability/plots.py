@@ -253,7 +253,7 @@ def plot_sweep(summary, resonances=(), title: str = ""):
         for ax in row:
             ax.set_title(name.replace("_", " "), fontsize=8)
             ax.grid(alpha=0.3)
-            for i, vr in resonances:
+            for _, vr, _ in resonances:
                 ax.axvline(vr, color="0.5", ls="--", lw=0.7)
     axes[0, 0].legend(fontsize=7)
     axes[0, 1].legend(fontsize=7)

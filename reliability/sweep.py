@@ -14,7 +14,7 @@ chunks) of the same PEM plan verify. ``DIR/sweep.csv`` (speed in m/s, factor,
 wheelset, car, span, side, limit, pointwise_max, first_passage, extreme_value, extreme_probability),
 ``DIR/sweep.png`` and ``DIR/index.html`` summarise (the page in engineering units,
 :mod:`reliability.units`); resonance speeds v = f d / i of the first vertical span frequency f
-and the car length d (i = 1, 2, ...) are marked.
+and each distinct car length d of the consist (i = 1, 2, ...) are marked.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from .html import html_table, page
 from .speeds import case_at_speed, parse_speeds, speed_folder
 from .units import shown_by_factor
 
-__all__ = ["resonance_speeds", "run_sweep", "sweep_speed"]
+__all__ = ["car_lengths", "resonance_speeds", "run_sweep", "sweep_speed"]
 
 
 def _first_vertical(case: dict) -> float:
@@ -52,21 +52,29 @@ def _first_vertical(case: dict) -> float:
     return float(case["bridge"]["vertical_frequency"])
 
 
-def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float]]:
-    """(i, v in km/h) with v = f d / i inside the range of ``speeds_kmh`` (f: first vertical span
-    frequency, d: car length)."""
+def car_lengths(case: dict) -> list[float]:
+    """The distinct car lengths of the consist (m), in order from the front
+    (:func:`pem.case.vehicle_types`)."""
+    return list(dict.fromkeys(t.car_length for t in case_mod.vehicle_types(case)))
+
+
+def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float, float]]:
+    """(i, v in km/h, d in m) with v = f d / i inside the range of ``speeds_kmh``, fastest first
+    (f: first vertical span frequency; d: each distinct car length of the consist,
+    :func:`car_lengths`: the cars of one length load the span every d / v)."""
     if case["bridge"]["rigid"]:
         return []
-    f, d = _first_vertical(case), float(case["train"]["car_length"])
+    f = _first_vertical(case)
     lo, hi = min(speeds_kmh), max(speeds_kmh)
     out = []
-    for i in range(1, 100):
-        v = 3.6 * f * d / i
-        if v < lo:
-            break
-        if v <= hi:
-            out.append((i, v))
-    return out
+    for d in car_lengths(case):
+        for i in range(1, 100):
+            v = 3.6 * f * d / i
+            if v < lo:
+                break
+            if v <= hi:
+                out.append((i, v, d))
+    return sorted(out, key=lambda r: -r[1])
 
 
 def sweep_speed(case: dict, folder, resume: bool = False) -> pd.DataFrame:
@@ -114,12 +122,16 @@ def _run_sweep(case, cases, speeds_kmh, out: Path, n_jobs, backend, resume, prog
 
 def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -> None:
     df = shown_by_factor(summary, ["limit", "extreme_value"])
-    res_txt = ", ".join(f"{v:.1f} km/h (i = {i})" for i, v in res) or "none in the range"
+    lengths = car_lengths(case)
+    several = len(lengths) > 1
+    res_txt = ", ".join(f"{v:.1f} km/h (i = {i}" + (f", d = {d:g} m)" if several else ")")
+                        for i, v, d in res) or "none in the range"
     body = ("<h1>Speed sweep</h1>"
             f"<p>{len(speeds_kmh)} speeds, {min(speeds_kmh):g}-{max(speeds_kmh):g} km/h, case hash "
             f"{case_mod.case_hash(case)}, limits {html.escape(case['limits']['name'])}, "
             f"{wall:.1f} s. Resonance speeds v = f d / i (f = {case['bridge']['vertical_frequency']:g} Hz, "
-            f"d = {case['train']['car_length']:g} m): {res_txt}.</p>"
+            f"d = {', '.join(f'{d:g}' for d in lengths)} m"
+            + (", the consist's car lengths" if several else "") + f"): {res_txt}.</p>"
             "<p>Per factor, the largest over wheelsets (cars, spans): pointwise exceedance probability, first-passage "
             "probability over the crossing (Rice, Poisson) and the 99.85 % extreme value; all rows in "
             "<a href='sweep_all.csv'>sweep_all.csv</a>, this table in <a href='sweep.csv'>sweep.csv</a>.</p>"

@@ -375,7 +375,7 @@ def test_car_work_rows_split_into_vertical_and_lateral_planes():
     V = 60.0
     unit = car_unit(VehicleParameters(), V)
     lay = TrainBridgeSystem(unit, [0.0], V, 2e-3, _beam(8, 0.02)).constants.layout
-    shapes = sorted((g["L"].shape, g["B"].shape) for g in lay.groups)
+    shapes = sorted((g["L"][0].shape, g["B"][0].shape) for g in lay.groups)  # the one unit type's
     assert shapes == [((10, 25), (10, 4)), ((21, 50), (21, 8))]
     # every logical work row has exactly one place (the a_f rows first)
     rows = np.concatenate([np.arange(unit.n_free), lay.zx, lay.zv, lay.zX, lay.zV, [lay.zg], lay.zS])
