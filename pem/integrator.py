@@ -32,6 +32,10 @@ r^2 < 0.6 n_modes^2), the Woodbury identity turns the solve into products with G
 r x r solve (:mod:`pem.bridge_solve`). Per column and step the work is a few
 products with Gamma and with the units' small constant matrices.
 
+Mixed consists: the units share their coordinates (:class:`PlaneLayout`) but each type has its
+own L, B and Shat; the products run once per run of consecutive units of one type
+(:attr:`pem.system.TrainBridgeSystem.unit_runs`), a single run, the same calls, for identical units.
+
 Column slabs
 ------------
 The columns are kept as slabs of ``slab_width`` W columns: every array with a column axis has
@@ -70,16 +74,17 @@ precision) and updates of the excited entries only (a third of the rows, kernels
 instead of evaluating the trigonometric functions of every column and copying full
 irregularity arrays.
 
-Units before the bridge (harmonic columns): the units are identical, start from rest and, until
-they reach the bridge, run on rigid track, each an uncoupled time-invariant system. Under pair k
+Units before the bridge (harmonic columns): units of one type are identical, start from rest and,
+until they reach the bridge, run on rigid track, each an uncoupled time-invariant system. Under pair k
 unit u sees s_j = base_jk exp(i omega_k t) with base_j,u,k = base_j,v,k exp(i kappa_k (x_u - x_v)),
 x_u the units' positions, so its complex response is unit v's times that phase. The integrator
 therefore advances only the units up to the last one on the bridge and one more (the front-most
 unit still off it, :meth:`pem.system.TrainBridgeSystem.units_needed`); the rows of the units behind are the
 mirror image of that one (:func:`pem.kernels.mirror_units`: a complex product per column pair,
 copies on the other columns), written when a reader asks for them (:class:`pem.columns.MirroredUnits`), and a unit
-starts to be advanced from its mirrored predictors. For the paper case a third of the vehicle's
-unit-steps are mirrored. A reader that needs only phase-invariant sums (the PEM's) can skip the
+starts to be advanced from its mirrored predictors. Only the last run of units of one type is
+mirrored (in a mixed consist whose rear car is of another type than the car before it, every unit
+is advanced). For the paper case a third of the vehicle's unit-steps are mirrored. A reader that needs only phase-invariant sums (the PEM's) can skip the
 mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact up to round-off
 (tests/test_pem.py); Monte Carlo columns (random irregularity, not a phase) and runs from a given
 initial state advance every unit.
