@@ -86,13 +86,10 @@ import scipy.sparse as sp
 
 from . import beam
 from .bridge_layout import SpanLayout, girders_of
-from .closed_forms import span_frequencies
+from .closed_forms import SECTION_FREQUENCY, SECTION_KEYS, span_frequencies
 
-#: The span stiffnesses that can be given instead of calibrated (BridgeParameters fields, the
-#: sub-keys of the case key ``bridge.section``).
-SECTION_KEYS = ("EI_vertical", "EI_lateral", "GJ")
 
-__all__ = ["SECTION_KEYS", "BridgeParameters", "BridgeModelError", "SpanSection", "FEModel", "CLASSES", "CLASS_NAMES", "DOMINANCE",
+__all__ = ["BridgeParameters", "BridgeModelError", "SpanSection", "FEModel", "CLASSES", "CLASS_NAMES", "DOMINANCE",
            "span_closed_form_section", "rayleigh_coefficients", "build_fe", "girder_node_x", "eigenmodes",
            "eigenmodes_by_plane", "plane_partitions", "strain_energy_fractions", "first_of_class"]
 
@@ -176,15 +173,15 @@ class BridgeParameters:
             object.__setattr__(self, "span_lengths", lengths)
             object.__setattr__(self, "n_spans", len(lengths))
             object.__setattr__(self, "span_length", max(lengths))
-        # every span its own girder is the default, ()
         girders = tuple(int(c) for c in self.girders)
-        object.__setattr__(self, "girders", () if set(girders) == {1} else girders)
         if int(self.n_spans) < 1:
             raise ValueError("n_spans must be >= 1")
         if min(self.span_lengths or (self.span_length,)) <= 0 or self.overhang < 0 or self.gap < 0:
             raise ValueError("span_length > 0, overhang >= 0, gap >= 0 required")
-        if self.girders and (min(self.girders) < 1 or sum(self.girders) != int(self.n_spans)):
-            raise ValueError(f"girders {list(self.girders)} must be positive and sum to n_spans = {self.n_spans}")
+        if girders and (min(girders) < 1 or sum(girders) != int(self.n_spans)):
+            raise ValueError(f"girders {list(girders)} must be positive and sum to n_spans = {self.n_spans}")
+        # every span its own girder is the default, ()
+        object.__setattr__(self, "girders", () if set(girders) == {1} else girders)
         for name in ("EI_vertical", "EI_lateral", "GJ"):
             value = getattr(self, name)
             if value is not None:
@@ -231,8 +228,8 @@ class BridgeParameters:
     @property
     def layout(self) -> SpanLayout:
         """Where the spans, girders, bearings and piers are (:class:`pem.bridge_layout.SpanLayout`)."""
-        spans = self.span_lengths or (float(self.span_length),) * int(self.n_spans)
-        return SpanLayout(spans, self.girders or (1,) * int(self.n_spans), self.overhang, self.gap)
+        return SpanLayout.from_keys(self.n_spans, self.span_length, self.span_lengths, self.girders,
+                                    self.overhang, self.gap)
 
     @property
     def given_section(self) -> dict[str, float]:
@@ -241,13 +238,15 @@ class BridgeParameters:
 
     @property
     def span_frequencies(self) -> dict[str, float]:
-        """The first vertical, lateral and torsional span frequencies (Hz): the targets, or for a
-        given stiffness the simply supported closed form on the longest span
-        (:func:`pem.closed_forms.span_frequencies`)."""
+        """The first vertical, lateral and torsional frequencies (Hz) of the shortest span, simply
+        supported, with the section of the targets on the longest span or the given stiffnesses
+        (:func:`pem.closed_forms.span_frequencies`): the highest of the spans', from which the
+        deck accelerations' filter takes its cut-off (:func:`pem.deck.bridge_cutoff`)."""
         inertias = {"mass_per_length": self.mass_per_length,
                     "torsional_inertia_per_length": self.torsional_inertia_per_length}
-        targets = {k: getattr(self, k) for k in ("vertical_frequency", "lateral_frequency", "torsional_frequency")}
-        return span_frequencies(self.layout.longest_span, targets, inertias, self.given_section)
+        targets = {k: getattr(self, k) for k in SECTION_FREQUENCY.values()}
+        lay = self.layout
+        return span_frequencies(lay.shortest_span, targets, inertias, self.given_section, lay.longest_span)
 
     def one_span(self) -> "BridgeParameters":
         """The longest span alone on rigid bearings, with this bridge's section parameters."""

@@ -89,18 +89,35 @@ class SpanLayout:
             raise ValueError("overhang >= 0 and gap >= 0 required")
 
     @classmethod
-    def uniform(cls, n_spans: int, span_length: float, overhang: float, gap: float,
-                girders: Sequence[int] = ()) -> "SpanLayout":
-        """``n_spans`` spans of ``span_length``; simply supported unless ``girders`` is given."""
-        return cls((float(span_length),) * int(n_spans), tuple(girders) or (1,) * int(n_spans), overhang, gap)
+    def from_keys(cls, n_spans: int, span_length: float, span_lengths: Sequence[float], girders: Sequence[int],
+                  overhang: float, gap: float) -> "SpanLayout":
+        """The layout of the bridge keys.
+
+        Parameters
+        ----------
+        n_spans : int
+            Number of spans where ``span_lengths`` is empty.
+        span_length : float
+            Their length bearing to bearing, m.
+        span_lengths : sequence of float
+            Unequal spans from the first, m; empty for ``n_spans`` of ``span_length``.
+        girders : sequence of int
+            Spans per girder from the first; empty for every span simply supported.
+        overhang, gap : float
+            m.
+        """
+        spans = tuple(span_lengths) or (float(span_length),) * int(n_spans)
+        return cls(spans, tuple(girders) or (1,) * len(spans), overhang, gap)
 
     # ------------------------------------------------------------------ derived geometry
     @property
     def n_spans(self) -> int:
+        """Number of spans."""
         return len(self.spans)
 
     @property
     def n_girders(self) -> int:
+        """Number of girders."""
         return len(self.girders)
 
     @property
@@ -156,7 +173,32 @@ class SpanLayout:
 
     @property
     def longest_span(self) -> float:
+        """The longest span bearing to bearing, m."""
         return max(self.spans)
+
+    @property
+    def shortest_span(self) -> float:
+        """The shortest span bearing to bearing, m."""
+        return min(self.spans)
+
+    def span_extent(self, span: int) -> tuple[float, float]:
+        """x of the ends of ``span`` (1-based), m: its bearings, and the beam end beyond a bearing
+        that ends a girder."""
+        i = int(span) - 1
+        b = self.bearings[i]
+        g = self.girder_of_span
+        first = i == 0 or g[i - 1] != g[i]
+        last = i == self.n_spans - 1 or g[i + 1] != g[i]
+        return float(b[0] - (self.overhang if first else 0.0)), float(b[1] + (self.overhang if last else 0.0))
+
+    def pier_loads(self, weight_per_length: float) -> np.ndarray:
+        """(n_spans − 1,) the static load on each pier of a girder of ``weight_per_length`` (N/m),
+        N: half of each adjacent span and its overhangs where two girders end on it, and 1.25
+        times the half spans on either side under a continuous girder (the inner support of two
+        equal continuous spans carries 1.25 w L; more spans carry less)."""
+        L = np.asarray(self.spans)
+        half = 0.5 * (L[:-1] + L[1:])
+        return weight_per_length * np.where(self.continuous_at_pier, 1.25 * half, half + 2.0 * self.overhang)
 
     def midspan(self, span: int) -> float:
         """x of mid-span of ``span`` (1-based), m."""

@@ -118,9 +118,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .bridge_fe import SECTION_KEYS
 from .bridge_layout import SpanLayout, girders_of
-from .closed_forms import SECTION_FREQUENCY, span_frequencies
+from .closed_forms import SECTION_FREQUENCY, SECTION_KEYS, span_frequencies
 from .deck import span_cutoff
 
 __all__ = [
@@ -213,7 +212,7 @@ class Field:
     kind: ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"float2"`` (list of two
     numbers), ``"floats"`` (list of numbers, as many as ``bridge.n_spans`` allows, or none),
     ``"continuity"`` (one of ``choices`` or a list of positive integers), ``"section"`` (inline
-    table of numbers keyed by :data:`pem.bridge_fe.SECTION_KEYS`) or ``"duration"`` (number of
+    table of numbers keyed by :data:`pem.closed_forms.SECTION_KEYS`) or ``"duration"`` (number of
     seconds or ``"auto"``).
     lo / hi: bounds (None: unbounded; every number key has both); lo_open / hi_open: exclusive
     bounds.
@@ -430,7 +429,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "wheelset": _count("wheelset whose safety factors Table 6 and the envelopes show (1 = front)",
                            1, 128),
         "deck_filter_cutoff": Field("float", "Hz", "cut-off of the low-pass filter of the deck accelerations; "
-                                    "0 = the code's: the greatest of 30 Hz, 1.5 f1 and f3 of a span (pem.deck)",
+                                    "0 = the code's: the greatest of 30 Hz, 1.5 f1 and f3 of the shortest span (pem.deck)",
                                     lo=0.0, hi=1000.0),
         "deck_filter_order": _count("order of the Butterworth low-pass filter of the deck accelerations", 2, 8),
     },
@@ -798,6 +797,11 @@ def _check_consistency(c: dict) -> None:
     for where, v, where_length, length in shapes:
         _check_car(where, v, where_length, length["car_length"])
 
+    if isinstance(br["continuity"], list) and sum(br["continuity"]) != br["n_spans"]:
+        raise CaseError(f"bridge.continuity = {_fmt(br['continuity'])}: the spans of the girders must sum to "
+                        f"bridge.n_spans = {br['n_spans']}" + (" (the count of bridge.span_lengths)"
+                                                                if br["span_lengths"] else ""))
+
     if not br["rigid"]:
         _check_bridge(br, an["gravity"])
     if br["source"] == "modal" and not br["modal_file"]:
@@ -806,11 +810,6 @@ def _check_consistency(c: dict) -> None:
     if br["source"] == "fe" and br["modal_file"]:
         raise CaseError(f'bridge.modal_file = {_fmt(br["modal_file"])}: read only with bridge.source = "modal" '
                         f'(bridge.source = "fe" builds the finite-element bridge); "" for none')
-
-    if isinstance(br["continuity"], list) and sum(br["continuity"]) != br["n_spans"]:
-        raise CaseError(f"bridge.continuity = {_fmt(br['continuity'])}: the spans of the girders must sum to "
-                        f"bridge.n_spans = {br['n_spans']}" + (" (the count of bridge.span_lengths)"
-                                                                if br["span_lengths"] else ""))
 
     if out["span"] > br["n_spans"]:
         raise CaseError(
@@ -821,7 +820,7 @@ def _check_consistency(c: dict) -> None:
         cutoff = deck_cutoff(c)
         nyquist = 0.5 / an["dt"]
         given = (f"outputs.deck_filter_cutoff = {_fmt(out['deck_filter_cutoff'])}" if out["deck_filter_cutoff"]
-                 else f"outputs.deck_filter_cutoff = 0 (the code's cut-off of the span, {cutoff:.6g} Hz)")
+                 else f"outputs.deck_filter_cutoff = 0 (the code's cut-off of the shortest span, {cutoff:.6g} Hz)")
         if not cutoff < nyquist:
             raise CaseError(
                 f"{given}: must be below the Nyquist frequency 1 / (2 analysis.dt) = {nyquist:.6g} Hz "
@@ -942,7 +941,7 @@ def _check_bridge(br: Mapping, gravity: float) -> None:
                    f"{_num(GIRDER_RADIUS[0])} to {_num(GIRDER_RADIUS[1])} m")
 
     longest = "the longest of bridge.span_lengths" if br["span_lengths"] else "bridge.span_length"
-    frequencies = span_frequencies_of(br)
+    frequencies = span_frequencies_of(br, "longest")
     by_frequency = {key: name for name, key in SECTION_FREQUENCY.items()}
     for key, (lo, hi) in span_frequency_bounds(br, gravity).items():
         given = by_frequency[key] if by_frequency[key] in br["section"] else None
@@ -957,17 +956,20 @@ def _check_bridge(br: Mapping, gravity: float) -> None:
             _check_between(what, br[key], lo, hi, "Hz", why)
 
     if br["n_spans"] > 1:
-        # a pier carries half of each adjacent span: one span's weight, against the Euler load of a
-        # column fixed at its base and free at its top
-        weight = br["mass_per_length"] * gravity * (L + 2.0 * o)
+        # the heaviest pier load (pem.bridge_layout.SpanLayout.pier_loads: half of each adjacent
+        # span, 1.25 times that under a continuous girder) against the Euler load of a column
+        # fixed at its base and free at its top
+        n = len(br["span_lengths"]) or int(br["n_spans"])
+        layout = SpanLayout.from_keys(n, L, br["span_lengths"], girders_of(br["continuity"], n), o, br["gap"])
+        weight = float(layout.pier_loads(br["mass_per_length"] * gravity).max())
         D, H = br["pier_diameter"], br["pier_height"]
         euler = math.pi ** 2 * br["pier_youngs_modulus"] * (math.pi * D ** 4 / 64.0) / (4.0 * H * H)
         if not weight < euler:
             d_min = (weight * 4.0 * H * H * 64.0 / (math.pi ** 3 * br["pier_youngs_modulus"])) ** 0.25
             raise CaseError(
-                f"bridge.pier_diameter = {_fmt(D)}: the piers would buckle under the weight of a span "
-                f"({weight:.4g} N of bridge.mass_per_length = {_fmt(br['mass_per_length'])} kg/m over "
-                f"bridge.span_length + 2 bridge.overhang > the Euler load {euler:.4g} N of a pier of "
+                f"bridge.pier_diameter = {_fmt(D)}: the piers would buckle under the weight of the girder "
+                f"({weight:.4g} N of bridge.mass_per_length = {_fmt(br['mass_per_length'])} kg/m on the most "
+                f"loaded pier > the Euler load {euler:.4g} N of a pier of "
                 f"bridge.pier_height = {_fmt(H)} m, bridge.pier_youngs_modulus = "
                 f"{_fmt(br['pier_youngs_modulus'])} Pa): must be > {_fmt_up(d_min)} m, or the pier "
                 f"shorter or stiffer, or the span lighter")
@@ -1053,7 +1055,21 @@ def _build(data: Mapping | None, origin: str, overrides) -> dict:
         case[table][key] = value
     given = [k for t, k, _ in changes if t == "train"] + list((data or {}).get("train", {}))
     _derive_n_cars(case["train"], "n_cars" in given)
+    _check_derived_spans(case["bridge"], [k for t, k, _ in changes if t == "bridge"] + list((data or {}).get("bridge", {})))
     return validate_case(case)
+
+
+def _check_derived_spans(bridge: Mapping, given) -> None:
+    """With ``bridge.span_lengths`` a list of numbers, a ``bridge.n_spans`` or ``bridge.span_length``
+    given by the case file or an override must be its count and its longest span (they are
+    derived from it: :func:`validate_case`)."""
+    spans = bridge.get("span_lengths")
+    if not (isinstance(spans, list) and spans and all(_is_number(v) for v in spans)):
+        return
+    for key, derived, what in (("n_spans", len(spans), "its count"), ("span_length", max(spans), "its longest span")):
+        if key in given and bridge[key] != derived:
+            raise CaseError(f"bridge.{key} = {_fmt(bridge[key])}: must be {what}, {_fmt(derived)}, with "
+                            f"bridge.span_lengths = {_fmt(spans)} given (or be left out: it is derived from it)")
 
 
 def _derive_n_cars(train: dict, given: bool) -> None:
@@ -1098,7 +1114,8 @@ def load_case(source: str | os.PathLike = "paper",
     """
     path = _resolve(source)
     shown = os.fsdecode(os.fspath(source))
-    data = _read_file(path, shown)
+    # the paper case is the base every case is read on: as a source it gives no key of its own
+    data = None if Path(path).resolve() == Path(PAPER_PATH).resolve() else _read_file(path, shown)
     return _build(data, f"case file {shown!r}", overrides)
 
 
@@ -1183,9 +1200,20 @@ def _vehicle_tables(tables: Sequence[Mapping], ending: str) -> list[str]:
 
 
 def case_hash(case: Mapping) -> str:
-    """First 16 hex characters of the sha256 of the case as canonical JSON (sorted keys)."""
+    """First 16 hex characters of the sha256 of the case as canonical JSON (sorted keys), and of
+    the content of every file the case names (its ``path`` keys: a PSD table, a modal file), so
+    that a changed file is another case. A file that cannot be read counts by its name only."""
     text = json.dumps(case, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+    h = hashlib.sha256(text.encode("utf-8"))
+    for table, fields in SCHEMA.items():
+        for key, f in fields.items():
+            path = case.get(table, {}).get(key) if f.kind == "path" else None
+            if path:
+                try:
+                    h.update(f"\x1f{table}.{key}\x1f".encode() + hashlib.sha256(Path(path).read_bytes()).digest())
+                except OSError:
+                    h.update(f"\x1f{table}.{key}\x1fnot read".encode())
+    return h.hexdigest()[:16]
 
 
 def speed_ms(case: Mapping) -> float:
@@ -1254,25 +1282,30 @@ def train_length(case: Mapping) -> float:
 
 def deck_cutoff(case: Mapping) -> float:
     """Cut-off of the deck accelerations' low-pass filter, Hz: ``outputs.deck_filter_cutoff``, or
-    where that is 0 the code's cut-off of a span of the bridge's frequency targets
-    (:func:`pem.deck.span_cutoff`, EN 1990 A2.4.4.2.1(4)P)."""
+    where that is 0 the code's cut-off of the shortest span (:func:`span_frequencies_of`, the
+    highest over the spans; :func:`pem.deck.span_cutoff`, EN 1990 A2.4.4.2.1(4)P)."""
     f = span_frequencies_of(case["bridge"])
     return float(case["outputs"]["deck_filter_cutoff"]) or span_cutoff(
         f["vertical_frequency"], f["lateral_frequency"], f["torsional_frequency"])
 
 
-def span_frequencies_of(bridge: Mapping) -> dict[str, float]:
-    """The first vertical, lateral and torsional span frequencies (Hz) of the case's ``bridge``
-    table: its targets, or for a stiffness given in ``bridge.section`` the simply supported closed
-    form on the longest span (:func:`pem.closed_forms.span_frequencies`)."""
-    return span_frequencies(bridge["span_length"], bridge, bridge, bridge["section"])
+def span_frequencies_of(bridge: Mapping, span: str = "shortest") -> dict[str, float]:
+    """The first vertical, lateral and torsional frequencies (Hz) of the ``"shortest"`` or the
+    ``"longest"`` span of the case's ``bridge`` table, simply supported: the section is the
+    targets' on the longest span or the stiffnesses given in ``bridge.section``
+    (:func:`pem.closed_forms.span_frequencies`). The shortest span's are the highest, from which
+    the deck accelerations' filter takes its cut-off (:func:`deck_cutoff`)."""
+    longest = float(bridge["span_length"])
+    length = min(bridge["span_lengths"] or [longest]) if span == "shortest" else longest
+    return span_frequencies(length, bridge, bridge, bridge["section"], longest)
 
 
 def span_layout(case: Mapping) -> SpanLayout:
     """Where the case's spans, girders, bearings and piers are (:class:`pem.bridge_layout.SpanLayout`)."""
     b = case["bridge"]
-    spans = b["span_lengths"] or [b["span_length"]] * int(b["n_spans"])
-    return SpanLayout(spans, girders_of(b["continuity"], len(spans)), b["overhang"], b["gap"])
+    n = len(b["span_lengths"]) or int(b["n_spans"])
+    return SpanLayout.from_keys(n, b["span_length"], b["span_lengths"], girders_of(b["continuity"], n),
+                                b["overhang"], b["gap"])
 
 
 def bridge_length(case: Mapping) -> float:

@@ -29,6 +29,7 @@ __all__ = [
     "ss_beam_frequency",
     "span_frequencies",
     "SECTION_FREQUENCY",
+    "SECTION_KEYS",
     "ss_midspan_influence",
     "SimplySupportedModes",
 ]
@@ -63,25 +64,36 @@ def ss_beam_frequency(n, length: float, stiffness: float, inertia: float, kind: 
 #: Section stiffness -> the span frequency it decides.
 SECTION_FREQUENCY = {"EI_vertical": "vertical_frequency", "EI_lateral": "lateral_frequency",
                      "GJ": "torsional_frequency"}
+#: The span stiffnesses (N m^2) that can be given instead of calibrated (the case key
+#: ``bridge.section``).
+SECTION_KEYS = tuple(SECTION_FREQUENCY)
 #: Section stiffness -> (the inertia that goes with it, the kind of :func:`ss_beam_frequency`).
 _SECTION_INERTIA = {"EI_vertical": ("mass_per_length", "bending"), "EI_lateral": ("mass_per_length", "bending"),
                     "GJ": ("torsional_inertia_per_length", "torsion")}
 
 
-def span_frequencies(span_length: float, targets, inertias, section) -> dict[str, float]:
-    """First vertical, lateral and torsional frequencies (Hz) of a span of ``span_length`` (m).
+def span_frequencies(span_length: float, targets, inertias, section, target_span: float | None = None
+                     ) -> dict[str, float]:
+    """First vertical, lateral and torsional frequencies (Hz) of a simply supported span of
+    ``span_length`` (m).
 
     ``targets``: a mapping with ``vertical_frequency``, ``lateral_frequency``,
-    ``torsional_frequency`` (Hz), the calibration's targets; ``inertias``: ``mass_per_length``
-    (kg/m) and ``torsional_inertia_per_length`` (kg m^2/m); ``section``: the stiffnesses given
-    instead of calibrated, any of ``EI_vertical``, ``EI_lateral``, ``GJ`` (N m^2), whose frequency
-    is :func:`ss_beam_frequency` of the simply supported span.
+    ``torsional_frequency`` (Hz), the calibration's targets for a span of ``target_span`` (m;
+    default ``span_length``), whose closed-form section the span has: its bending frequencies
+    scale as (target_span / span_length)^2 and its torsional one as target_span / span_length.
+    ``inertias``: ``mass_per_length`` (kg/m) and ``torsional_inertia_per_length`` (kg m^2/m);
+    ``section``: the stiffnesses given instead of calibrated, any of ``EI_vertical``,
+    ``EI_lateral``, ``GJ`` (N m^2), whose frequency is :func:`ss_beam_frequency`.
     """
-    out = {key: float(targets[key]) for key in SECTION_FREQUENCY.values()}
-    for name, value in dict(section).items():
+    ratio = (float(span_length) if target_span is None else float(target_span)) / float(span_length)
+    out = {}
+    for name, key in SECTION_FREQUENCY.items():
         inertia, kind = _SECTION_INERTIA[name]
-        out[SECTION_FREQUENCY[name]] = float(ss_beam_frequency(1, float(span_length), float(value),
-                                                               float(inertias[inertia]), kind))
+        if name in section:
+            out[key] = float(ss_beam_frequency(1, float(span_length), float(section[name]),
+                                               float(inertias[inertia]), kind))
+        else:
+            out[key] = float(targets[key]) * (ratio ** 2 if kind == "bending" else ratio)
     return out
 
 

@@ -11,7 +11,8 @@ bridges the gap. Outside [deck_start, deck_end] every shape is zero (rigid appro
 track).
 
 The track point lies at (y, z) = (e, h) from the section centre (the track's eccentricity and
-the rail-top height), so that, with u + θ × r,
+the rail-top height), so that, with u + θ × r (unless the stations carry the rail-top lateral
+u_r, which then replaces uy − h rx at the stations, the difference linear between them),
 
     vertical at the track centre  w_t = uz + e rx,
     lateral at the rail top       v_t = uy − h rx,
@@ -81,7 +82,7 @@ def _per_segment(W: np.ndarray, s: np.ndarray, values: np.ndarray) -> np.ndarray
     order = np.argsort(s, kind="stable")
     for idx in np.split(order, np.flatnonzero(np.diff(s[order])) + 1):
         if idx.size:
-            out[idx] = (W[idx].reshape(-1, 12) @ values[s[idx[0]]]).reshape(idx.size, k, -1)
+            out[idx] = (W[idx].reshape(-1, W.shape[-1]) @ values[s[idx[0]]]).reshape(idx.size, k, -1)
     return out
 
 
@@ -99,12 +100,16 @@ class DeckLine:
     x: np.ndarray         # (n_station,) the stations
     piece: np.ndarray     # (n_station,) deck piece of each station, 0-based, non-decreasing
     shapes: np.ndarray    # (n_station, 6, n_modes) the components at the stations
+    rail: np.ndarray | None = None          # (n_station, n_modes) the rail-top lateral, where given
+    rail_values: np.ndarray | None = None   # (n_seg, 2, n_modes): rail at the start station, the end
 
     @classmethod
-    def from_stations(cls, x, piece, shapes) -> "DeckLine":
+    def from_stations(cls, x, piece, shapes, rail=None) -> "DeckLine":
         """The deck line through stations ``x`` (m, ascending within each piece, the pieces in
         order along the track), ``piece`` (int, non-decreasing) and ``shapes`` (n_station, 6,
-        n_modes): ux, uy, uz (m), rx, ry, rz (rad) of each mode at each station."""
+        n_modes): ux, uy, uz (m), rx, ry, rz (rad) of each mode at each station; ``rail``
+        (n_station, n_modes, optional): the lateral displacement at the rail top (m), where it
+        is not uy − h rx of the section (:meth:`track_shapes`)."""
         x = np.asarray(x, float)
         piece = np.asarray(piece, int)
         shapes = np.asarray(shapes, float)
@@ -117,13 +122,20 @@ class DeckLine:
             x0.append(x[a]); length.append(x[b] - x[a]); herm.append(bool(same))
             a_idx.append(a); b_idx.append(b)
         values = np.ascontiguousarray(np.concatenate([shapes[a_idx], shapes[b_idx]], axis=1))
-        for arr in (x, piece, shapes, values):
-            arr.flags.writeable = False
-        return cls(np.array(x0), np.array(length), np.array(herm, dtype=bool), values, x, piece, shapes)
+        rail_values = None
+        if rail is not None:
+            rail = np.asarray(rail, float)
+            rail_values = np.ascontiguousarray(np.stack([rail[a_idx], rail[b_idx]], axis=1))
+        for arr in (x, piece, shapes, values, rail, rail_values):
+            if arr is not None:
+                arr.flags.writeable = False
+        return cls(np.array(x0), np.array(length), np.array(herm, dtype=bool), values, x, piece, shapes,
+                   rail, rail_values)
 
     def select(self, modes) -> "DeckLine":
         """The deck line of the modes ``modes`` (indices or a boolean mask) only."""
-        return DeckLine.from_stations(self.x, self.piece, np.asarray(self.shapes)[:, :, modes])
+        rail = None if self.rail is None else np.asarray(self.rail)[:, modes]
+        return DeckLine.from_stations(self.x, self.piece, np.asarray(self.shapes)[:, :, modes], rail)
 
     @property
     def deck_start(self) -> float:
@@ -157,7 +169,11 @@ class DeckLine:
     def track_shapes(self, x, eccentricity: float, track_height: float) -> np.ndarray:
         """(3, len(x), n_modes): the vertical displacement at the track centre uz + e rx, the
         lateral at the rail top uy − h rx and the roll rx, with e = ``eccentricity`` and
-        h = ``track_height`` (m); zero outside [deck_start, deck_end]."""
+        h = ``track_height`` (m); zero outside [deck_start, deck_end].
+
+        Where the stations carry the rail-top lateral u_r (``rail``), the lateral is u_r at the
+        stations: uy − h rx of the section plus the difference u_r − (uy − h rx), linear
+        between two stations."""
         x, inside, s, xi = self._locate(x)
         W = _section_weights(xi, self.length[s], self.hermite[s])
         e, h = eccentricity, track_height
@@ -165,5 +181,16 @@ class DeckLine:
         Wt[:, 0] = W[:, 2] + e * W[:, 3]
         Wt[:, 1] = W[:, 1] - h * W[:, 3]
         Wt[:, 2] = W[:, 3]
+        if self.rail is not None:  # less the linear part of uy - h rx; the rail's is added below
+            a, b = 1.0 - xi, xi
+            Wt[:, 1, 1] -= a
+            Wt[:, 1, 7] -= b
+            Wt[:, 1, 3] += h * a
+            Wt[:, 1, 9] += h * b
         Wt[~inside] = 0.0
-        return _per_segment(Wt, s, self.values).transpose(1, 0, 2)
+        out = _per_segment(Wt, s, self.values)
+        if self.rail is not None:
+            Wr = np.stack([1.0 - xi, xi], axis=1)[:, None, :]
+            Wr[~inside] = 0.0
+            out[:, 1] += _per_segment(Wr, s, self.rail_values)[:, 0]
+        return out.transpose(1, 0, 2)

@@ -104,7 +104,11 @@ def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
         return bridge_modes(BridgeParameters.from_case(case))
     except BridgeModelError as exc:
         bridge = case["bridge"]
-        first, *others = exc.keys
+        # the span's length is the case's span_lengths where it gives them, with the girders
+        keys = [("span_lengths" if k == "span_length" and bridge["span_lengths"] else k) for k in exc.keys]
+        if bridge["continuity"] != "simple" and {"span_length", "span_lengths"} & set(keys):
+            keys.append("continuity")
+        first, *others = keys
         message = f"bridge.{first} = {case_mod.format_value(bridge[first])}: {exc.reason}"
         if others:
             message += ("; it depends on " + ", ".join(f"bridge.{k} = {case_mod.format_value(bridge[k])}"

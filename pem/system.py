@@ -42,7 +42,7 @@ column slabs and the mirrored units), :mod:`pem.bridge_solve` (the bridge's Schu
 from __future__ import annotations
 
 from contextlib import nullcontext
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import numpy as np
 import scipy.linalg as sla
@@ -99,7 +99,7 @@ class TrainBridgeSystem:
         limit (:func:`pem.newmark.max_time_step`).
     """
 
-    def __init__(self, unit: VehicleUnit, unit_positions, speed: float, dt: float, bridge=None,
+    def __init__(self, unit: VehicleUnit | Sequence[VehicleUnit], unit_positions, speed: float, dt: float, bridge=None,
                  load_spread: float = 0.0, mirror_units: bool = True, low_rank_limit: float = LOW_RANK_LIMIT,
                  scheme: str = DEFAULT_SCHEME):
         if scheme not in SCHEMES:

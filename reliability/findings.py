@@ -148,11 +148,9 @@ def span_window(case: dict, time: np.ndarray) -> np.ndarray:
     bridge = case_bridge(case)
     if bridge is None:
         return time > 0
-    span = case_mod.reported_span(case)
-    half = 0.5 * case_mod.span_layout(case).spans[span - 1] + float(case["bridge"]["overhang"])
-    mid = bridge.midspan(span)
+    start, end = case_mod.span_layout(case).span_extent(case_mod.reported_span(case))
     x = axle_positions0(case)[:, None] + case_mod.speed_ms(case) * time[None, :]
-    return np.any(np.abs(x - mid) <= half, axis=0)
+    return np.any((x >= start) & (x <= end), axis=0)
 
 
 def excitation_spectrum(pem, output: str, window: np.ndarray):

@@ -515,8 +515,13 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
              "corrections of docs/paper_corrections.md in the pemvbi repository. Every figure and table is computed "
              "from the runs of this report.</p>", *_verdict_html(rep)]
     # provenance
+    summary = dict(case_mod.case_summary(case))
     prov = {
         "pemvbi version": __version__, "case": case_name, "case hash (at the case speed)": case_mod.case_hash(case),
+        "bridge": html.escape(summary["bridge length (beam end to beam end)"]
+                              + (f", modes from {case['bridge']['modal_file']}" if case["bridge"]["source"] == "modal"
+                                 else "")),
+        "cars": html.escape(summary["cars"]),
         "speeds [km/h]": ", ".join(f"{a.speed_kmh:g}" for a in an),
         "Monte Carlo": f"{n_samples} samples per speed, seed {seed}, harmonic superposition on the PEM grid",
         "frequency grid": f"{len(grid)} points, {grid.spacing} spacing, wavelengths {tr['wavelength_min']:g}-{tr['wavelength_max']:g} m",

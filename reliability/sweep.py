@@ -38,17 +38,17 @@ from .html import html_table, page
 from .speeds import case_at_speed, parse_speeds, speed_folder
 from .units import shown_by_factor
 
-__all__ = ["car_lengths", "resonance_speeds", "run_sweep", "sweep_speed"]
+__all__ = ["car_lengths", "first_vertical_frequency", "resonance_speeds", "run_sweep", "sweep_speed"]
 
 
-def _first_vertical(case: dict) -> float:
-    """The first vertical span frequency, Hz: the case's target, or with a modal file its first
-    mode of class span_vertical (the target where the file classifies none)."""
-    if case["bridge"]["source"] == "modal":
-        bridge = case_bridge(case)
-        idx = bridge.modes_of_class("span_vertical")
-        if len(idx):
-            return float(bridge.frequencies_hz[idx[0]])
+def first_vertical_frequency(case: dict) -> float:
+    """The first vertical span frequency, Hz: the bridge's first mode of class span_vertical (of
+    the built-in model, or of a modal file that classifies its modes), else the case's target
+    ``bridge.vertical_frequency``."""
+    bridge = case_bridge(case)
+    idx = bridge.modes_of_class("span_vertical")
+    if len(idx):
+        return float(bridge.frequencies_hz[idx[0]])
     return float(case["bridge"]["vertical_frequency"])
 
 
@@ -64,7 +64,7 @@ def resonance_speeds(case: dict, speeds_kmh) -> list[tuple[int, float, float]]:
     :func:`car_lengths`: the cars of one length load the span every d / v)."""
     if case["bridge"]["rigid"]:
         return []
-    f = _first_vertical(case)
+    f = first_vertical_frequency(case)
     lo, hi = min(speeds_kmh), max(speeds_kmh)
     out = []
     for d in car_lengths(case):
@@ -124,12 +124,13 @@ def _write_html(out: Path, summary: pd.DataFrame, res, case, speeds_kmh, wall) -
     df = shown_by_factor(summary, ["limit", "extreme_value"])
     lengths = car_lengths(case)
     several = len(lengths) > 1
+    f_text = "none: rigid track" if case["bridge"]["rigid"] else f"{first_vertical_frequency(case):.4g} Hz"
     res_txt = ", ".join(f"{v:.1f} km/h (i = {i}" + (f", d = {d:g} m)" if several else ")")
                         for i, v, d in res) or "none in the range"
     body = ("<h1>Speed sweep</h1>"
             f"<p>{len(speeds_kmh)} speeds, {min(speeds_kmh):g}-{max(speeds_kmh):g} km/h, case hash "
             f"{case_mod.case_hash(case)}, limits {html.escape(case['limits']['name'])}, "
-            f"{wall:.1f} s. Resonance speeds v = f d / i (f = {case['bridge']['vertical_frequency']:g} Hz, "
+            f"{wall:.1f} s. Resonance speeds v = f d / i (f = {f_text}, the first vertical span mode; "
             f"d = {', '.join(f'{d:g}' for d in lengths)} m"
             + (", the consist's car lengths" if several else "") + f"): {res_txt}.</p>"
             "<p>Per factor, the largest over wheelsets (cars, spans): pointwise exceedance probability, first-passage "

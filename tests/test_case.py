@@ -243,6 +243,21 @@ def test_case_hash(paper):
     assert case_hash(reordered) == h
 
 
+def test_case_hash_follows_the_content_of_the_files_it_names(tmp_path, monkeypatch):
+    """A PSD table rewritten with other values makes another hash (a resumed run does not take
+    the old results); the same content under the same name the same hash."""
+    monkeypatch.chdir(tmp_path)
+    table = "n,S\n0.005,1e-2\n0.5,1e-5\n2.0,1e-7\n"
+    (tmp_path / "profile.csv").write_text(table, encoding="utf-8")
+    case = load_case("paper", ["track.profile_psd_file=profile.csv"])
+    h = case_hash(case)
+    (tmp_path / "profile.csv").write_text(table, encoding="utf-8")
+    assert case_hash(case) == h
+    (tmp_path / "profile.csv").write_text(table.replace("1e-5", "2e-5"), encoding="utf-8")
+    assert case_hash(case) != h
+    assert case_hash(load_case("paper")) != h
+
+
 # --------------------------------------------------------------------------- errors
 
 

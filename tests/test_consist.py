@@ -115,6 +115,7 @@ def test_every_car_on_rigid_track_is_a_one_car_run_of_its_type(rigid_runs):
     print(f"largest relative sigma difference, car against one-car run: {worst:.2e}")
 
 
+@pytest.mark.slow
 def test_mixed_consist_pem_against_monte_carlo():
     """The PEM against 100 Monte Carlo histories (fixed seed) on the small two-span bridge, power car,
     trailer and power car (no mirrored units: the last car's type is alone in its run), on a
@@ -184,3 +185,13 @@ def test_docs_example_is_a_valid_consist():
     case = load_case(str(EXAMPLE))
     assert case["train"]["n_cars"] == 8 and [c.name for c in cars(case)] == ["power car"] + ["trailer"] * 6 + ["power car"]
     assert car_centres(case)[1:3] == [25.5, 50.5]
+
+
+def test_a_consist_given_as_an_override_of_the_paper_case():
+    """``train.vehicles`` set by an override on the paper case: ``train.n_cars`` is derived (the
+    paper case's own value is no key the user gave)."""
+    case = load_case("paper", ['train.vehicles=[{name = "power car", count = 1, car_body_mass = 52000.0}, '
+                               '{name = "trailer", count = 2}]'])
+    assert case["train"]["n_cars"] == 3 and [c.name for c in cars(case)] == ["power car", "trailer", "trailer"]
+    with pytest.raises(CaseError, match="train.n_cars = 8: must equal the sum of the train.vehicles counts, 3"):
+        load_case("paper", ['train.vehicles=[{name = "a", count = 3}]', "train.n_cars=8"])

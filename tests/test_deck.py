@@ -7,8 +7,9 @@ from scipy import signal
 
 from cases import small
 from pem.case import CaseError, deck_cutoff, load_case
-from pem.deck import LowPassFilter, code_cutoff, span_cutoff, span_mode_frequencies
-from pem.model import build_model, run_deterministic
+from pem.closed_forms import ss_beam_frequency
+from pem.deck import LowPassFilter, bridge_cutoff, code_cutoff, span_cutoff, span_mode_frequencies
+from pem.model import build_model, case_bridge, run_deterministic
 
 DT = 1e-3
 SMALL = small()
@@ -154,13 +155,26 @@ def test_code_cutoff(fv, fl, ft, f3, fc):
     assert code_cutoff(fv, f3) == pytest.approx(fc)
 
 
+def test_cutoff_of_unequal_spans_is_the_shortest_spans():
+    """Spans of 20, 32 and 20 m with the paper's targets on the 32 m span: the 20 m spans have
+    the same section, so their modes are 7 (32/20)^2 = 17.92 Hz vertical, 15 (32/20) = 24 Hz
+    torsional and 25 (32/20)^2 = 64 Hz lateral; the third is the second torsional, 48 Hz, which is
+    the cut-off; the model's filter takes the same."""
+    case = load_case("paper", ["bridge.span_lengths=[20, 32, 20]"])
+    assert deck_cutoff(case) == pytest.approx(48.0)
+    assert bridge_cutoff(case_bridge(case)) == pytest.approx(48.0)
+    given = load_case("paper", ["bridge.span_lengths=[20, 32, 20]", "bridge.section={EI_vertical=1e12}"])
+    f1 = ss_beam_frequency(1, 20.0, 1e12, 42000.0)
+    assert deck_cutoff(given) == pytest.approx(max(30.0, 1.5 * f1, sorted([f1, 4 * f1, 24.0, 48.0, 64.0])[2]))
+
+
 def test_case_cutoff_and_its_check():
     case = load_case("paper")
     assert deck_cutoff(case) == 30.0
     assert deck_cutoff(load_case("paper", ["outputs.deck_filter_cutoff=45"])) == 45.0
     with pytest.raises(CaseError, match=r"outputs.deck_filter_cutoff = 600(\.0)?: must be below the Nyquist"):
         load_case("paper", ["outputs.deck_filter_cutoff=600"])
-    with pytest.raises(CaseError, match=r"outputs.deck_filter_cutoff = 0 \(the code's cut-off of the span, 30 Hz\)"):
+    with pytest.raises(CaseError, match=r"outputs.deck_filter_cutoff = 0 \(the code's cut-off of the shortest span, 30 Hz\)"):
         load_case("paper", ["analysis.dt=0.02", "analysis.speed_kmh=10", "track.wavelength_min=5"])
     with pytest.raises(CaseError, match=r"must not exceed bridge.mode_cutoff = 25"):
         load_case("paper", ["bridge.mode_cutoff=25"])

@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from reliability import cli
-from pem.bridge_fe import SECTION_KEYS
+from pem.closed_forms import SECTION_KEYS
 from pem.case import SCHEMA, Field, format_value as toml
 
 #: Overrides that make the bridge cheap to calibrate (two spans, a coarse mesh); the key under

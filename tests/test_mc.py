@@ -73,7 +73,7 @@ def test_dask_local_cluster_equals_loky(small):
 
 
 #: The small case on a girder continuous over three unequal spans.
-CONTINUOUS = cases.small(24, "bridge.span_lengths=[24, 32, 24]", 'bridge.continuity="continuous"')
+CONTINUOUS = cases.small(24, "bridge.n_spans=3", "bridge.span_lengths=[24, 32, 24]", 'bridge.continuity="continuous"')
 
 
 @pytest.mark.parametrize("extra", [SMALL, ["track.n_frequencies=100"], CONTINUOUS],

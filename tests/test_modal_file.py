@@ -106,6 +106,61 @@ def test_deck_line_interpolates_a_cubic_exactly():
     assert not np.any(line.section_shapes([-0.1, 5.1]))
 
 
+def _with_rail(bridge, rail):
+    """The modal dataset of ``bridge`` with ``uy_rail`` = rail(uy, rx) at its stations."""
+    deck = bridge.deck
+    uy, rx = deck.shapes[:, 1, :], deck.shapes[:, 3, :]
+    return modal_file.dataset_of_arrays(
+        frequency=bridge.frequencies_hz, damping_ratio=bridge.damping_ratios, x=deck.x, piece=deck.piece,
+        shapes=deck.shapes, bearings=np.asarray(bridge.bearings()).reshape(-1, 2), name="rail",
+        rail=rail(uy, rx))
+
+
+def test_rail_lateral_replaces_uy_minus_h_rx(paper):
+    """uy_rail = uy - h' rx at the stations: the track's lateral is the section's with the
+    rail-top height h', whatever the case's height h (to round-off), and the other two rows are
+    unchanged; a rail offset d at the stations is the lateral's difference there, and halfway
+    between two stations the mean of theirs (linear between stations)."""
+    _, bridge = paper
+    h, h_rail = bridge.parameters.track_height, 0.7
+    e = bridge.parameters.eccentricity
+    x = np.linspace(bridge.deck_start - 1.0, bridge.deck_end + 1.0, 4001)
+    x = np.concatenate([x, bridge.deck.x])
+    rail = modal_file.bridge_from_dataset(_with_rail(bridge, lambda uy, rx: uy - h_rail * rx),
+                                          eccentricity=e, track_height=h)
+    ref = bridge.deck.track_shapes(x, e, h_rail)
+    scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
+    np.testing.assert_allclose(rail.track_shapes(x), ref, rtol=0, atol=1e-13 * scale.max())
+    rng = np.random.default_rng(np.random.SeedSequence(5))
+    d = rng.standard_normal(bridge.deck.shapes[:, 1, :].shape) * 1e-4
+    shifted = modal_file.bridge_from_dataset(_with_rail(bridge, lambda uy, rx: uy - h * rx + d),
+                                             eccentricity=e, track_height=h)
+    base = bridge.track_shapes(bridge.deck.x)
+    at = shifted.track_shapes(bridge.deck.x)
+    # a joint's two stations are one point where the pieces meet without a gap: the later one wins
+    keep = np.r_[np.diff(bridge.deck.x) > 0, True]
+    np.testing.assert_allclose((at - base)[1][keep], d[keep], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(at[[0, 2]], base[[0, 2]])
+    xs, same = bridge.deck.x, bridge.deck.piece[1:] == bridge.deck.piece[:-1]
+    mid = 0.5 * (xs[:-1] + xs[1:])[same]
+    diff = shifted.track_shapes(mid)[1] - bridge.track_shapes(mid)[1]
+    np.testing.assert_allclose(diff, 0.5 * (d[:-1] + d[1:])[same], rtol=0, atol=1e-15)
+
+
+def test_rail_lateral_survives_the_file_and_the_cutoff(paper, tmp_path):
+    """Written and read back, and below a cut-off, the rail-top lateral is the one given."""
+    _, bridge = paper
+    ds = _with_rail(bridge, lambda uy, rx: uy - 0.7 * rx)
+    path = tmp_path / "rail.nc"
+    ds.to_netcdf(path, engine="h5netcdf")
+    back = _read(path, bridge)
+    np.testing.assert_array_equal(back.deck.rail, ds["uy_rail"].values.T)
+    low = back.below(40.0)
+    np.testing.assert_array_equal(low.deck.rail, back.deck.rail[:, back.frequencies_hz < 40.0])
+    again = modal_dataset(back, name="again")
+    np.testing.assert_array_equal(again["uy_rail"].values, ds["uy_rail"].values)
+
+
 def _broken(ds, change):
     ds = ds.copy(deep=True)
     change(ds)
@@ -153,6 +208,12 @@ _tamper.keep = ("content_hash",)
     (lambda ds: ds.attrs.update(format_version=1.7), "attribute format_version = 1.7: must be the integer 1"),
     (lambda ds: ds.attrs.update(format="other"), "attribute format = 'other': must be 'pemvbi-bridge-modes'"),
     (_set("bearings", slice(1, None), [0.55, 32.05]), "each span after the one before"),
+    (lambda ds: ds.__setitem__("uy_rail", ds["uy"].T.assign_attrs(units="m kg-1/2")),
+     "variable uy_rail has dimensions ('station', 'mode'): must be ('mode', 'station')"),
+    (lambda ds: ds.__setitem__("uy_rail", (ds["uy"] * np.nan).assign_attrs(units="m kg-1/2")),
+     "variable uy_rail has values that are not finite"),
+    (lambda ds: ds.__setitem__("uy_rail", ds["uy"].copy().assign_attrs(units="mm")),
+     "variable uy_rail in units 'mm': must be 'm kg-1/2'"),
 ])
 def test_bad_file_is_refused_with_one_line(paper, tmp_path, change, needle):
     _, bridge = paper

@@ -3,6 +3,7 @@ its modal file, is the built-in bridge; the command's bad input is one line with
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -14,9 +15,10 @@ import scipy.optimize
 
 import pem
 from pem.bridges.modal_file import read_modal_file
+from pem.deck_line import DeckLine
 from pem.bridges.opensees import rayleigh_ratios
 from pem.model import case_bridge
-from test_continuous import EI_L, EI_V, GJ, I_M, M, continuous_beam_frequencies, torsion_discrete_frequencies
+from beams import EI_L, EI_V, GJ, I_M, M, continuous_beam_frequencies, torsion_discrete_frequencies
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "docs" / "examples" / "opensees_paper_bridge.py"
@@ -86,6 +88,41 @@ def test_opensees_continuous_girder_against_the_continuous_beam(continuous):
     rows, cols = scipy.optimize.linear_sum_assignment(np.abs(np.log(f[None, :] / exact[:, None])) / tol[:, None])
     err = np.abs(f[cols] / exact[rows] - 1)
     assert np.all(err <= tol[rows]), np.c_[exact[rows], f[cols], err, tol[rows]]
+
+
+RAIL_SCRIPT = """import runpy
+import openseespy.opensees as ops
+girder = runpy.run_path({example!r})
+DECK_NODES, BEARINGS = girder["DECK_NODES"], girder["BEARINGS"]
+RAIL_NODES = [[]]
+for node in DECK_NODES[0]:  # the rail top at (e, h) = (2.5, 1.5) m, rigidly on the section
+    ops.node(100000 + node, ops.nodeCoord(node)[0], 2.5, 1.5)
+    ops.rigidLink("beam", node, 100000 + node)
+    RAIL_NODES[0].append(100000 + node)
+ops.constraints("Transformation")
+"""
+
+
+def test_opensees_rail_nodes_give_the_rail_top_lateral(tmp_path):
+    """RAIL_NODES on rigid links at the rail top: the file's uy_rail is uy - h rx of the section
+    at every station (to round-off), so the track's shapes are those of the section's."""
+    script = tmp_path / "girder_with_rails.py"
+    script.write_text(RAIL_SCRIPT.format(example=str(CONTINUOUS)), encoding="utf-8")
+    r = _pemvbi("bridge", "from-opensees", str(script), "--modes", "20", "--out", str(tmp_path), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr + r.stdout
+    bridge = read_modal_file(tmp_path / "bridge_modes.nc", eccentricity=2.5, track_height=1.5)
+    uy, rx = bridge.deck.shapes[:, 1, :], bridge.deck.shapes[:, 3, :]
+    scale = np.abs(uy - 1.5 * rx).max()
+    np.testing.assert_allclose(bridge.deck.rail, uy - 1.5 * rx, rtol=0, atol=1e-12 * scale)
+    x = np.linspace(0.0, 80.0, 801)
+    assert bridge.deck.rail is not None
+    np.testing.assert_allclose(bridge.track_shapes(x), _without_rail(bridge).track_shapes(x), rtol=0, atol=1e-12 * scale)
+
+
+def _without_rail(bridge):
+    """The bridge with the same stations and no rail-top lateral."""
+    deck = bridge.deck
+    return dataclasses.replace(bridge, deck=DeckLine.from_stations(deck.x, deck.piece, deck.shapes))
 
 
 def test_opensees_continuous_girder_is_the_built_in_one(continuous):

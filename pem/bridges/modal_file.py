@@ -18,6 +18,10 @@ variable           dimensions        units           meaning
 ``ry``, ``rz``     mode, station     rad kg-1/2      optional: bending rotations, ry = -duz/dx,
                                                      rz = duy/dx; estimated from uz, uy when absent
 ``ux``             mode, station     m kg-1/2        optional: longitudinal displacement
+``uy_rail``        mode, station     m kg-1/2        optional: lateral displacement at the rail top,
+                                                     where it is not uy - h rx (a model with its own
+                                                     rail nodes); it replaces uy - h rx at the
+                                                     stations, the difference linear between them
 ``bearings``       span, end         m               x of the two bearings of each span (end = 2)
 ``description``    mode              --              optional: each mode in words
 ``mode_class``     mode              --              optional: span_vertical, span_lateral,
@@ -64,7 +68,7 @@ FORMAT_VERSION = 1
 
 #: Units of each numeric variable, as the file must spell them.
 UNITS = {"frequency": "Hz", "damping_ratio": "1", "x": "m", "piece": "1", "bearings": "m",
-         **{c: ("m kg-1/2" if c.startswith("u") else "rad kg-1/2") for c in COMPONENTS}}
+         **{c: ("m kg-1/2" if c.startswith("u") else "rad kg-1/2") for c in COMPONENTS}, "uy_rail": "m kg-1/2"}
 #: Variables that must be present.
 REQUIRED = ("frequency", "damping_ratio", "x", "piece", "uz", "uy", "rx", "bearings")
 #: Names of the mode classes (the built-in bridge's strain-energy classes, then "mixed").
@@ -106,7 +110,8 @@ class ModalFileBridge(ModalQuantities):
         return self.deck.deck_end
 
     def track_shapes(self, x) -> np.ndarray:
-        """(3, len(x), n_modes): uz + e rx at the track centre, uy - h rx at the rail top, rx."""
+        """(3, len(x), n_modes): uz + e rx at the track centre, uy - h rx at the rail top (or
+        the file's ``uy_rail``), rx."""
         return self.deck.track_shapes(x, self.eccentricity, self.track_height)
 
     def section_shapes(self, x) -> np.ndarray:
@@ -167,15 +172,16 @@ def modal_dataset(bridge, *, name: str, source: str = "", source_hash: str = "")
         frequency=bridge.frequencies_hz, damping_ratio=bridge.damping_ratios, x=deck.x, piece=deck.piece,
         shapes=deck.shapes, bearings=np.asarray(bridge.bearings(), float).reshape(-1, 2),
         descriptions=bridge.descriptions, mode_classes=_classes(bridge), name=name, source=source,
-        source_hash=source_hash)
+        source_hash=source_hash, rail=deck.rail)
 
 
 def dataset_of_arrays(*, frequency, damping_ratio, x, piece, shapes, bearings, descriptions=None,
-                      mode_classes=None, name: str, source: str = "", source_hash: str = ""):
+                      mode_classes=None, name: str, source: str = "", source_hash: str = "", rail=None):
     """The modal file's dataset from arrays: ``frequency`` and ``damping_ratio`` (n_modes,),
     ``x`` and ``piece`` (n_stations,), ``shapes`` (n_stations, 6, n_modes) with the components
     ux, uy, uz, rx, ry, rz, ``bearings`` (n_spans, 2), optional ``descriptions`` and
-    ``mode_classes`` (n_modes,), the attributes; with its content hash."""
+    ``mode_classes`` (n_modes,), optional ``rail`` (n_stations, n_modes), the rail-top lateral
+    ``uy_rail``; the attributes; with its content hash."""
     import xarray as xr  # a slow import, kept off the command line's start-up and error path
 
     shapes = np.asarray(shapes, float)
@@ -187,13 +193,16 @@ def dataset_of_arrays(*, frequency, damping_ratio, x, piece, shapes, bearings, d
         "bearings": (("span", "end"), np.asarray(bearings, float)),
         **{c: (("mode", "station"), shapes[:, k, :].T) for k, c in enumerate(COMPONENTS)},
     }
+    if rail is not None:
+        data["uy_rail"] = (("mode", "station"), np.asarray(rail, float).T)
     if descriptions is not None:
         data["description"] = ("mode", np.array(list(descriptions), dtype=object))
     if mode_classes is not None:
         data["mode_class"] = ("mode", np.array(list(mode_classes), dtype=object))
     ds = xr.Dataset(data)
     for k, unit in UNITS.items():
-        ds[k].attrs["units"] = unit
+        if k in ds.variables:
+            ds[k].attrs["units"] = unit
     ds.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, name=str(name), source=str(source),
                     source_hash=str(source_hash))
     ds.attrs["content_hash"] = content_hash(ds)
@@ -247,7 +256,7 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
         _fail(f"variable {missing[0]} missing: a modal file has {', '.join(REQUIRED)}")
     dims = {"frequency": ("mode",), "damping_ratio": ("mode",), "x": ("station",), "piece": ("station",),
             "bearings": ("span", "end"), **{c: ("mode", "station") for c in COMPONENTS},
-            "description": ("mode",), "mode_class": ("mode",)}
+            "uy_rail": ("mode", "station"), "description": ("mode",), "mode_class": ("mode",)}
     for name, want in dims.items():
         if name not in ds.variables:
             continue
@@ -300,6 +309,7 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
     for c, u, sign in (("ry", "uz", -1.0), ("rz", "uy", 1.0)):
         if c not in ds.variables:
             shapes[:, COMPONENTS.index(c), :] = sign * _slopes(x, piece, shapes[:, COMPONENTS.index(u), :])
+    rail = np.asarray(ds["uy_rail"].values, float).T if "uy_rail" in ds.variables else None
     names = ("description", "mode_class")
     desc, cls = (tuple(str(s) for s in ds[n].values) if n in ds.variables else None for n in names)
     if cls is not None and not set(cls) <= set(MODE_CLASSES):
@@ -312,7 +322,7 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
     damping.flags.writeable = False
     return ModalFileBridge(
         name=str(ds.attrs.get("name", "")), frequencies_hz=f, damping=damping,
-        deck=DeckLine.from_stations(x, piece, shapes), bearings_x=bearings,
+        deck=DeckLine.from_stations(x, piece, shapes, rail), bearings_x=bearings,
         eccentricity=float(eccentricity), track_height=float(track_height),
         descriptions=desc or tuple(f"mode {i + 1}" for i in range(len(f))),
         mode_classes=cls or ("mixed",) * len(f), source=str(ds.attrs.get("source", "")),

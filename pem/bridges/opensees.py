@@ -13,7 +13,9 @@ damping ratios are the user's: one ratio for every mode, or Rayleigh damping
 
 with zeta at the two frequencies f1, f2 (w = 2 pi f). :func:`modal_file_from_script` runs a
 script (:func:`runpy.run_path`), which defines ``DECK_NODES`` and ``BEARINGS`` (x of the two
-bearings of each span) unless they are given, and writes the modal file
+bearings of each span) unless they are given, and optionally ``RAIL_NODES``: nodes at the rail
+top, one for each deck node in the same order, whose lateral displacement becomes the file's
+``uy_rail`` (a model whose rails are not rigidly on the section); then it writes the modal file
 (:mod:`pem.bridges.modal_file`). OpenSeesPy needs the system's BLAS and LAPACK libraries
 (Debian: ``libblas3``, ``liblapack3``).
 """
@@ -33,7 +35,7 @@ from ..case import CaseError
 from .modal_file import bridge_from_dataset, dataset_of_arrays
 from ..io import atomic_save_netcdf
 
-__all__ = ["rayleigh_ratios", "modes_of_model", "modal_file_from_script"]
+__all__ = ["rayleigh_ratios", "modes_of_model", "rail_lateral_of_model", "modal_file_from_script"]
 
 
 def rayleigh_ratios(frequencies_hz, damping_ratio: float, f1: float, f2: float) -> np.ndarray:
@@ -90,6 +92,18 @@ def modes_of_model(deck_nodes, n_modes: int):
     return np.sqrt(lam) / (2 * math.pi), x, piece, shapes.transpose(0, 2, 1)
 
 
+def rail_lateral_of_model(rail_nodes, n_modes: int) -> np.ndarray:
+    """(n_stations, n_modes) lateral displacement uy (m kg^-1/2) of the first ``n_modes`` modes
+    (solved by :func:`modes_of_model`) at the rail nodes, one list of node tags per girder."""
+    ops = _ops()
+    tags = [int(t) for nodes in rail_nodes for t in nodes]
+    known = set(ops.getNodeTags())
+    missing = [t for t in tags if t not in known]
+    if missing:
+        raise CaseError(f"rail node {missing[0]}: not a node of the OpenSees model")
+    return np.array([[ops.nodeEigenvector(t, m + 1, 2) for m in range(int(n_modes))] for t in tags])
+
+
 def modal_file_from_script(script, out_path, *, n_modes: int = 200, damping_ratio: float = 0.01,
                            rayleigh_frequencies: tuple[float, float] | None = None, deck_nodes=None,
                            bearings=None, name: str | None = None) -> Path:
@@ -130,12 +144,19 @@ def modal_file_from_script(script, out_path, *, n_modes: int = 200, damping_rati
         raise CaseError(f"OpenSees script {os.fspath(script)!r}: defines no DECK_NODES or no BEARINGS; give "
                         "--deck-nodes and --bearings")
     f, x, piece, shapes = modes_of_model(deck_nodes, n_modes)
+    rail_nodes = namespace.get("RAIL_NODES")
+    rail = None
+    if rail_nodes is not None:
+        if [len(r) for r in rail_nodes] != [len(d) for d in deck_nodes]:
+            raise CaseError(f"OpenSees script {os.fspath(script)!r}: RAIL_NODES must have one node for each of "
+                            "DECK_NODES, girder by girder")
+        rail = rail_lateral_of_model(rail_nodes, len(f))
     zeta = (np.full(f.shape, float(damping_ratio)) if rayleigh_frequencies is None
             else rayleigh_ratios(f, damping_ratio, *rayleigh_frequencies))
     ds = dataset_of_arrays(frequency=f, damping_ratio=zeta, x=x, piece=piece, shapes=shapes,
                            bearings=np.asarray(bearings, float).reshape(-1, 2), name=name or script.stem,
                            source=f"OpenSeesPy script {script.name}",
-                           source_hash=hashlib.sha256(script.read_bytes()).hexdigest()[:16])
+                           source_hash=hashlib.sha256(script.read_bytes()).hexdigest()[:16], rail=rail)
     try:  # the file must be one that the reader takes
         bridge_from_dataset(ds, eccentricity=0.0, track_height=0.0)
     except CaseError as exc:
