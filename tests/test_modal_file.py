@@ -199,7 +199,7 @@ _tamper.keep = ("content_hash",)
     (_attr("uz", "m"), "variable uz in units 'm': must be 'm kg-1/2'"),
     (_attr("frequency", "rad/s"), "variable frequency in units 'rad/s': must be 'Hz'"),
     (_set("uy", (0, 3), np.nan), "variable uy has values that are not finite"),
-    (_set("frequency", 1, 0.5), "variable frequency: must be > 0 and strictly increasing"),
+    (_set("frequency", 1, 0.5), "variable frequency: must be > 0 and ascending"),
     (_set("damping_ratio", 2, -0.01), "variable damping_ratio = -0.01 at mode 2: must be in [0, 1)"),
     (_set("x", 3, -1.0), "variable x: stations must increase"),
     (_set("piece", -1, 7), "variable piece: must be integers 0, 1, ..."),

@@ -18,7 +18,12 @@ from pem.bridges.modal_file import read_modal_file
 from pem.deck_line import DeckLine
 from pem.bridges.opensees import rayleigh_ratios
 from pem.model import case_bridge
-from beams import EI_L, EI_V, GJ, I_M, M, continuous_beam_frequencies, torsion_discrete_frequencies
+from beams import EI_L, EI_V, GJ, I_M, M, continuous_beam_frequencies, continuous_influence, torsion_discrete_frequencies
+from montecarlo.gates import accuracy_gates
+from montecarlo.runner import run_mc
+from pem.outputs import build_outputs
+from pem.system import TrainBridgeSystem
+from pem.vehicle import moving_load_unit
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "docs" / "examples" / "opensees_paper_bridge.py"
@@ -52,7 +57,7 @@ def modal(tmp_path_factory):
 def continuous(tmp_path_factory):
     """``pemvbi bridge from-opensees`` of the continuous girder, Rayleigh damping as GIRDER's."""
     out = tmp_path_factory.mktemp("continuous")
-    r = _pemvbi("bridge", "from-opensees", str(CONTINUOUS), "--modes", "60", "--damping-ratio", "0.01",
+    r = _pemvbi("bridge", "from-opensees", str(CONTINUOUS), "--modes", "160", "--damping-ratio", "0.01",
                 "--rayleigh-frequencies", "7", "15", "--out", str(out), cwd=out)
     assert r.returncode == 0, r.stderr + r.stdout
     return out / "bridge_modes.nc"
@@ -123,6 +128,41 @@ def _without_rail(bridge):
     """The bridge with the same stations and no rail-top lateral."""
     deck = bridge.deck
     return dataclasses.replace(bridge, deck=DeckLine.from_stations(deck.x, deck.piece, deck.shapes))
+
+
+def test_slow_crossing_of_the_opensees_girder_follows_the_influence_line(continuous):
+    """The OpenSees girder through its modal file (all 160 modes, to 2 kHz): a 100 kN load crossing at
+    0.25 m/s deflects mid-span of spans 1 and 2 as the continuous beam's influence line, within
+    1e-3 of the peak (tests/test_continuous.py states the bound: modal truncation and the load's
+    entry)."""
+    bridge = read_modal_file(continuous, eccentricity=0.0, track_height=0.0)
+    assert bridge.frequencies_hz[-1] > 1000.0
+    P, V, dt = 100e3, 0.25, 0.04
+    system = TrainBridgeSystem(moving_load_unit([P], [0.0]), [0.0], V, dt, bridge, scheme="average-acceleration")
+    n = int(round(80.0 / V / dt))
+    x = np.arange(n + 1) * dt * V
+    for span in (1, 2):
+        out = build_outputs(system, span=span, deck_cutoff=1.0)
+        ev = out.stream()
+        w = np.array([ev.evaluate(st)[out.index("bridge_disp_z"), 0] for st in system.integrate(n)])
+        ref = -P * continuous_influence(bridge.midspan(span), x, (24.0, 32.0, 24.0), EI_V)
+        assert np.abs(w - ref).max() < 1e-3 * np.abs(ref).max(), (span, np.abs(w - ref).max() / np.abs(ref).max())
+
+
+@pytest.mark.slow
+def test_pem_against_monte_carlo_on_the_opensees_girder(continuous):
+    """The PEM against 100 Monte Carlo histories (seed 11) with the OpenSees girder's modes below
+    150 Hz, one car, a 24-point grid: every gate passes, and with the PEM sigma 10 % too large or
+    too small at least half of them fail (power check)."""
+    case = pem.load_case("paper", {"train.n_cars": 1, "analysis.approach_length": 5.0, "track.n_frequencies": 24,
+                                   **GIRDER, "bridge.source": "modal", "bridge.modal_file": str(continuous)})
+    result = pem.run_pem(case, n_jobs=2)
+    mc = run_mc(case, 100, seed=11, n_jobs=2)
+    gates = accuracy_gates(result, mc)
+    assert all(g.passed for g in gates), [g.as_dict() for g in gates if not g.passed]
+    for scale in (1.1, 0.9):
+        failed = [g.output for g in accuracy_gates(result, mc, sigma_scale=scale) if not g.passed]
+        assert len(failed) >= len(gates) // 2, (scale, failed)
 
 
 def test_opensees_continuous_girder_is_the_built_in_one(continuous):

@@ -6,7 +6,8 @@ system reads from a bridge (:class:`pem.bridge.ModalBridge`), in SI units:
 =================  ================  ==============  ===============================================
 variable           dimensions        units           meaning
 =================  ================  ==============  ===============================================
-``frequency``      mode              Hz              natural frequencies f_i, strictly increasing, > 0
+``frequency``      mode              Hz              natural frequencies f_i, > 0, ascending (equal for
+                                                     degenerate modes)
 ``damping_ratio``  mode              1               modal damping ratios 0 <= zeta_i < 1
 ``x``              station           m               stations along the track, the deck's ends first
                                                      and last
@@ -231,7 +232,7 @@ def read_modal_file(path: str | os.PathLike, *, eccentricity: float, track_heigh
     ------
     pem.case.CaseError
         One line naming the file and what is wrong with it: missing, not netCDF, a variable
-        missing or of other dimensions or units, values not finite, frequencies not increasing,
+        missing or of other dimensions or units, values not finite, frequencies decreasing,
         damping ratios outside [0, 1), stations out of order, bearings off the deck, a content
         hash that does not match.
     """
@@ -271,8 +272,8 @@ def bridge_from_dataset(ds, *, eccentricity: float, track_height: float) -> Moda
     f = np.asarray(ds["frequency"].values, float)
     if f.size == 0:
         _fail("dimension mode has size 0: a bridge needs at least one mode")
-    if f[0] <= 0 or np.any(np.diff(f) <= 0):
-        _fail("variable frequency: must be > 0 and strictly increasing")
+    if f[0] <= 0 or np.any(np.diff(f) < 0):
+        _fail("variable frequency: must be > 0 and ascending (equal only for degenerate modes)")
     zeta = np.asarray(ds["damping_ratio"].values, float)
     if np.any((zeta < 0) | (zeta >= 1)):
         k = int(np.flatnonzero((zeta < 0) | (zeta >= 1))[0])
