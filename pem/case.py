@@ -942,26 +942,22 @@ def _check_bridge(br: Mapping, gravity: float) -> None:
 
     longest = "the longest of bridge.span_lengths" if br["span_lengths"] else "bridge.span_length"
     frequencies = span_frequencies_of(br, "longest")
-    by_frequency = {key: name for name, key in SECTION_FREQUENCY.items()}
+    stiffness_of = {key: name for name, key in SECTION_FREQUENCY.items()}
     for key, (lo, hi) in span_frequency_bounds(br, gravity).items():
-        given = by_frequency[key] if by_frequency[key] in br["section"] else None
-        what = (f"bridge.section.{given} = {_fmt(br['section'][given])}" if given
-                else f"bridge.{key} = {_fmt(br[key])}")
-        why = (f"a simply supported girder of {longest} = {_fmt(L)} m with it has {frequencies[key]:.6g} Hz, "
-               f"which must be in [{_fmt_up(lo)}, {_fmt_down(hi)}] Hz") if given else \
-            f"what a simply supported girder of {longest} = {_fmt(L)} m can have"
-        if given and not lo <= frequencies[key] <= hi:
-            raise CaseError(f"{what}: out of reach ({why})")
-        if not given:
-            _check_between(what, br[key], lo, hi, "Hz", why)
+        name = stiffness_of[key]
+        if name not in br["section"]:
+            _check_between(f"bridge.{key} = {_fmt(br[key])}", br[key], lo, hi, "Hz",
+                           f"what a simply supported girder of {longest} = {_fmt(L)} m can have")
+        elif not lo <= frequencies[key] <= hi:
+            raise CaseError(f"bridge.section.{name} = {_fmt(br['section'][name])}: out of reach (a simply supported "
+                            f"girder of {longest} = {_fmt(L)} m with it has {frequencies[key]:.6g} Hz, which must be "
+                            f"in [{_fmt_up(lo)}, {_fmt_down(hi)}] Hz)")
 
     if br["n_spans"] > 1:
         # the heaviest pier load (pem.bridge_layout.SpanLayout.pier_loads: half of each adjacent
         # span, 1.25 times that under a continuous girder) against the Euler load of a column
         # fixed at its base and free at its top
-        n = len(br["span_lengths"]) or int(br["n_spans"])
-        layout = SpanLayout.from_keys(n, L, br["span_lengths"], girders_of(br["continuity"], n), o, br["gap"])
-        weight = float(layout.pier_loads(br["mass_per_length"] * gravity).max())
+        weight = float(_layout_of(br).pier_loads(br["mass_per_length"] * gravity).max())
         D, H = br["pier_diameter"], br["pier_height"]
         euler = math.pi ** 2 * br["pier_youngs_modulus"] * (math.pi * D ** 4 / 64.0) / (4.0 * H * H)
         if not weight < euler:
@@ -1302,10 +1298,14 @@ def span_frequencies_of(bridge: Mapping, span: str = "shortest") -> dict[str, fl
 
 def span_layout(case: Mapping) -> SpanLayout:
     """Where the case's spans, girders, bearings and piers are (:class:`pem.bridge_layout.SpanLayout`)."""
-    b = case["bridge"]
-    n = len(b["span_lengths"]) or int(b["n_spans"])
-    return SpanLayout.from_keys(n, b["span_length"], b["span_lengths"], girders_of(b["continuity"], n),
-                                b["overhang"], b["gap"])
+    return _layout_of(case["bridge"])
+
+
+def _layout_of(bridge: Mapping) -> SpanLayout:
+    """The :class:`pem.bridge_layout.SpanLayout` of a validated ``bridge`` table."""
+    n = len(bridge["span_lengths"]) or int(bridge["n_spans"])
+    return SpanLayout.from_keys(n, bridge["span_length"], bridge["span_lengths"],
+                                girders_of(bridge["continuity"], n), bridge["overhang"], bridge["gap"])
 
 
 def bridge_length(case: Mapping) -> float:

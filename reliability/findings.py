@@ -145,8 +145,7 @@ def statement_bands(case: dict) -> dict[str, dict]:
 def span_window(case: dict, time: np.ndarray) -> np.ndarray:
     """Steps while any wheelset is on the reported span (``outputs.span``), bool (n_time,)."""
     time = np.asarray(time, float)
-    bridge = case_bridge(case)
-    if bridge is None:
+    if case["bridge"]["rigid"]:
         return time > 0
     start, end = case_mod.span_layout(case).span_extent(case_mod.reported_span(case))
     x = axle_positions0(case)[:, None] + case_mod.speed_ms(case) * time[None, :]
