@@ -186,7 +186,7 @@ def _describe(fe: FEModel, fractions: np.ndarray, shapes_full: np.ndarray):
     phi_e = shapes_full[fe.element_dofs]                         # (n_el, 12, n_modes)
     E_el = np.einsum("eim,eij,ejm->em", phi_e, fe.element_K, phi_e)
     p = fe.parameters
-    n_sp, n_pi = p.n_spans, max(p.n_spans - 1, 0)
+    n_sp, n_pi = p.n_spans, len(fe.pier_nodes)
     E_span = np.zeros((n_sp, shapes_full.shape[1]))
     E_pier = np.zeros((max(n_pi, 1), shapes_full.shape[1]))
     np.add.at(E_span, fe.element_owner[fe.element_kind == 0], E_el[fe.element_kind == 0])

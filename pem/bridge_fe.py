@@ -28,7 +28,9 @@ Between spans i and i+1 stands one pier (:attr:`pem.bridge_layout.SpanLayout.pie
 common bearing of a continuous girder, or at the midpoint of the two adjacent bearings where two
 girders end (the middle of the gap; the rigid links are ±(o + g/2) long).  A pier is a vertical
 circular column from z = −pier_height (fixed base) to its top node at z = 0, meshed with
-``elements_per_pier`` elements.
+``elements_per_pier`` elements.  ``end_piers`` puts a pier, at o + g/2 beyond the beam end,
+instead of the abutment under the first or the last bearing: the ends of a window of a longer
+viaduct (:mod:`pem.viaduct`), whose next pier carries them.
 Pier section: A = πD²/4, I = πD⁴/64 (both axes), J = πD⁴/32, G = E/(2(1+ν)), mass ρA per length,
 torsional mass moment ρJ per length.  For n_spans = 1 there are no piers.
 
@@ -161,12 +163,16 @@ class BridgeParameters:
     EI_vertical: float | None = None       # N m^2, given instead of calibrated to vertical_frequency
     EI_lateral: float | None = None        # N m^2, given instead of calibrated to lateral_frequency
     GJ: float | None = None                # N m^2, given instead of calibrated to torsional_frequency
+    end_piers: tuple[bool, bool] = (False, False)  # a pier instead of the abutment under the first / last bearing
 
     def __post_init__(self) -> None:
         rf = tuple(float(f) for f in self.rayleigh_frequencies)
         if len(rf) != 2:
             raise ValueError("rayleigh_frequencies must have two entries")
         object.__setattr__(self, "rayleigh_frequencies", rf)
+        object.__setattr__(self, "end_piers", tuple(bool(e) for e in self.end_piers))
+        if len(self.end_piers) != 2:
+            raise ValueError("end_piers must have two entries")
         if self.span_lengths:
             # the spans decide the count; span_length is the longest (the calibration's start)
             lengths = tuple(float(L) for L in self.span_lengths)
@@ -391,7 +397,18 @@ def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
             owner.append(int(spans[span_of[e]]))
     pier_nodes = []
     H, npe = p.pier_height, int(p.elements_per_pier)
-    for k, xp in enumerate(lay.pier_x):
+    # the piers between spans, then the end piers; support[k, side]: the pier under the bearing
+    # (-1: the abutment)
+    reach = p.overhang + 0.5 * p.gap
+    end_x = [x for x, on in zip((lay.bearings[0, 0] - reach, lay.bearings[-1, 1] + reach), p.end_piers) if on]
+    support = np.stack([np.arange(-1, ns - 1), np.arange(ns)], axis=1)
+    support[-1, 1] = -1
+    n_inner = ns - 1
+    if p.end_piers[0]:
+        support[0, 0] = n_inner
+    if p.end_piers[1]:
+        support[-1, 1] = n_inner + int(p.end_piers[0])
+    for k, xp in enumerate(np.concatenate([lay.pier_x, end_x])):
         zs = -H + H * np.arange(npe + 1) / npe
         idx = np.arange(len(coords), len(coords) + npe + 1)
         coords.extend((float(xp), 0.0, float(z)) for z in zs)
@@ -444,8 +461,8 @@ def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
     for k in range(ns):
         for side in (0, 1):
             b = int(bearing_nodes[k, side])
-            pier = (k - 1) if side == 0 else k       # supporting pier index, or abutment
-            on_ground = pier < 0 or pier >= ns - 1
+            pier = int(support[k, side])             # supporting pier index, or abutment
+            on_ground = pier < 0
             tied = [1, 2, 3] + ([0] if side == 0 and k in girder_start else [])
             if on_ground:
                 for d in tied:

@@ -160,6 +160,15 @@ class SpanLayout:
         return 0.5 * (b[:-1, 1] + b[1:, 0])
 
     @property
+    def pitch(self) -> float:
+        """From the first span's first bearing to the second span's, m (a span's length plus
+        two overhangs and the gap where every span is simply supported)."""
+        if self.n_spans > 1:
+            b = self.bearings
+            return float(b[1, 0] - b[0, 0])
+        return self.spans[0] + 2.0 * self.overhang + self.gap
+
+    @property
     def continuous_at_pier(self) -> np.ndarray:
         """(n_spans − 1,) True where pier i carries a girder continuous over it (one bearing),
         False where two girders end on it (two bearings, one each side)."""

@@ -261,8 +261,13 @@ def _count(description: str, lo: int, hi: int, even: bool = False) -> Field:
 # length, the piers' strength on the deck's weight, ...), the cross-key checks of
 # :func:`_check_consistency` narrow it further.  The counts of spans and elements are bounded by
 # the model's cost: the bridge's FE matrices are dense and its calibration solves them some twenty
-# times (ten spans of 16 elements: about 1,300 DOFs); a span's response hardly depends on the spans
-# beyond its neighbours' piers, and 16 elements resolve a span's low modes (mesh convergence test).
+# times (twenty spans of 16 elements: about 2,600 DOFs), so a longer viaduct is the model of a
+# window of spans (bridge.window_spans, pem.viaduct), whose count is bounded by the steps of a
+# crossing; 16 elements resolve a span's low modes (mesh convergence test).
+
+#: The most spans of a model of every span (``bridge.window_spans = 0``): its finite-element
+#: matrices are dense.
+FULL_MODEL_SPANS = 20
 
 #: Schema of every case key, by table, in the order of ``paper.toml``.
 SCHEMA: dict[str, dict[str, Field]] = {
@@ -334,7 +339,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         # simply supported spans of 5 to 200 m (steel trusses), girders of 1 to 100 t/m, E*A of
         # 30 GPa x 0.03 m^2 to 210 GPa x 50 m^2, span frequencies 0.3 to 200 Hz (narrowed by
         # the span length, see _check_consistency)
-        "n_spans": _count("number of simply supported spans (on n_spans - 1 piers)", 1, 10),
+        "n_spans": _count("number of spans (on n_spans - 1 piers); more than "
+                          f"{FULL_MODEL_SPANS} need bridge.window_spans", 1, 2000),
         "span_length": _between("m", "span length, bearing to bearing", 5.0, 200.0),
         "overhang": _between("m", "beam end to bearing", 0.0, 5.0),
         "gap": _between("m", "gap between adjacent beam ends", 0.0, 2.0),
@@ -370,6 +376,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "elements_per_pier": _count("beam elements along each pier", 1, 16),
         "mode_cutoff": _between("Hz", "modal reduction: keep every bridge mode below this frequency",
                                 1.0, 1000.0),
+        "window_spans": _count("a long viaduct of equal simply supported spans is the model of a window of spans "
+                               "that moves with the train: the spans the wheels load and window_spans more on "
+                               "each side (pem.viaduct); 0: every span is in the model", 0, 50),
     },
     "track": {
         # the track centre within a deck of up to 20 m each side; irregularity wavelengths of
@@ -425,7 +434,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
             "3.5 ballasted, 5 direct-fastened)", 0.1, 50.0),
     },
     "outputs": {
-        "span": _count("span whose mid-span is reported (1 = first); 0 = the middle span", 0, 10),
+        "span": _count("span whose mid-span is reported (1 = first); 0 = the middle span", 0, 2000),
         "wheelset": _count("wheelset whose safety factors Table 6 and the envelopes show (1 = front)",
                            1, 128),
         "deck_filter_cutoff": Field("float", "Hz", "cut-off of the low-pass filter of the deck accelerations; "
@@ -918,8 +927,29 @@ def span_frequency_bounds(bridge: Mapping, gravity: float) -> dict[str, tuple[fl
     return out
 
 
+def _check_window(br: Mapping) -> None:
+    """More spans than :data:`FULL_MODEL_SPANS` need the viaduct's window, which needs equal
+    simply supported spans of the finite-element bridge."""
+    w = br["window_spans"]
+    if not w:
+        if br["n_spans"] > FULL_MODEL_SPANS and br["source"] == "fe":
+            raise CaseError(f"bridge.n_spans = {br['n_spans']}: more than {FULL_MODEL_SPANS} spans need "
+                            f"bridge.window_spans >= 1 (a window of spans that moves with the train; the model "
+                            f"of every span is dense)")
+        return
+    why = ('bridge.source = "modal" (the window is built from the finite-element bridge)' if br["source"] == "modal"
+           else f"bridge.continuity = {_fmt(br['continuity'])} (it needs simply supported spans)"
+           if br["continuity"] != "simple" and not (isinstance(br["continuity"], list) and set(br["continuity"]) == {1})
+           else f"bridge.span_lengths = {_fmt(br['span_lengths'])} (it needs equal spans)"
+           if len(set(br["span_lengths"])) > 1 else None)
+    if why:
+        raise CaseError(f"bridge.window_spans = {w}: a viaduct's window cannot be used with {why}; 0 models "
+                        f"every span")
+
+
 def _check_bridge(br: Mapping, gravity: float) -> None:
-    """Cross-key checks of a (not rigid) bridge: geometry, girder and piers."""
+    """Cross-key checks of a (not rigid) bridge: geometry, girder, piers and the viaduct's window."""
+    _check_window(br)
     L, o = br["span_length"], br["overhang"]
     shortest = min(br["span_lengths"] or [L])
     span_key = "the shortest of bridge.span_lengths" if br["span_lengths"] else "bridge.span_length"

@@ -89,6 +89,12 @@ mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact 
 (tests/test_pem.py); Monte Carlo columns (random irregularity, not a phase) and runs from a given
 initial state advance every unit.
 
+A viaduct's window (:mod:`pem.viaduct`): at a step where the window has moved on (its start a
+function of t alone), the modal predictors of every column are first carried into the new
+window, [x~_q; v~_q] <- P [x~_q; v~_q] (Eq. (W.3)), and d0 follows from them; the step then runs
+on the constants of the new window's kind (its modes' c_i, omega_i^2 and D_i, and its bridge
+solve), and the rail map gives Gamma in the window's coordinates.
+
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
 of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache,
 and to integrate its mean in double precision beside its single-precision columns); the rail
@@ -445,7 +451,7 @@ class ColumnStepper:
         dtype = np.dtype(dtype)
         if dtype not in (np.dtype(np.float64), np.dtype(np.float32)):
             raise ValueError(f"dtype = {dtype}: must be float64 or float32")
-        self.system, self.constants, self.dtype = system, system.constants, dtype
+        self.system, self.constants, self.dtype = system, system.constants_at(0.0), dtype
         u, U, nm = system.unit, system.n_units, system.n_modes
         nf, npu = u.n_free, u.n_prescribed
         ne = nf + npu
@@ -479,10 +485,7 @@ class ColumnStepper:
         self.rows_f = (lay.zx, lay.zv)
         self.state = StepState(0, 0.0, Z[:, :nf], Q, self.contact, (Z, self.rows_f), bdt2, gdt)
 
-        # the modal constants repeated over a slab's columns, for the slab-long passes of bridge_finish
-        c = self.constants
-        self.modal = tuple(np.repeat(a, W).astype(dtype) for a in (c.modal_damping, c.modal_stiffness,
-                                                                   1.0 / c.modal_diagonal))
+        self.modal = self.modal_constants()
         self.dt, self.dt2 = dtype.type(system.dt), dtype.type(system.dt * system.dt)
         n_rail = npu * U  # prescribed rows of the train (component-major: row * U + unit)
         self.eliminated = np.empty((S, ne, U, W), dtype)  # [R_p; y_f] per group
@@ -513,6 +516,7 @@ class ColumnStepper:
         self.work_flat = [Zk.reshape(S, lay.n_rows, U * W) for Zk in self.work]
         self.modes_flat = [Qk.reshape(S, 3, nm * W) for Qk in self.modes]
         self.wheels = None
+        self.window = system.window_start(0.0)  # the viaduct window's start (pem.viaduct)
         # predictors of step 1 (later steps get theirs at the end of the step before)
         kernels.predict_rows(self.work_flat[0], self.work_flat[1], lay.zx, lay.zv, self.dt, self.dt2)
         kernels.bridge_finish(self.modes_flat[0], self.modes_flat[1], *self.modal, self.bridge_rhs.reshape(S, -1),
@@ -521,6 +525,8 @@ class ColumnStepper:
     def step(self, n: int) -> StepState:
         """Advance every column to step n (t = n dt) and return the state there."""
         t = n * self.system.dt
+        if self.system.viaduct is not None:
+            self.move_window(n, t)
         ops = self.constants.solve.operators(n, self.dtype)
         self.advance_units(ops.rows, n)
         self.locate_wheels(ops)
@@ -548,6 +554,31 @@ class ColumnStepper:
             kernels.mirror_units(self.work[n % 2], self.rows_mirror[1], k - 1, k, k + 1, self.unit_phase, self.pairs,
                                  self.other)
             self.n_advanced += 1
+
+    def modal_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """c_i, w_i^2 and 1 / D_i of the modes repeated over a slab's columns, in the columns'
+        dtype (the slab-long passes of kernels.bridge_finish)."""
+        c, W = self.constants, self.shape[2]
+        return tuple(np.repeat(a, W).astype(self.dtype) for a in (c.modal_damping, c.modal_stiffness,
+                                                                  1.0 / c.modal_diagonal))
+
+    def move_window(self, n: int, t: float) -> None:
+        """When the viaduct's window moves on (:mod:`pem.viaduct`): the modal predictors of
+        step n in the new window, q' = P q (Eq. (W.3)), and their d0 = -(c v~ + w^2 x~) / D."""
+        k = self.system.window_start(t)
+        if k == self.window:
+            return
+        P = np.ascontiguousarray(self.system.viaduct.shift(self.window, k), self.dtype)
+        Q = self.modes[n % 2]
+        Q[:, 1:] = P @ Q[:, 1:]
+        constants = self.system.constants_at(t)
+        if constants is not self.constants:  # another kind of window
+            self.constants = constants
+            self.modal = self.modal_constants()
+        nm, W = self.system.n_modes, self.shape[2]
+        cb, w2, inv_db = (a.reshape(nm, W) for a in self.modal)
+        self.d0[...] = -(cb * Q[:, 2] + w2 * Q[:, 1]) * inv_db
+        self.window = k
 
     def locate_wheels(self, ops) -> None:
         """When the set of wheels on the bridge changes: clear the rail rows of wheels that left it

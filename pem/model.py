@@ -30,6 +30,7 @@ from .spectra import track_spectra
 from .newmark import TimeStepError, check_time_step
 from .system import TrainBridgeSystem
 from .vehicle import VehicleParameters, VehicleUnit, car_unit
+from .viaduct import Viaduct, viaduct, window_size
 
 __all__ = ["Model", "build_model", "case_bridge", "case_car", "case_units", "case_vehicle_units", "check_inputs", "check_case_time_step",
            "axle_positions0", "clear_caches", "wheelset_windows", "wheelset_window", "mean_outputs", "run_deterministic", "DeterministicResult"]
@@ -86,9 +87,11 @@ def case_units(case: dict) -> tuple[VehicleUnit, ...]:
     return tuple(u for t, u in case_vehicle_units(case) for _ in range(t.count))
 
 
-def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
+def case_bridge(case: dict) -> BridgeModes | Viaduct | ModalFileBridge | None:
     """The bridge modes of a validated case, cached: with ``bridge.source = "fe"`` the calibrated
-    finite-element bridge (:func:`pem.bridge.bridge_modes`), with ``"modal"`` the modal file's
+    finite-element bridge (:func:`pem.bridge.bridge_modes`), or with ``bridge.window_spans``
+    >= 1, where the window is shorter than the bridge, the viaduct's window that moves with the
+    train (:func:`pem.viaduct.viaduct`); with ``"modal"`` the modal file's
     (:func:`_modal_bridge`); None on rigid track.
 
     A bridge that the model cannot realise (:class:`pem.bridge_fe.BridgeModelError`: a span frequency
@@ -101,7 +104,14 @@ def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
     if case["bridge"]["source"] == "modal":
         return _modal_bridge(case)
     try:
-        return bridge_modes(BridgeParameters.from_case(case))
+        p = BridgeParameters.from_case(case)
+        w = int(case["bridge"]["window_spans"])
+        if w:
+            x = axle_positions0(case)
+            extent, spread = float(x.max() - x.min()), float(case["track"]["load_spread"])
+            if window_size(extent, p.layout.pitch, w, spread) < p.n_spans:
+                return _viaduct(p, extent, w, spread)
+        return bridge_modes(p)
     except BridgeModelError as exc:
         bridge = case["bridge"]
         # the span's length is the case's span_lengths where it gives them, with the girders
@@ -115,6 +125,12 @@ def case_bridge(case: dict) -> BridgeModes | ModalFileBridge | None:
                                                        for k in others)
                         + ": another target, or other values of these keys, are needed")
         raise case_mod.CaseError(message) from None
+
+
+@functools.lru_cache(maxsize=8)
+def _viaduct(p: BridgeParameters, extent: float, window_spans: int, spread: float) -> Viaduct:
+    """The viaduct's window (:func:`pem.viaduct.viaduct`), cached."""
+    return viaduct(p, extent, window_spans, spread)
 
 
 def _modal_bridge(case: dict) -> ModalFileBridge:
@@ -216,6 +232,7 @@ def clear_caches() -> None:
     bridge_calibration.clear_cache()
     bridge_modes.cache_clear()
     _read_modal.cache_clear()
+    _viaduct.cache_clear()
     coupling.clear_cache()
 
 

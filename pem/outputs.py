@@ -18,6 +18,7 @@ Each output is a linear function of the state of a column (:class:`pem.columns.S
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from .kernels import wheel_forces
 from .columns import StepState, to_columns
 from .system import TrainBridgeSystem
 
-__all__ = ["OutputSet", "OutputStream", "build_outputs", "deck_output_names", "stats_dataframe"]
+__all__ = ["OutputSet", "OutputStream", "WindowRows", "build_outputs", "deck_output_names", "stats_dataframe"]
 
 _BRIDGE = (
     ("bridge_disp_z", "m", "mid-span vertical displacement"),
@@ -49,6 +50,16 @@ _WS = (
 )
 
 
+class WindowRows(NamedTuple):
+    """The bridge rows of a viaduct's outputs: the system's ``start(t)`` of the window
+    (:meth:`pem.system.TrainBridgeSystem.window_start`), the viaduct, and the x of the deck rows
+    (m)."""
+
+    start: Callable[[float], int]
+    viaduct: Any
+    deck_x: np.ndarray
+
+
 @dataclass(frozen=True)
 class OutputSet:
     """The named outputs of one system, and their evaluation from a step state."""
@@ -64,6 +75,9 @@ class OutputSet:
     contact_spacing: float
     midspan_x: float | None
     n_wheelsets: int
+    #: on a viaduct whose window moves (:mod:`pem.viaduct`), where its rows come from; the shapes
+    #: above are then those of the window at start 0
+    window: "WindowRows | None" = None
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -101,13 +115,23 @@ class OutputSet:
         W, n_other) and Tw (n_slabs, W, 3, n_wheelsets)."""
         return (n_slabs, slab_width, self.n_other), (n_slabs, slab_width, 3, self.n_wheelsets)
 
-    def projection(self, dtype) -> np.ndarray | None:
+    def window_start(self, t: float) -> int:
+        """The start of the viaduct's window at time t (0 for any other bridge)."""
+        return 0 if self.window is None else self.window.start(t)
+
+    def projection(self, dtype, start: int = 0) -> np.ndarray | None:
         """The bridge rows' shapes for :meth:`pem.columns.StepState.project_q`, in ``dtype``: the
         section-centre shapes (uz, uy, rx), whose displacements and accelerations are outputs,
-        then the spans' deck shapes, whose accelerations are (None without a bridge)."""
+        then the spans' deck shapes, whose accelerations are (None without a bridge); on a
+        viaduct those of its window at ``start`` (zero for the spans outside it)."""
         if self.bridge_shapes is None:
             return None
-        rows = [self.bridge_shapes] + ([] if self.deck_shapes is None else [self.deck_shapes])
+        if self.window is not None:
+            via = self.window.viaduct
+            sec = via.section_shapes(np.array([self.midspan_x]), start)[[2, 1, 3], 0, :]
+            rows = [sec, via.track_shapes(self.window.deck_x, start)[0]]
+        else:
+            rows = [self.bridge_shapes] + ([] if self.deck_shapes is None else [self.deck_shapes])
         return np.ascontiguousarray(np.concatenate(rows, axis=0), dtype)
 
 
@@ -124,6 +148,7 @@ class OutputStream:
     def __init__(self, outputs: OutputSet):
         self.outputs = outputs
         self._shapes = None  # OutputSet.projection in the columns' precision
+        self._start = 0  # the viaduct window's start they are for
         self._deck = None
         self._next = 0  # the step expected next
 
@@ -169,8 +194,9 @@ class OutputStream:
         S, W = lam.shape[0], lam.shape[3]
         i = o.n_bridge
         if i:  # displacements, accelerations and the spans' deck accelerations
-            if self._shapes is None:
-                self._shapes = o.projection(st.aq_slabs.dtype)
+            start = o.window_start(st.t)
+            if self._shapes is None or start != self._start:
+                self._shapes, self._start = o.projection(st.aq_slabs.dtype, start), start
             other[:, 0:3], acc = st.project_q(self._shapes, 3)
             other[:, 3:6] = acc[:, :3]
             if o.deck_shapes is not None:
@@ -232,8 +258,11 @@ def build_outputs(system: TrainBridgeSystem, span: int = 0, deck_cutoff: float =
             units.append(u)
             long_names.append(f"{ln}, wheelset {j + 1}")
     deck_span = span - 1 if deck is not None else 0
+    window = None
+    if system.viaduct is not None:
+        window = WindowRows(system.window_start, system.viaduct, np.array([system.bridge.midspan(s) for s in spans]))
     return OutputSet(tuple(names), tuple(units), tuple(long_names), shapes, deck, lowpass, deck_span, car_dofs,
-                     unit.contact_spacing, midspan_x, system.n_axles)
+                     unit.contact_spacing, midspan_x, system.n_axles, window)
 
 
 def deck_output_names(n_spans: int) -> list[str]:

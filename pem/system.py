@@ -54,6 +54,7 @@ from .coupling import RailShapes
 from .integrator import integrate_columns, step_constants
 from .newmark import DEFAULT_SCHEME, SCHEMES, check_time_step, prewarped_modes
 from .vehicle import VehicleUnit
+from .viaduct import Viaduct
 
 __all__ = ["TrainBridgeSystem"]
 
@@ -82,9 +83,10 @@ class TrainBridgeSystem:
         Train speed V, m/s.
     dt : float
         Time step, s.
-    bridge : pem.bridge.ModalBridge or None
+    bridge : pem.bridge.ModalBridge, pem.viaduct.Viaduct or None
         The bridge's modes (:class:`pem.bridge.BridgeModes`, or any other
-        :class:`pem.bridge.ModalBridge`); None for rigid track everywhere.
+        :class:`pem.bridge.ModalBridge`); a :class:`pem.viaduct.Viaduct`, whose window of spans
+        moves with the train (:attr:`viaduct`); None for rigid track everywhere.
     load_spread : float
         Half-width of the rail's longitudinal load distribution, m (:mod:`pem.coupling`);
         0 for the paper's point load.
@@ -138,22 +140,33 @@ class TrainBridgeSystem:
         self.speed = float(speed)
         self.dt = float(dt)
         self.bridge = bridge
+        #: the viaduct whose window moves with the train (:mod:`pem.viaduct`), or None
+        self.viaduct = bridge if isinstance(bridge, Viaduct) else None
+        #: the modes the integrator carries: the bridge's, or each kind of the viaduct's window
+        self.windows = (bridge,) if self.viaduct is None else self.viaduct.windows
+        if self.viaduct is not None and float(load_spread) != self.viaduct.load_spread:
+            raise ValueError(f"load_spread = {load_spread}: must be the viaduct's, {self.viaduct.load_spread} m")
         self.axle_positions0 = np.concatenate(
             [p + u.axle_offsets for p, u in zip(self.unit_positions, self.units)]) if self.n_units else np.zeros(0)
-        self.rail = None if bridge is None else RailShapes(bridge, load_spread)
-        if bridge is None:
-            self.n_modes = 0
+        self.rails = None if bridge is None else tuple(RailShapes(w, load_spread) for w in self.windows)
+        self.rail = None if bridge is None else self.rails[0]
+        self.n_modes = 0 if bridge is None else len(bridge.frequencies_hz)
+        #: the step's constant operators (:class:`pem.integrator.StepConstants`), per kind of window
+        self.window_constants = tuple(self._constants(w, scheme) for w in self.windows)
+        self.constants = self.window_constants[0]
+
+    def _constants(self, modes, scheme: str):
+        """The step's constants on the modes ``modes`` (None: rigid track), their step limit checked."""
+        if modes is None:
             omega2, cb = np.zeros(0), np.zeros(0)
         else:
-            self.n_modes = len(bridge.frequencies_hz)
-            w = 2 * np.pi * np.asarray(bridge.frequencies_hz, dtype=float)
-            omega2, cb = w**2, np.asarray(bridge.damping, dtype=float)
+            w = 2 * np.pi * np.asarray(modes.frequencies_hz, dtype=float)
+            omega2, cb = w**2, np.asarray(modes.damping, dtype=float)
             if scheme == "fox-goodwin" and self.n_modes:
                 omega2, cb = prewarped_modes(w, cb, self.dt, SCHEMES[scheme])
-        check_time_step(self.unit_types, bridge, len(self.axle_positions0), self.dt, scheme)
-        #: the step's constant operators (:class:`pem.integrator.StepConstants`)
-        self.constants = step_constants(self.unit_types, self.unit_type, self.dt, SCHEMES[scheme], cb, omega2,
-                                        self.rail_map, self._low_rank_limit)
+        check_time_step(self.unit_types, modes, len(self.axle_positions0), self.dt, scheme)
+        return step_constants(self.unit_types, self.unit_type, self.dt, SCHEMES[scheme], cb, omega2,
+                              self.rail_map, self._low_rank_limit)
 
     def replaced(self, **changes) -> "TrainBridgeSystem":
         """A new system with the same arguments but ``changes`` (e.g. ``mirror_units=False``)."""
@@ -195,13 +208,26 @@ class TrainBridgeSystem:
         """
         if self.rail is None:
             return np.zeros((0, 0)), np.zeros(0, dtype=int)
-        x = self.axle_positions(t)
-        on = np.nonzero(self.rail.on_track(x))[0]
+        x, rail = self.axle_positions(t), self.rail
+        if self.viaduct is not None:  # in the window's coordinates
+            k = self.viaduct.start(x)
+            x, rail = x - self.viaduct.offset(k), self.rails[self.viaduct.kind(k)]
+        on = np.nonzero(rail.on_track(x))[0]
         if on.size == 0:
             return np.zeros((0, self.n_modes)), np.zeros(0, dtype=int)
-        G = self.rail(x[on]).reshape(3 * on.size, self.n_modes)
+        G = rail(x[on]).reshape(3 * on.size, self.n_modes)
         rows = (3 * on[:, None] + np.arange(3)[None, :]).ravel()
         return G, rows
+
+    def window_start(self, t: float) -> int:
+        """The start of the viaduct's window at time t (:meth:`pem.viaduct.Viaduct.start`; 0 for
+        any other bridge)."""
+        return 0 if self.viaduct is None else self.viaduct.start(self.axle_positions(t))
+
+    def constants_at(self, t: float):
+        """The step's constants at time t: those of the viaduct's window there (:meth:`window_start`)."""
+        return self.constants if self.viaduct is None else \
+            self.window_constants[self.viaduct.kind(self.window_start(t))]
 
     def units_needed(self, rows: np.ndarray) -> int:
         """Units the integrator must advance when the prescribed rows ``rows`` (of
@@ -237,8 +263,8 @@ class TrainBridgeSystem:
 
         out = []
         f, p = slice(None, nf), slice(nf, None)
-        for name, diag_b in (("M", np.ones(nm)), ("C", self.constants.modal_damping),
-                             ("K", self.constants.modal_stiffness)):
+        c = self.constants_at(t)
+        for name, diag_b in (("M", np.ones(nm)), ("C", c.modal_damping), ("K", c.modal_stiffness)):
             Aff, Afp, Apf, App = (blk(name, f, f), blk(name, f, p), blk(name, p, f), blk(name, p, p))
             top = np.hstack([Aff, Afp @ Gfull]) if nf else np.zeros((0, U * nf + nm))
             bottom = np.hstack([Gfull.T @ Apf, np.diag(diag_b) + Gfull.T @ App @ Gfull])

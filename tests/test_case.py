@@ -298,7 +298,7 @@ ERRORS = [
     (["track.wavelength_min=80"], ["track.wavelength_min = 80.0", "track.wavelength_max = 80.0"]),
     (["track.wavelength_min=90"], ["track.wavelength_min = 90.0", "<"]),
     (["outputs.span=6"], ["outputs.span = 6", "bridge.n_spans", "[0, 5]"]),
-    (["outputs.span=-1"], ["outputs.span = -1", "in [0, 10]"]),
+    (["outputs.span=-1"], ["outputs.span = -1", "in [0, 2000]"]),
     (["train.car_length=20"], ["vehicle.half_bogie_spacing + vehicle.half_wheelbase", "train.car_length",
                               "10"]),
     (["limits.name="], ["limits.name", "non-empty"]),

@@ -209,7 +209,7 @@ def test_case_keys_build_the_continuous_girder():
     (["bridge.span_lengths=[24, 32]", "bridge.continuity=[3]"], "(the count of bridge.span_lengths)"),
     (["bridge.continuity=[0, 5]"], "a list of positive integers"),
     (['bridge.continuity="continous"'], 'one of "simple", "continuous"'),
-    (["bridge.span_lengths=[24, 3]"], "bridge.span_lengths = [24, 3]: must be a list of at most 10 numbers, each in [5, 200] (m)"),
+    (["bridge.span_lengths=[24, 3]"], "bridge.span_lengths = [24, 3]: must be a list of at most 2000 numbers, each in [5, 200] (m)"),
     (["bridge.span_lengths=[6, 32]", "bridge.overhang=2"], "at most a quarter of the shortest of bridge.span_lengths = 6.0 m"),
     (["bridge.section={EI=1e11}"], "bridge.section.EI = 100000000000.0: unknown stiffness; allowed: EI_vertical, EI_lateral, GJ"),
     (["bridge.section={GJ=-1.0}"], "bridge.section.GJ = -1.0: must be a number in [10000, 1e17] (N*m^2)"),

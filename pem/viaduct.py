@@ -1,0 +1,322 @@
+r"""A long viaduct of equal simply supported spans, integrated in a window of spans that moves
+with the train.
+
+A viaduct of many equal simply supported spans couples its spans only through the piers
+that carry two adjacent bearings.  :class:`Viaduct` represents it by the modes of a *window*: a
+bridge of ``n_window`` spans of the same geometry and section (the finite-element model of
+:mod:`pem.bridge_fe`, its modes below ``mode_cutoff``, :mod:`pem.bridge`), placed over spans
+k + 1 … k + n_window of the viaduct (1-based), k = 0 … n_spans − n_window the window's start.
+A window ends on a pier where the viaduct goes on (``BridgeParameters.end_piers``) and on the
+abutment where it ends, so there are three kinds (:data:`KINDS`): on the first abutment and a
+pier (k = 0), on two piers, on a pier and the last abutment (the last start).  The window covers
+every span a wheel load reaches and ``window_spans`` spans on each side of them:
+
+    n_window = n_reach + 2 w,   n_reach = ceil((L_train + 2 a) / p) + 1,               (W.1)
+
+L_train the distance from the first to the last wheelset, a the rail's load spread
+(:mod:`pem.coupling`), p the span pitch (bearing to bearing of the next span) and w =
+``window_spans``; n_reach is the most spans an interval of L_train + 2a can touch.  The start
+follows the last wheelset, x_rear(t):
+
+    k(t) = min(max(s(x_rear(t) - a) - w, 0), n_spans - n_window),   s(x) = floor(x / p)
+    clipped to 0 … n_spans - 1,                                                        (W.2)
+
+a function of t alone (so every column, chunk and process moves the window at the same step),
+never decreasing.  A wheel at x sees the window's rail shapes at x − k p.
+
+Moving the window
+-----------------
+When k grows by one, the state (the modal coordinates q of the Newmark predictors x~, v~) is
+carried to the next window by the mass-weighted projection of its displacement field: with Φ
+the window's modes on its reduced finite-element DOFs (ΦᵀMΦ = I) and E the shift that gives
+each DOF of the next window the value of the DOF one pitch further along in this one (zero for
+the new last span and the new last pier, which the wheels have not disturbed),
+
+    q' = Φᵀ M E Φ q = P q.                                                             (W.3)
+
+Spans shared by the two windows keep their motion (up to the modes above the cut-off, which
+neither basis holds), and so do the piers between them; the span left behind is dropped, the
+span ahead starts at rest.  P depends only on the kinds of the two windows, since every window
+is one of three models displaced by whole pitches.  The kinds differ by an end pier, so by a
+few modes: the integrator carries the most of them, a padding coordinate with no shape
+(:class:`WindowModes`).
+
+Outputs
+-------
+A named output of span s (its mid-span, :mod:`pem.outputs`) is the window's shape at
+x − k p while span s is in the window (k < s <= k + n_window) and zero outside it: at rest
+before the window reaches it, and its free vibration after the train has left, once the window
+has moved on, is not followed.
+
+Accuracy
+--------
+Where the piers barely move, the spans are uncoupled and the window is exact up to the modal
+truncation.  Flexible piers carry motion along the viaduct, and how far depends on the
+quantity: the vehicle's response and the vertical deflection of the spans are local, while the
+lateral and torsional motion of the deck travels along the chain of piers (their sway modes
+form a band in which a lightly damped viaduct passes waves from span to span), so a window of a
+few spans misses part of it.  tests/test_viaduct.py measures both against the model of every
+span; :func:`pem.discretisation.refined_cases` estimates a run's window error by one more span
+on each side.
+
+The window's section is calibrated on a bridge of ``n_window`` spans (:func:`pem.bridge.bridge_modes`),
+or given (``BridgeParameters.EI_vertical`` …), and is every kind of window's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bridge import BridgeModes, bridge_modes
+from .bridge_fe import BridgeParameters
+
+__all__ = ["Viaduct", "WindowModes", "KINDS", "viaduct", "window_size", "shift_operator"]
+
+
+def window_size(train_extent: float, pitch: float, window_spans: int, load_spread: float = 0.0) -> int:
+    """n_window of Eq. (W.1): the spans a train whose first and last wheelsets are
+    ``train_extent`` (m) apart can load at once (with the rail's ``load_spread``, m), plus
+    ``window_spans`` on each side; ``pitch`` the span pitch (m)."""
+    if window_spans < 0:
+        raise ValueError(f"window_spans = {window_spans}: must be >= 0")
+    reach = math.ceil((float(train_extent) + 2.0 * float(load_spread)) / float(pitch)) + 1
+    return reach + 2 * int(window_spans)
+
+
+def shift_operator(source: BridgeModes, target: BridgeModes, pitch: float) -> np.ndarray:
+    """P of Eq. (W.3): the coordinates in the window ``target``, one span further along, of the
+    motion whose coordinates in the window ``source`` are q, q' = P q; (target modes, source
+    modes)."""
+    if source.fe is None or target.fe is None:
+        raise ValueError("shift_operator needs the windows' finite-element models (bridge_modes(parameters))")
+    src, tgt = source.fe, target.fe
+    # the reduced DOF of the source one pitch along from each reduced DOF of the target (-1: none)
+    node_at = {tuple(k): n for n, k in enumerate(np.round(src.nodes / _TOL).astype(np.int64))}
+    reduced_of = -np.ones(src.n_full, dtype=int)
+    reduced_of[src.master_dofs] = np.arange(src.master_dofs.size)
+    key = np.round((tgt.nodes + [float(pitch), 0.0, 0.0]) / _TOL).astype(np.int64)
+    found = np.array([node_at.get(tuple(k), -1) for k in key])
+    n, d = np.divmod(tgt.master_dofs, 6)
+    source_dof = np.where(found[n] >= 0, reduced_of[6 * found[n] + d], -1)
+    kept = source_dof >= 0
+    phi_t = target.shapes_full[tgt.master_dofs]
+    phi_s = source.shapes_full[src.master_dofs]
+    return phi_t.T @ (tgt.M[:, kept] @ phi_s[source_dof[kept]])
+
+
+#: Node positions of two windows match to this (m).
+_TOL = 1e-6
+
+#: The kinds of window, by where it stands: at the viaduct's first abutment (start 0), between
+#: two piers, at its last abutment (the last start).
+KINDS = ("first", "middle", "last")
+
+
+@dataclass(frozen=True, eq=False)
+class WindowModes:
+    """The modes of one kind of window (:data:`KINDS`), padded to ``n_modes`` coordinates: the
+    kinds differ by an end pier, so by a few modes below the cut-off; a padding coordinate has
+    zero shapes (the wheels, the outputs and the window's shift never reach it) and the
+    frequency and damping of the window's highest mode. The :class:`pem.bridge.ModalBridge`
+    surface of the window, in its own x (from its first beam end)."""
+
+    modes: BridgeModes
+    n_modes: int
+
+    def _padded(self, a: np.ndarray) -> np.ndarray:
+        out = np.zeros(a.shape[:-1] + (self.n_modes,))
+        out[..., :a.shape[-1]] = a
+        return out
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        f = self.modes.frequencies_hz
+        return np.concatenate([f, np.full(self.n_modes - f.size, f[-1])])
+
+    @property
+    def damping(self) -> np.ndarray:
+        c = self.modes.damping
+        return np.concatenate([c, np.full(self.n_modes - c.size, c[-1])])
+
+    @property
+    def deck_start(self) -> float:
+        return float(self.modes.deck_start)
+
+    @property
+    def deck_end(self) -> float:
+        return float(self.modes.deck_end)
+
+    def track_shapes(self, x) -> np.ndarray:
+        return self._padded(self.modes.track_shapes(x))
+
+    def section_shapes(self, x) -> np.ndarray:
+        return self._padded(self.modes.section_shapes(x))
+
+
+@dataclass(frozen=True, eq=False)
+class Viaduct:
+    """A viaduct of ``parameters.n_spans`` equal simply supported spans as the modes of a window
+    of ``n_window`` spans that moves with the train (module docstring).
+
+    It has the surface of :class:`pem.bridge.ModalBridge` for the viaduct (``n_spans``,
+    :meth:`midspan`, ``deck_start``, ``deck_end``; ``frequencies_hz`` and ``damping`` are those
+    of the window between two piers) with the shapes of a window given by its start;
+    :class:`pem.system.TrainBridgeSystem` moves the window (:meth:`start`, :meth:`offset`,
+    :meth:`kind`, :meth:`shift`).
+
+    Attributes
+    ----------
+    parameters : pem.bridge_fe.BridgeParameters
+        The viaduct.
+    windows : tuple of WindowModes
+        The modes of each kind of window (:data:`KINDS`): on the first abutment and a pier, on
+        two piers, on a pier and the last abutment; all of ``n_window`` spans of the viaduct's
+        geometry and section.
+    window_spans : int
+        w of Eq. (W.1).
+    load_spread : float
+        The rail's load spread a, m.
+    pitch : float
+        Span pitch p, m.
+    shifts : dict
+        P of Eq. (W.3) from a kind of window to the next one along, keyed by their kinds'
+        indices (padded to ``n_modes``).
+    """
+
+    parameters: BridgeParameters
+    windows: tuple[WindowModes, ...]
+    window_spans: int
+    load_spread: float
+    pitch: float
+    shifts: dict = field(repr=False)
+
+    # the viaduct's ModalBridge surface ------------------------------------------------------
+    @property
+    def n_spans(self) -> int:
+        return self.parameters.n_spans
+
+    @property
+    def modes(self) -> BridgeModes:
+        """The modes of the window between two piers."""
+        return self.windows[1].modes
+
+    @property
+    def n_window(self) -> int:
+        """Spans of the window."""
+        return self.modes.parameters.n_spans
+
+    @property
+    def n_modes(self) -> int:
+        """Modal coordinates the integrator carries (the most of the kinds' modes)."""
+        return self.windows[0].n_modes
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        return self.windows[1].frequencies_hz
+
+    @property
+    def damping(self) -> np.ndarray:
+        return self.windows[1].damping
+
+    @property
+    def deck_start(self) -> float:
+        return 0.0
+
+    @property
+    def deck_end(self) -> float:
+        return float(self.parameters.layout.deck_length)
+
+    def midspan(self, span: int) -> float:
+        """x of mid-span of ``span`` (1-based) of the viaduct, m."""
+        return self.parameters.layout.midspan(span)
+
+    # the window --------------------------------------------------------------------------------
+    @property
+    def last_start(self) -> int:
+        """The window's last start, n_spans − n_window."""
+        return self.n_spans - self.n_window
+
+    def start(self, axle_x) -> int:
+        """k of Eq. (W.2) for wheelsets at ``axle_x`` (m): the window covers spans k + 1 …
+        k + n_window (1-based)."""
+        rear = float(np.min(axle_x)) - self.load_spread
+        span = min(max(math.floor(rear / self.pitch), 0), self.n_spans - 1)
+        return min(max(span - self.window_spans, 0), self.last_start)
+
+    def kind(self, start: int) -> int:
+        """The index in :data:`KINDS` of the window that starts at ``start``."""
+        return 0 if start == 0 else 2 if start == self.last_start else 1
+
+    def window(self, start: int) -> WindowModes:
+        """The modes of the window that starts at ``start``."""
+        return self.windows[self.kind(start)]
+
+    def offset(self, start: int) -> float:
+        """x of the window's first beam end when it starts at ``start``, m."""
+        return int(start) * self.pitch
+
+    def in_window(self, span: int, start: int) -> bool:
+        """Whether ``span`` (1-based) is in the window that starts at ``start``."""
+        return int(start) < int(span) <= int(start) + self.n_window
+
+    def track_shapes(self, x, start: int = 0) -> np.ndarray:
+        """(3, len(x), n_modes): the track shapes (:meth:`pem.bridge.BridgeModes.track_shapes`)
+        of the window that starts at ``start``, at the viaduct's positions x (m); zero outside
+        the window."""
+        return self.window(start).track_shapes(np.asarray(x, float) - self.offset(start))
+
+    def section_shapes(self, x, start: int = 0) -> np.ndarray:
+        """(6, len(x), n_modes): the section shapes (:meth:`pem.bridge.BridgeModes.section_shapes`)
+        of the window that starts at ``start``, at the viaduct's positions x (m); zero outside
+        the window."""
+        return self.window(start).section_shapes(np.asarray(x, float) - self.offset(start))
+
+    def shift(self, start: int, new_start: int) -> np.ndarray:
+        """The coordinates' map from the window at ``start`` to the one at ``new_start`` (>=
+        start): the product of Eq. (W.3) over each span moved."""
+        P = np.eye(self.n_modes)
+        for k in range(int(start), int(new_start)):
+            P = self.shifts[self.kind(k), self.kind(k + 1)] @ P
+        return P
+
+
+def viaduct(parameters: BridgeParameters, train_extent: float, window_spans: int,
+            load_spread: float = 0.0) -> Viaduct:
+    """The :class:`Viaduct` of ``parameters`` for a train whose first and last wheelsets are
+    ``train_extent`` (m) apart, with ``window_spans`` spans beside the loaded ones (Eq. (W.1)).
+
+    The section is calibrated on a bridge of ``n_window`` spans (or given in ``parameters``) and
+    given to every kind of window. Raises ValueError unless the spans are equal and simply supported
+    and the window is shorter than the viaduct."""
+    p = parameters
+    lay = p.layout
+    if p.girders:
+        raise ValueError(f"a viaduct's window needs simply supported spans: the girders are {list(p.girders)}")
+    if len(set(lay.spans)) > 1:
+        raise ValueError(f"a viaduct's window needs equal spans: they are {list(lay.spans)} m")
+    if p.n_spans < 2 or any(p.end_piers):
+        raise ValueError("a viaduct's window needs at least two spans between two abutments")
+    pitch = lay.pitch
+    n = window_size(train_extent, pitch, window_spans, load_spread)
+    if n >= p.n_spans:
+        raise ValueError(f"the window of {n} spans (window_spans = {window_spans}) is not shorter than the "
+                         f"viaduct's {p.n_spans} spans: the whole bridge is the model")
+    # the section of a bridge of n spans (calibrated, or as given), given to every kind of window
+    sec = bridge_modes(dataclasses.replace(p, n_spans=n, span_lengths=())).section
+    given = dict(EI_vertical=sec.EI_vertical, EI_lateral=sec.EI_lateral, GJ=sec.GJ)
+    first, middle, last = (bridge_modes(dataclasses.replace(p, n_spans=n, span_lengths=(), end_piers=ends, **given))
+                           for ends in ((False, True), (True, True), (True, False)))
+    kinds = (first, middle, last)
+    n_modes = max(m.n_modes for m in kinds)
+    windows = tuple(WindowModes(m, n_modes) for m in kinds)
+    shifts = {}
+    for a, b in ((0, 1), (1, 1), (1, 2), (0, 2)):
+        P = np.zeros((n_modes, n_modes))
+        P[:kinds[b].n_modes, :kinds[a].n_modes] = shift_operator(kinds[a], kinds[b], pitch)
+        P.flags.writeable = False
+        shifts[a, b] = P
+    return Viaduct(p, windows, int(window_spans), float(load_spread), pitch, shifts)

@@ -1,0 +1,176 @@
+"""The viaduct's moving window (pem.viaduct): where it stands at each step, its kinds of window,
+the case's keys, and the windowed run against the model of every span.
+
+The reference is the model of every span with the window's section given (the window calibrates
+its section on a bridge of its own length), so that the two differ by the window alone.  The
+windowed outputs are compared while their span is in the window (outside it they are zero by
+definition); sigma(t) relative to the output's largest sigma, the mean relative to the output's
+scale max_t sqrt(mean^2 + sigma^2), both within the 0.5 % the window is asked to keep.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from pem import model as model_mod
+from pem.bridge import BridgeModes
+from pem.bridge_fe import build_fe
+from pem.case import CaseError, load_case
+from pem.pseudo_excitation import run_pem
+from pem.viaduct import KINDS, Viaduct, window_size
+
+#: Two cars on ten spans after a 5 m approach, on a coarse grid.
+TEN = ("bridge.n_spans=10", "train.n_cars=2", "analysis.approach_length=5", "track.n_frequencies=32")
+#: Piers that barely move (short, stout, stiff): the spans are uncoupled.
+STIFF_PIERS = ("bridge.pier_height=1", "bridge.pier_diameter=20", "bridge.pier_youngs_modulus=3e11")
+#: The window's bound on sigma(t) and the mean (module docstring).
+BOUND = 0.005
+
+
+def windowed_and_full(*extra: str, window_spans: int = 2):
+    """(windowed case, the same case of every span with the window's section given)."""
+    windowed = load_case("paper", [*TEN, *extra, f"bridge.window_spans={window_spans}"])
+    sec = model_mod.case_bridge(windowed).modes.section
+    given = f"bridge.section={{EI_vertical={sec.EI_vertical!r}, EI_lateral={sec.EI_lateral!r}, GJ={sec.GJ!r}}}"
+    return windowed, load_case("paper", [*TEN, *extra, given])
+
+
+def span_of(name: str, reported: int) -> int | None:
+    """The span an output belongs to (None: the vehicle's)."""
+    m = re.match(r"span(\d+)_", name)
+    if m:
+        return int(m.group(1))
+    return reported if name.startswith("bridge_") else None
+
+
+def window_errors(windowed: dict, full: dict) -> dict[str, tuple[float, float]]:
+    """Per output, (sigma error, mean error) of the windowed PEM against the full one while the
+    output's span is in the window (module docstring)."""
+    rw, rf = run_pem(windowed), run_pem(full)
+    model = model_mod.build_model(windowed)
+    via = model.system.viaduct
+    starts = np.array([model.system.window_start(t) for t in model.times])
+    reported = (via.n_spans + 1) // 2
+    out = {}
+    for i, name in enumerate(rf.names):
+        sw, sf, mw, mf = (np.asarray(a)[i] for a in (rw.std, rf.std, rw.mean, rf.mean))
+        span = span_of(name, reported)
+        inside = np.ones(starts.size, bool) if span is None else np.array([via.in_window(span, k) for k in starts])
+        scale = np.sqrt(mf**2 + sf**2).max()
+        out[name] = (np.abs(sw - sf)[inside].max() / sf.max(), np.abs(mw - mf)[inside].max() / scale)
+    return out
+
+
+def test_window_size_is_the_most_spans_a_train_can_load():
+    """Eq. (W.1): an interval of length L' = L + 2a placed anywhere touches at most
+    ceil(L' / p) + 1 spans of pitch p, and some placement touches that many."""
+    p = 32.7
+    rng = np.random.default_rng(np.random.SeedSequence(19))
+    starts = rng.uniform(0.0, 3 * p, 20000)
+    for extent, spread in ((0.0, 0.0), (42.5, 0.0), (195.0, 0.6), (65.4, 0.0), (32.1, 0.3)):
+        touched = np.floor((starts + extent + 2 * spread) / p) - np.floor(starts / p) + 1
+        assert window_size(extent, p, 0, spread) == touched.max()
+        assert window_size(extent, p, 3, spread) == touched.max() + 6
+
+
+def test_the_window_follows_the_train_and_covers_its_wheels():
+    """Over a crossing the start never decreases, moves one span at a time, goes through the
+    kinds first, middle, last, and every wheel load on the viaduct stays at least window_spans
+    spans inside the window (except where the window meets an abutment)."""
+    case = load_case("paper", [*TEN, "bridge.window_spans=2"])
+    model = model_mod.build_model(case)
+    system, via = model.system, model.system.viaduct
+    assert isinstance(via, Viaduct) and via.n_window == 7 and via.last_start == 3
+    starts = np.array([system.window_start(t) for t in model.times])
+    assert starts[0] == 0 and starts[-1] == via.last_start
+    assert set(np.diff(starts)) <= {0, 1}
+    assert [KINDS[via.kind(k)] for k in np.unique(starts)] == ["first", "middle", "middle", "last"]
+    a, w = via.load_spread, via.window_spans
+    for t, k in zip(model.times, starts):
+        x = system.axle_positions(t)
+        on = (x + a > 0) & (x - a < via.deck_end)
+        if not on.any():
+            continue
+        lo = int(np.clip(np.floor((x[on].min() - a) / via.pitch), 0, via.n_spans - 1))
+        hi = int(np.clip(np.floor((x[on].max() + a) / via.pitch), 0, via.n_spans - 1))
+        assert lo - k >= (w if k > 0 else 0)
+        assert k + via.n_window - 1 - hi >= (w if k < via.last_start else 0)
+
+
+def test_a_window_is_a_piece_of_the_viaduct():
+    """Each kind of window, placed at a start of its kind, has the nodes and elements of the
+    viaduct there: its spans, the piers between them, and its end piers where the viaduct's
+    piers stand (what the shift of Eq. (W.3) matches)."""
+    case = load_case("paper", [*TEN, "bridge.window_spans=2"])
+    via = model_mod.case_bridge(case)
+    full = build_fe(via.parameters, via.modes.section)
+    key = lambda xyz: {tuple(k) for k in np.round(xyz / 1e-6).astype(np.int64)}
+    for start in (0, 1, via.last_start):
+        fe = via.window(start).modes.fe
+        x0, x1 = fe.nodes[:, 0].min() + via.offset(start), fe.nodes[:, 0].max() + via.offset(start)
+        inside = (full.nodes[:, 0] >= x0 - 1e-6) & (full.nodes[:, 0] <= x1 + 1e-6)
+        assert key(fe.nodes + [via.offset(start), 0, 0]) == key(full.nodes[inside])
+        assert len(fe.elements) == np.count_nonzero(inside[full.elements].all(axis=1))
+
+
+def test_a_window_as_long_as_the_bridge_is_the_model_of_every_span():
+    """Where the window would not be shorter than the bridge, the case's bridge is the model of
+    every span."""
+    case = load_case("paper", ["bridge.n_spans=5", "train.n_cars=2", "bridge.window_spans=2"])
+    assert isinstance(model_mod.case_bridge(case), BridgeModes)
+
+
+@pytest.mark.parametrize("sets, message", [
+    (["bridge.n_spans=30"], "bridge.n_spans = 30: more than 20 spans need bridge.window_spans >= 1"),
+    (["bridge.n_spans=12", "bridge.window_spans=2", "bridge.continuity=\"continuous\""],
+     'bridge.window_spans = 2: a viaduct\'s window cannot be used with bridge.continuity = "continuous"'),
+    (["bridge.span_lengths=[30, 31, 30, 31, 30, 31, 30, 31, 30, 31, 30, 31]", "bridge.n_spans=12",
+      "bridge.window_spans=2"], "bridge.window_spans = 2: a viaduct's window cannot be used with "
+                                "bridge.span_lengths = [30.0, 31.0"),
+])
+def test_window_keys_are_one_line_errors(sets, message):
+    with pytest.raises(CaseError) as info:
+        load_case("paper", sets)
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(message), text
+
+
+def test_equal_span_lengths_take_a_window():
+    """Equal spans given as a list are equal spans."""
+    case = load_case("paper", ["bridge.span_lengths=[31.5, 31.5, 31.5, 31.5, 31.5, 31.5, 31.5, 31.5, 31.5, 31.5]",
+                               "bridge.n_spans=10", "train.n_cars=2", "bridge.window_spans=2"])
+    assert isinstance(model_mod.case_bridge(case), Viaduct)
+
+
+def test_windowed_pem_does_not_depend_on_chunks():
+    """The window moves at steps fixed by t alone: chunks of the frequency grid give the same
+    bits."""
+    case = load_case("paper", [*TEN, "bridge.window_spans=2", "analysis.duration=1.2"])
+    one, two = run_pem(case), run_pem(case, chunk_size=8)
+    assert np.array_equal(np.asarray(one.std), np.asarray(two.std))
+    assert np.array_equal(np.asarray(one.mean), np.asarray(two.mean))
+
+
+@pytest.mark.slow
+def test_window_on_uncoupled_spans_is_the_full_model():
+    """On piers that barely move the spans are uncoupled, and every output, the bridge's
+    included, follows the model of every span within the bound while its span is in the window
+    (the window's shifts, its kinds and its outputs, measured where the physics is local)."""
+    errors = window_errors(*windowed_and_full(*STIFF_PIERS))
+    worst = {k: max(e) for k, e in errors.items()}
+    assert max(worst.values()) < BOUND, sorted(worst.items(), key=lambda kv: -kv[1])[:5]
+
+
+@pytest.mark.slow
+def test_window_on_the_papers_piers_keeps_the_wheel_forces():
+    """On the paper's piers the wheel-rail forces, from which the three safety factors follow,
+    keep sigma(t) within the bound; so does the car bodies' vertical acceleration.  (The
+    lateral and torsional motion of the deck travels along the piers beyond the window:
+    pem.viaduct, Accuracy.)"""
+    errors = window_errors(*windowed_and_full())
+    for name, (sigma, _) in errors.items():
+        if name.startswith("ws") or name.endswith("_acc_z") and name.startswith("car"):
+            assert sigma < BOUND, (name, sigma)
