@@ -367,6 +367,6 @@ def run_deterministic(model: Model, progress: bool = False) -> DeterministicResu
         xf[:, i] = st.xf[..., 0].T.ravel()  # unit-major, as the labels
         xq[:, i] = st.xq[:, 0]
     labels = tuple(f"car{c + 1}.{lab}" for c in range(sys_.n_units) for lab in sys_.unit.free_labels)
-    freqs = np.asarray(sys_.bridge.frequencies_hz, float) if sys_.bridge is not None else np.zeros(0)
+    freqs = sys_.modal_frequencies_hz
     return DeterministicResult(model.times, out, model.outputs.names, model.outputs.units, xf, labels, xq, freqs,
                                model.case)

@@ -76,7 +76,7 @@ class OutputSet:
     midspan_x: float | None
     n_wheelsets: int
     #: on a viaduct whose window moves (:mod:`pem.viaduct`), where its rows come from; the shapes
-    #: above are then those of the window at start 0
+    #: above are then a window's (:meth:`projection` takes each start's)
     window: "WindowRows | None" = None
 
     def index(self, name: str) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from .model import case_bridge, case_car, case_vehicle_units, check_case_time_step
 from .spectra import TabulatedSpectrum, track_spectra
 from .vehicle import vehicle_modes
+from .viaduct import Viaduct
 
 __all__ = ["model_summary"]
 
@@ -50,6 +51,12 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
     if case["bridge"]["source"] == "modal":
         lines.append(("bridge", f"modal file {case['bridge']['modal_file']} ({bm.name}; {len(bm.deck.x)} "
                                 f"stations; content hash {bm.content_hash[:16]})"))
+    elif isinstance(bm, Viaduct):
+        fe = bm.modes.fe
+        lines.append(("viaduct window", f"{bm.n_window} of {bm.n_spans} spans, moving with the train "
+                                        f"(bridge.window_spans = {bm.window_spans}); {bm.n_modes} modal coordinates"))
+        lines.append(("window FE DOFs", f"{fe.n_reduced} between two piers (after bearing constraints; "
+                                        f"{fe.n_full} nodal)"))
     else:
         fe = bm.fe
         lines.append(("bridge FE DOFs", f"{fe.n_reduced} (after bearing constraints; {fe.n_full} nodal)"))

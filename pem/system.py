@@ -150,7 +150,7 @@ class TrainBridgeSystem:
             [p + u.axle_offsets for p, u in zip(self.unit_positions, self.units)]) if self.n_units else np.zeros(0)
         self.rails = None if bridge is None else tuple(RailShapes(w, load_spread) for w in self.windows)
         self.rail = None if bridge is None else self.rails[0]
-        self.n_modes = 0 if bridge is None else len(bridge.frequencies_hz)
+        self.n_modes = 0 if bridge is None else len(self.windows[0].frequencies_hz)
         #: the step's constant operators (:class:`pem.integrator.StepConstants`), per kind of window
         self.window_constants = tuple(self._constants(w, scheme) for w in self.windows)
         self.constants = self.window_constants[0]
@@ -218,6 +218,14 @@ class TrainBridgeSystem:
         G = rail(x[on]).reshape(3 * on.size, self.n_modes)
         rows = (3 * on[:, None] + np.arange(3)[None, :]).ravel()
         return G, rows
+
+    @property
+    def modal_frequencies_hz(self) -> np.ndarray:
+        """(n_modes,) the frequencies of the modal coordinates, Hz: the bridge's, or those of the
+        viaduct's window between two piers (padded, :class:`pem.viaduct.WindowModes`)."""
+        if self.bridge is None:
+            return np.zeros(0)
+        return np.asarray(self.windows[1 if self.viaduct is not None else 0].frequencies_hz, float)
 
     def window_start(self, t: float) -> int:
         """The start of the viaduct's window at time t (:meth:`pem.viaduct.Viaduct.start`; 0 for

@@ -38,8 +38,8 @@ Spans shared by the two windows keep their motion (up to the modes above the cut
 neither basis holds), and so do the piers between them; the span left behind is dropped, the
 span ahead starts at rest.  P depends only on the kinds of the two windows, since every window
 is one of three models displaced by whole pitches.  The kinds differ by an end pier, so by a
-few modes: the integrator carries the most of them, a padding coordinate with no shape
-(:class:`WindowModes`).
+few modes: the integrator carries as many coordinates as the window between two piers has
+modes, and a window with fewer has padding coordinates with no shape (:class:`WindowModes`).
 
 Outputs
 -------
@@ -118,29 +118,32 @@ KINDS = ("first", "middle", "last")
 
 @dataclass(frozen=True, eq=False)
 class WindowModes:
-    """The modes of one kind of window (:data:`KINDS`), padded to ``n_modes`` coordinates: the
-    kinds differ by an end pier, so by a few modes below the cut-off; a padding coordinate has
-    zero shapes (the wheels, the outputs and the window's shift never reach it) and the
-    frequency and damping of the window's highest mode. The :class:`pem.bridge.ModalBridge`
-    surface of the window, in its own x (from its first beam end)."""
+    """The lowest ``n_modes`` modes of one kind of window (:data:`KINDS`), padded where it has
+    fewer: the kinds differ by an end pier, so by a few modes below the cut-off, and the
+    integrator carries as many coordinates as the window between two piers has modes.  A
+    padding coordinate has zero shapes (the wheels, the outputs and the window's shift never
+    reach it) and the frequency and damping of the window's highest mode. The
+    :class:`pem.bridge.ModalBridge` surface of the window, in its own x (from its first beam
+    end)."""
 
     modes: BridgeModes
     n_modes: int
 
-    def _padded(self, a: np.ndarray) -> np.ndarray:
-        out = np.zeros(a.shape[:-1] + (self.n_modes,))
-        out[..., :a.shape[-1]] = a
+    def _padded(self, a: np.ndarray, fill: float = 0.0) -> np.ndarray:
+        n = min(a.shape[-1], self.n_modes)
+        out = np.full(a.shape[:-1] + (self.n_modes,), fill)
+        out[..., :n] = a[..., :n]
         return out
 
     @property
     def frequencies_hz(self) -> np.ndarray:
         f = self.modes.frequencies_hz
-        return np.concatenate([f, np.full(self.n_modes - f.size, f[-1])])
+        return self._padded(f, f[-1])
 
     @property
     def damping(self) -> np.ndarray:
         c = self.modes.damping
-        return np.concatenate([c, np.full(self.n_modes - c.size, c[-1])])
+        return self._padded(c, c[-1])
 
     @property
     def deck_start(self) -> float:
@@ -163,8 +166,9 @@ class Viaduct:
     of ``n_window`` spans that moves with the train (module docstring).
 
     It has the surface of :class:`pem.bridge.ModalBridge` for the viaduct (``n_spans``,
-    :meth:`midspan`, ``deck_start``, ``deck_end``; ``frequencies_hz`` and ``damping`` are those
-    of the window between two piers) with the shapes of a window given by its start;
+    :meth:`midspan`, ``deck_start``, ``deck_end``; ``frequencies_hz``, ``damping``,
+    ``descriptions`` and :meth:`modes_of_class` are those of the window between two piers) with
+    the shapes of a window given by its start (by default the window centred on the position);
     :class:`pem.system.TrainBridgeSystem` moves the window (:meth:`start`, :meth:`offset`,
     :meth:`kind`, :meth:`shift`).
 
@@ -211,16 +215,18 @@ class Viaduct:
 
     @property
     def n_modes(self) -> int:
-        """Modal coordinates the integrator carries (the most of the kinds' modes)."""
-        return self.windows[0].n_modes
+        """Modal coordinates the integrator carries: the modes of the window between two piers."""
+        return self.modes.n_modes
 
     @property
     def frequencies_hz(self) -> np.ndarray:
-        return self.windows[1].frequencies_hz
+        """The modes of the window between two piers, Hz."""
+        return self.modes.frequencies_hz
 
     @property
     def damping(self) -> np.ndarray:
-        return self.windows[1].damping
+        """Their modal damping, 1/s."""
+        return self.modes.damping
 
     @property
     def deck_start(self) -> float:
@@ -233,6 +239,32 @@ class Viaduct:
     def midspan(self, span: int) -> float:
         """x of mid-span of ``span`` (1-based) of the viaduct, m."""
         return self.parameters.layout.midspan(span)
+
+    # the window between two piers, as the viaduct's modes for tables and findings ---------------
+    @property
+    def descriptions(self) -> tuple[str, ...]:
+        """The modes of the window between two piers (:attr:`pem.bridge.BridgeModes.descriptions`;
+        spans and piers numbered within the window)."""
+        return self.modes.descriptions
+
+    @property
+    def calibration(self) -> dict:
+        """The calibration report of the section (of a bridge of ``n_window`` spans)."""
+        return self.modes.calibration
+
+    @property
+    def section(self):
+        """The span section (:class:`pem.bridge_fe.SpanSection`)."""
+        return self.modes.section
+
+    def modes_of_class(self, cls: str) -> np.ndarray:
+        """The window's modes whose dominant strain-energy class is ``cls``
+        (:meth:`pem.bridge.BridgeModes.modes_of_class`)."""
+        return self.modes.modes_of_class(cls)
+
+    def centred(self, span: int) -> int:
+        """The start of the window whose middle is ``span`` (1-based), clipped to the viaduct."""
+        return min(max(int(span) - 1 - (self.n_window - 1) // 2, 0), self.last_start)
 
     # the window --------------------------------------------------------------------------------
     @property
@@ -263,17 +295,26 @@ class Viaduct:
         """Whether ``span`` (1-based) is in the window that starts at ``start``."""
         return int(start) < int(span) <= int(start) + self.n_window
 
-    def track_shapes(self, x, start: int = 0) -> np.ndarray:
-        """(3, len(x), n_modes): the track shapes (:meth:`pem.bridge.BridgeModes.track_shapes`)
-        of the window that starts at ``start``, at the viaduct's positions x (m); zero outside
-        the window."""
-        return self.window(start).track_shapes(np.asarray(x, float) - self.offset(start))
+    def _start_at(self, x, start: int | None) -> int:
+        """``start``, or the start of the window centred on the span of the first of ``x``."""
+        if start is not None:
+            return int(start)
+        first = float(np.ravel(x)[0])
+        return self.centred(min(max(math.floor(first / self.pitch), 0), self.n_spans - 1) + 1)
 
-    def section_shapes(self, x, start: int = 0) -> np.ndarray:
+    def track_shapes(self, x, start: int | None = None) -> np.ndarray:
+        """(3, len(x), n_modes): the track shapes (:meth:`pem.bridge.BridgeModes.track_shapes`)
+        of the window that starts at ``start`` (None: the window centred on the span of x[0]),
+        at the viaduct's positions x (m); zero outside the window."""
+        k = self._start_at(x, start)
+        return self.window(k).track_shapes(np.asarray(x, float) - self.offset(k))
+
+    def section_shapes(self, x, start: int | None = None) -> np.ndarray:
         """(6, len(x), n_modes): the section shapes (:meth:`pem.bridge.BridgeModes.section_shapes`)
-        of the window that starts at ``start``, at the viaduct's positions x (m); zero outside
-        the window."""
-        return self.window(start).section_shapes(np.asarray(x, float) - self.offset(start))
+        of the window that starts at ``start`` (None: the window centred on the span of x[0]),
+        at the viaduct's positions x (m); zero outside the window."""
+        k = self._start_at(x, start)
+        return self.window(k).section_shapes(np.asarray(x, float) - self.offset(k))
 
     def shift(self, start: int, new_start: int) -> np.ndarray:
         """The coordinates' map from the window at ``start`` to the one at ``new_start`` (>=
@@ -311,12 +352,13 @@ def viaduct(parameters: BridgeParameters, train_extent: float, window_spans: int
     first, middle, last = (bridge_modes(dataclasses.replace(p, n_spans=n, span_lengths=(), end_piers=ends, **given))
                            for ends in ((False, True), (True, True), (True, False)))
     kinds = (first, middle, last)
-    n_modes = max(m.n_modes for m in kinds)
+    n_modes = middle.n_modes
     windows = tuple(WindowModes(m, n_modes) for m in kinds)
     shifts = {}
     for a, b in ((0, 1), (1, 1), (1, 2), (0, 2)):
         P = np.zeros((n_modes, n_modes))
-        P[:kinds[b].n_modes, :kinds[a].n_modes] = shift_operator(kinds[a], kinds[b], pitch)
+        na, nb = min(kinds[a].n_modes, n_modes), min(kinds[b].n_modes, n_modes)
+        P[:nb, :na] = shift_operator(kinds[a], kinds[b], pitch)[:nb, :na]
         P.flags.writeable = False
         shifts[a, b] = P
     return Viaduct(p, windows, int(window_spans), float(load_spread), pitch, shifts)

@@ -25,6 +25,7 @@ from pem.parallel import dask_client
 from pem.pseudo_excitation import run_pem
 from pem.spectra import frequency_grid, track_spectra
 from pem.vehicle import vehicle_modes
+from pem.viaduct import Viaduct
 
 from .report import Report, run_report
 from .sweep import run_sweep
@@ -70,6 +71,10 @@ def run_bridge_export(case: dict, out_dir) -> Path:
     bridge = case_bridge(case)
     if bridge is None:
         raise case_mod.CaseError("bridge.rigid = true: there is no bridge to export")
+    if isinstance(bridge, Viaduct):
+        raise case_mod.CaseError(f"bridge.window_spans = {case['bridge']['window_spans']}: a viaduct's moving window "
+                                 f"is no modal file; 0 exports the model of every span (at most "
+                                 f"{case_mod.FULL_MODEL_SPANS} spans)")
     source = ("pemvbi finite-element bridge" if case["bridge"]["source"] == "fe"
               else f"modal file {case['bridge']['modal_file']}")
     return write_modal_file(Path(ensure_dir(out_dir)) / "bridge_modes.nc", bridge,

@@ -20,7 +20,10 @@ from pem.bridge import BridgeModes
 from pem.bridge_fe import build_fe
 from pem.case import CaseError, load_case
 from pem.pseudo_excitation import run_pem
+from pem.summary import model_summary
 from pem.viaduct import KINDS, Viaduct, window_size
+from reliability.commands import modes_table, run_bridge_export
+from reliability.sweep import first_vertical_frequency
 
 #: Two cars on ten spans after a 5 m approach, on a coarse grid.
 TEN = ("bridge.n_spans=10", "train.n_cars=2", "analysis.approach_length=5", "track.n_frequencies=32")
@@ -174,3 +177,18 @@ def test_window_on_the_papers_piers_keeps_the_wheel_forces():
     for name, (sigma, _) in errors.items():
         if name.startswith("ws") or name.endswith("_acc_z") and name.startswith("car"):
             assert sigma < BOUND, (name, sigma)
+
+
+def test_the_commands_read_a_viaduct():
+    """``case check``'s summary names the window, ``modes`` lists the window's modes, the sweep
+    finds the first vertical span mode, and ``bridge export`` refuses the window in one line."""
+    case = load_case("paper", [*TEN, "bridge.n_spans=30", "bridge.window_spans=2"])
+    lines = dict(model_summary(case))
+    assert lines["viaduct window"].startswith("7 of 30 spans")
+    f, d = modes_table(case)
+    via = model_mod.case_bridge(case)
+    assert len(f) == len(d) and via.n_modes == len(via.frequencies_hz) <= len(f)
+    assert 6.5 < first_vertical_frequency(case) < 7.5
+    with pytest.raises(CaseError) as info:
+        run_bridge_export(case, "unused")
+    assert str(info.value).startswith("bridge.window_spans = 2: a viaduct's moving window is no modal file")
