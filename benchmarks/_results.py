@@ -129,8 +129,7 @@ def performance_markdown(pem: dict) -> str:
 def viaduct_markdown(viaduct: dict) -> str:
     """The long-viaduct table of the documentation from the saved ``viaduct`` benchmark: per
     number of spans the spans in the model, the wall time, the time per simulated second and its
-    ratio to the first row's, and the peak memory; then the 5-span PEM against the code it was
-    compared with, in the same run, with the machine."""
+    ratio to the first row's, and the peak memory; with the machine."""
     m, r = viaduct["machine"], viaduct["results"]
     lines = ["| spans | in the model | modes | steps | simulated | wall time | PEM per simulated second "
              "| / first row | peak memory |", "|---|---|---|---|---|---|---|---|---|"]
@@ -139,9 +138,7 @@ def viaduct_markdown(viaduct: dict) -> str:
         lines.append(f"| {row['n_spans']} | {model} | {row['n_modes']} | {row['n_steps']} | "
                      f"{row['duration_s']:.2f} s | {row['wall_s']:.1f} s | {row['s_per_simulated_s']:.2f} s | "
                      f"{row['ratio_to_first']:.2f} | {row['peak_mb'] / 1024:.2f} GB |")
-    this, other = min(r["five_spans_pem_s"]["this"]), min(r["five_spans_pem_s"]["against"])
-    lines += ["", f"The 5-span PEM, best of two alternated runs: {this:.2f} s with this code, {other:.2f} s with "
-              f"`{r['against']}` (ratio {r['ratio_to_against']:.3f}).", "",
+    lines += ["",
               f"Machine: {m['cpu']}, {m['cores']} cores; one-thread SGEMM {m['sgemm_gflops_1_thread']:.0f} GFLOP/s "
               f"in the same run. Commit {m['commit'][:10]}{' (work tree modified)' if m['work_tree_modified'] else ''}, "
               f"{m['date'][:10]}; the paper's train at {r['speed_kmh']:g} km/h, {r['n_frequencies']} grid points, "

@@ -57,7 +57,7 @@ def main(argv=None) -> None:
     ap.add_argument("--spans", type=int, nargs="+", default=[5, 10, 20, 50, 100])
     ap.add_argument("--n-frequencies", type=int, default=32)
     ap.add_argument("--window-spans", type=int, default=2)
-    ap.add_argument("--against", default="main")
+    ap.add_argument("--against", default="main")  # a git revision
     args = ap.parse_args(argv)
     sgemm = gemm_rate(1)
     base = {"analysis.speed_kmh": SPEED_KMH, "track.n_frequencies": args.n_frequencies}

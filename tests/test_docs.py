@@ -48,6 +48,12 @@ def test_performance_table_is_the_committed_benchmark_result():
     assert between((DOCS / "performance.md").read_text(encoding="utf-8"), "performance") == table
 
 
+def test_viaduct_table_is_the_committed_benchmark_result():
+    results = bench_module("_results")
+    table = results.viaduct_markdown(results.load("viaduct")).strip()
+    assert between((DOCS / "performance.md").read_text(encoding="utf-8"), "viaduct") == table
+
+
 def test_against_the_paper_page_is_the_committed_study_result(monkeypatch):
     """docs/against_the_paper.md shows the tables that benchmarks/study_paper_findings.py renders
     from its committed result."""
