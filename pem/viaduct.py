@@ -55,9 +55,13 @@ truncation.  Flexible piers carry motion along the viaduct, and how far depends 
 quantity: the vehicle's response and the vertical deflection of the spans are local, while the
 lateral and torsional motion of the deck travels along the chain of piers (their sway modes
 form a band in which a lightly damped viaduct passes waves from span to span), so a window of a
-few spans misses part of it.  tests/test_viaduct.py measures both against the model of every
-span; :func:`pem.discretisation.refined_cases` estimates a run's window error by one more span
-on each side.
+few spans misses part of it.  And the span the window drops still vibrates after the train
+has left it: the pier that carried it loses its reaction at once, an impulse whose response in
+the deck's accelerations, lateral and torsional above all, depends on the time step, so that
+the mean of the deterministic run (at the mean's substeps) and a Monte Carlo mean (at the
+analysis step) disagree there, which the report's PEM-Monte Carlo gates of the bridge's
+outputs show.  tests/test_viaduct.py measures the window against the model of every span; a run
+with one more span on each side estimates a run's window error.
 
 The window's section is calibrated on a bridge of ``n_window`` spans (:func:`pem.bridge.bridge_modes`),
 or given (``BridgeParameters.EI_vertical`` …), and is every kind of window's.
