@@ -939,7 +939,7 @@ def _check_window(br: Mapping) -> None:
         return
     why = ('bridge.source = "modal" (the window is built from the finite-element bridge)' if br["source"] == "modal"
            else f"bridge.continuity = {_fmt(br['continuity'])} (it needs simply supported spans)"
-           if br["continuity"] != "simple" and not (isinstance(br["continuity"], list) and set(br["continuity"]) == {1})
+           if set(girders_of(br["continuity"], br["n_spans"])) != {1}
            else f"bridge.span_lengths = {_fmt(br['span_lengths'])} (it needs equal spans)"
            if len(set(br["span_lengths"])) > 1 else None)
     if why:

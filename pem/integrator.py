@@ -571,7 +571,7 @@ class ColumnStepper:
         P = np.ascontiguousarray(self.system.viaduct.shift(self.window, k), self.dtype)
         Q = self.modes[n % 2]
         Q[:, 1:] = P @ Q[:, 1:]
-        constants = self.system.constants_at(t)
+        constants = self.system.window_constants[self.system.viaduct.kind(k)]
         if constants is not self.constants:  # another kind of window
             self.constants = constants
             self.modal = self.modal_constants()

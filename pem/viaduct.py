@@ -276,11 +276,14 @@ class Viaduct:
         """The window's last start, n_spans − n_window."""
         return self.n_spans - self.n_window
 
+    def span_at(self, x: float) -> int:
+        """s(x) of Eq. (W.2): the 0-based span of position x (m), clipped to the viaduct."""
+        return min(max(math.floor(float(x) / self.pitch), 0), self.n_spans - 1)
+
     def start(self, axle_x) -> int:
         """k of Eq. (W.2) for wheelsets at ``axle_x`` (m): the window covers spans k + 1 …
         k + n_window (1-based)."""
-        rear = float(np.min(axle_x)) - self.load_spread
-        span = min(max(math.floor(rear / self.pitch), 0), self.n_spans - 1)
+        span = self.span_at(float(np.min(axle_x)) - self.load_spread)
         return min(max(span - self.window_spans, 0), self.last_start)
 
     def kind(self, start: int) -> int:
@@ -303,8 +306,7 @@ class Viaduct:
         """``start``, or the start of the window centred on the span of the first of ``x``."""
         if start is not None:
             return int(start)
-        first = float(np.ravel(x)[0])
-        return self.centred(min(max(math.floor(first / self.pitch), 0), self.n_spans - 1) + 1)
+        return self.centred(self.span_at(np.ravel(x)[0]) + 1)
 
     def track_shapes(self, x, start: int | None = None) -> np.ndarray:
         """(3, len(x), n_modes): the track shapes (:meth:`pem.bridge.BridgeModes.track_shapes`)
