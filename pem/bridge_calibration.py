@@ -45,6 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .bridge_fe import (CLASS_NAMES, CLASSES, BridgeModelError, BridgeParameters, FEModel, SpanSection, build_fe,
+                        dense_block,
                         eigenmodes, first_of_class, plane_partitions, span_closed_form_section,
                         strain_energy_fractions)
 
@@ -92,10 +93,9 @@ class _Evaluator:
         self.parts = plane_partitions(fe)
         self.sub = {}
         for name, idx in self.parts.items():
-            ix = np.ix_(idx, idx)
-            comps = {c: fe.K_components[c][ix] for c in CLASSES}
-            self.sub[name] = (comps, {c: sp.csr_matrix(v) for c, v in comps.items()},
-                              fe.M[ix], sp.csr_matrix(fe.M[ix]))
+            comps = {c: dense_block(fe.K_components[c], idx) for c in CLASSES}
+            M = dense_block(fe.M, idx)
+            self.sub[name] = (comps, {c: sp.csr_matrix(v) for c, v in comps.items()}, M, sp.csr_matrix(M))
         self._memo: dict = {}
         self.n_solves = 0
 

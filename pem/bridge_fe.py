@@ -93,7 +93,7 @@ from .closed_forms import SECTION_FREQUENCY, SECTION_KEYS, span_frequencies
 
 __all__ = ["BridgeParameters", "BridgeModelError", "SpanSection", "FEModel", "CLASSES", "CLASS_NAMES", "DOMINANCE",
            "span_closed_form_section", "rayleigh_coefficients", "build_fe", "girder_node_x", "eigenmodes",
-           "eigenmodes_by_plane", "plane_partitions", "strain_energy_fractions", "first_of_class"]
+           "eigenmodes_by_plane", "plane_partitions", "strain_energy_fractions", "first_of_class", "dense_block"]
 
 #: Strain-energy classes (keys of :attr:`FEModel.K_components`), in this order everywhere.
 CLASSES = ("span_axial", "span_torsion", "span_vertical", "span_lateral", "pier")
@@ -309,8 +309,8 @@ class FEModel:
 
     Full DOF of node n, component d (0..5 = ux, uy, uz, rx, ry, rz): 6n + d.
     ``T`` (sparse, n_full × n_reduced) maps reduced to full DOFs; ``master_dofs[j]`` is the full DOF
-    that reduced DOF j is.  ``M``, ``K`` and ``K_components[c]`` (c in :data:`CLASSES`) are dense and
-    reduced: K = Σ_c K_components[c].  Element data (global, full DOFs) allow per-element strain
+    that reduced DOF j is.  ``M``, ``K`` and ``K_components[c]`` (c in :data:`CLASSES`) are reduced
+    and sparse (CSR; :func:`dense_block` takes a dense block of one): K = Σ_c K_components[c].  Element data (global, full DOFs) allow per-element strain
     energies: ``element_K[e]`` (12×12), ``element_dofs[e]`` (12 full DOF indices).
     """
 
@@ -328,8 +328,8 @@ class FEModel:
     bearing_nodes: np.ndarray         # (n_spans, 2) node indices of the two bearings
     T: sp.csr_matrix
     master_dofs: np.ndarray
-    M: np.ndarray
-    K: np.ndarray
+    M: sp.csr_matrix
+    K: sp.csr_matrix
     K_components: dict
 
     @property
@@ -492,9 +492,9 @@ def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
             t_vals.append(c)
     T = sp.coo_matrix((t_vals, (t_rows, t_cols)), shape=(n_full, len(master))).tocsr()
 
-    def reduce(A: sp.csr_matrix) -> np.ndarray:
-        R = (T.T @ A @ T).toarray()
-        return 0.5 * (R + R.T)
+    def reduce(A: sp.csr_matrix) -> sp.csr_matrix:
+        R = (T.T @ A @ T).tocsr()
+        return ((R + R.T) * 0.5).tocsr()
 
     K_components = {c: reduce(assemble(el_C[c])) for c in CLASSES}
     K = sum(K_components.values())
@@ -511,6 +511,13 @@ def build_fe(p: BridgeParameters, section: SpanSection) -> FEModel:
 # --------------------------------------------------------------------------------------------
 # eigen-analysis and classification
 # --------------------------------------------------------------------------------------------
+
+def dense_block(A, idx: np.ndarray) -> np.ndarray:
+    """The dense block A[idx, idx] of a sparse (or dense) matrix A."""
+    if sp.issparse(A):
+        return A[idx][:, idx].toarray()
+    return A[np.ix_(idx, idx)]
+
 
 def eigenmodes(K: np.ndarray, M: np.ndarray, f_max: float | None, K_sparse=None, M_sparse=None
          ) -> tuple[np.ndarray, np.ndarray]:
@@ -563,20 +570,19 @@ def plane_partitions(fe: FEModel) -> dict[str, np.ndarray]:
     comp = fe.master_dofs % 6
     inn = np.nonzero(np.isin(comp, _IN_PLANE))[0]
     out = np.nonzero(np.isin(comp, _OUT_OF_PLANE))[0]
-    scale_K = np.abs(fe.K).max()
-    scale_M = np.abs(fe.M).max()
-    if (np.abs(fe.K[np.ix_(inn, out)]).max(initial=0.0) <= 1e-14 * scale_K
-            and np.abs(fe.M[np.ix_(inn, out)]).max(initial=0.0) <= 1e-14 * scale_M):
+    largest = lambda A: float(abs(A).max()) if A.nnz else 0.0
+    if (largest(fe.K[inn][:, out]) <= 1e-14 * largest(fe.K)
+            and largest(fe.M[inn][:, out]) <= 1e-14 * largest(fe.M)):
         return {"in": inn, "out": out}
     return {"all": np.arange(fe.n_reduced)}
 
 
-def eigenmodes_by_plane(fe: FEModel, K: np.ndarray, f_max: float | None):
-    """Modes of (K, fe.M) below f_max from the uncoupled blocks, merged in ascending order."""
+def eigenmodes_by_plane(fe: FEModel, K, f_max: float | None):
+    """Modes of (K, fe.M) below f_max from the uncoupled blocks (dense), merged in ascending order."""
     parts = plane_partitions(fe)
     fs, phis = [], []
     for idx in parts.values():
-        f, phi_b = eigenmodes(K[np.ix_(idx, idx)], fe.M[np.ix_(idx, idx)], f_max)
+        f, phi_b = eigenmodes(dense_block(K, idx), dense_block(fe.M, idx), f_max)
         phi = np.zeros((fe.n_reduced, len(f)))
         phi[idx] = phi_b
         fs.append(f)

@@ -87,7 +87,7 @@ def _single_span_errors(n_el: int):
     p = BridgeParameters(n_spans=1, overhang=0.0, elements_per_span=n_el)
     sec = span_closed_form_section(p)
     fe = build_fe(p, sec)
-    f, phi = eigenmodes(fe.K, fe.M, None)
+    f, phi = eigenmodes(fe.K.toarray(), fe.M.toarray(), None)
     fr = strain_energy_fractions(fe.K_components, phi)
     h = p.span_length / n_el
     out = {}
@@ -146,7 +146,7 @@ def test_paper_bridge_calibrated_span_modes(paper):
     # the span-level lateral frequency is the target
     p1 = dataclasses.replace(p, n_spans=1)
     fe1 = build_fe(p1, paper.section)
-    f1, phi1 = eigenmodes(fe1.K, fe1.M, 60.0)
+    f1, phi1 = eigenmodes(fe1.K.toarray(), fe1.M.toarray(), 60.0)
     fr1 = strain_energy_fractions(fe1.K_components, phi1)
     j = CLASSES.index("span_lateral")
     i = np.nonzero(fr1[:, j] > 0.5)[0][0]
@@ -171,6 +171,8 @@ def test_paper_bridge_mode_count_and_orthonormality(paper):
     assert paper.frequencies_hz.max() < paper.parameters.mode_cutoff
     phi = paper.shapes_full[fe.master_dofs]           # reduced-DOF shapes
     assert np.allclose(fe.T @ phi, paper.shapes_full)
+    # the reduced matrices are kept sparse: a beam or pier node couples to its neighbours only
+    assert all(A.nnz < 40 * fe.n_reduced for A in (fe.M, fe.K, *fe.K_components.values()))
     G = phi.T @ fe.M @ phi
     assert np.abs(G - np.eye(n)).max() < 1e-10
     Kd = phi.T @ fe.K @ phi
