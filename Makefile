@@ -14,8 +14,9 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $@
 
+# the tests in a worker per core (pytest-xdist), each test file in one worker
 test: $(BIN)/.installed
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 report: $(BIN)/.installed
 	$(BIN)/pemvbi modes --case paper --out $(OUT)

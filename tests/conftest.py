@@ -1,9 +1,18 @@
+import os
+
 import pytest
+from threadpoolctl import threadpool_limits
 
 from cases import small
 from pem.case import load_case
+from pem.parallel import available_cores
 
 pytest_plugins = ["pytester"]
+
+# Under pytest-xdist (``make test``: a worker per core) each worker's BLAS takes its share of the
+# cores, so that the workers' threads do not outnumber them.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+_BLAS = threadpool_limits(max(1, available_cores() // _WORKERS), "blas") if _WORKERS > 1 else None
 
 
 @pytest.fixture(scope="session")
