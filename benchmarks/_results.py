@@ -129,19 +129,22 @@ def performance_markdown(pem: dict) -> str:
 def viaduct_markdown(viaduct: dict) -> str:
     """The long-viaduct table of the documentation from the saved ``viaduct`` benchmark: per
     number of spans the spans in the model, the wall time, the time per simulated second and its
-    ratio to the first row's, and the peak memory; with the machine."""
+    ratios to the first row's and to the model of every span of the window's length, and the
+    peak memory; with the machine."""
     m, r = viaduct["machine"], viaduct["results"]
     lines = ["| spans | in the model | modes | steps | simulated | wall time | PEM per simulated second "
-             "| / first row | peak memory |", "|---|---|---|---|---|---|---|---|---|"]
+             "| / first row | / every span of the window's length | peak memory |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in r["rows"]:
         model = f"window of {row['window']}" if row["window"] else "every span"
+        own = f"{row['ratio_to_window_length']:.2f}" if "ratio_to_window_length" in row else "–"
         lines.append(f"| {row['n_spans']} | {model} | {row['n_modes']} | {row['n_steps']} | "
                      f"{row['duration_s']:.2f} s | {row['wall_s']:.1f} s | {row['s_per_simulated_s']:.2f} s | "
-                     f"{row['ratio_to_first']:.2f} | {row['peak_mb'] / 1024:.2f} GB |")
+                     f"{row['ratio_to_first']:.2f} | {own} | {row['peak_mb'] / 1024:.2f} GB |")
     lines += ["",
               f"Machine: {m['cpu']}, {m['cores']} cores; one-thread SGEMM {m['sgemm_gflops_1_thread']:.0f} GFLOP/s "
               f"in the same run. Commit {m['commit'][:10]}{' (work tree modified)' if m['work_tree_modified'] else ''}, "
               f"{m['date'][:10]}; the paper's train at {r['speed_kmh']:g} km/h, {r['n_frequencies']} grid points, "
-              f"bridge.window_spans = {r['window_spans']} beyond 10 spans, serial, each run in a fresh process "
+              f"bridge.window_spans = {r['window_spans']} (every span where the window would not be shorter), serial, each run in a fresh process "
               f"(the model's build included in the wall time)."]
     return "\n".join(lines) + "\n"

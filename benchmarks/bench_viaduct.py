@@ -1,16 +1,17 @@
 """Long viaducts: the PEM's cost per second of crossing and its peak memory from 5 to 100 spans.
 
-The paper's train at 300 km/h on the paper's spans: 5 and 10 spans as the model of every span,
+The paper's train at 300 km/h on the paper's spans: 5, 10 and 11 spans as the model of every span,
 20, 50 and 100 spans in the window that moves with the train (``bridge.window_spans``, default
-2). Each run is a serial ``run_pem`` in a fresh process (its peak resident memory is the
+2), which for this train is 11 spans long: so a windowed row's cost is compared with the model of
+every span of the window's length as well as with the first row's. Each run is a serial ``run_pem`` in a fresh process (its peak resident memory is the
 process's), on a coarse frequency grid (``--n-frequencies``, the cost is linear in it), timed from
 the case to the result, the model's build included. The 5-span case runs twice more, with this
 code and with the code at ``--against`` (a git revision, default ``main``), alternately, for
 their ratio in one run. Reports the wall time, the simulated duration, the time per simulated
-second and its ratio to the 5-span case's, the peak memory, beside the machine's one-thread
+second and its ratios to the first row's and to the model of the window's length, the peak memory, beside the machine's one-thread
 SGEMM rate.
 
-Usage: python benchmarks/bench_viaduct.py [--spans 5 10 20 50 100] [--n-frequencies 32]
+Usage: python benchmarks/bench_viaduct.py [--spans 5 10 11 20 50 100] [--n-frequencies 32]
 [--window-spans 2] [--against main]. Writes benchmarks/results/viaduct.json.
 """
 
@@ -54,7 +55,7 @@ def run(overrides: dict, root: Path) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spans", type=int, nargs="+", default=[5, 10, 20, 50, 100])
+    ap.add_argument("--spans", type=int, nargs="+", default=[5, 10, 11, 20, 50, 100])
     ap.add_argument("--n-frequencies", type=int, default=32)
     ap.add_argument("--window-spans", type=int, default=2)
     ap.add_argument("--against", default="main")  # a git revision
@@ -63,16 +64,19 @@ def main(argv=None) -> None:
     base = {"analysis.speed_kmh": SPEED_KMH, "track.n_frequencies": args.n_frequencies}
     rows = []
     for n in args.spans:
-        window = args.window_spans if n > 10 else 0
-        row = run({**base, "bridge.n_spans": n, "bridge.window_spans": window}, REPO)
-        row.update(n_spans=n, window_spans=window, s_per_simulated_s=row["pem_s"] / row["duration_s"])
+        # every span is modelled where the window would not be shorter than the bridge
+        row = run({**base, "bridge.n_spans": n, "bridge.window_spans": args.window_spans}, REPO)
+        row.update(n_spans=n, window_spans=args.window_spans, s_per_simulated_s=row["pem_s"] / row["duration_s"])
         rows.append(row)
-        print(f"{n:4d} spans (window_spans {window}, {row['window'] or n} in the model, {row['n_modes']} modes): "
+        print(f"{n:4d} spans ({row['window'] or n} in the model, {row['n_modes']} modes): "
               f"{row['wall_s']:.1f} s ({row['build_s']:.1f} s build), {row['duration_s']:.2f} s simulated, "
               f"{row['s_per_simulated_s']:.2f} s per simulated s, peak {row['peak_mb']:.0f} MB", flush=True)
     first = rows[0]["s_per_simulated_s"]
+    full = {row["n_spans"]: row["s_per_simulated_s"] for row in rows if not row["window"]}
     for row in rows:
         row["ratio_to_first"] = row["s_per_simulated_s"] / first
+        if row["window"] in full:  # against the model of every span of the window's length
+            row["ratio_to_window_length"] = row["s_per_simulated_s"] / full[row["window"]]
     # the 5-span case with this code and the other, alternately
     against = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -225,6 +225,20 @@ class FilterState:
 
         self._kernel = lowpass_step
 
+    def shift(self, axis: int, count: int) -> None:
+        """Move the signals along ``axis`` (of the state's shape) by ``count`` >= 0: signal j
+        takes the state of signal j + count, and the last ``count`` signals are at rest with
+        zero input."""
+        count = int(count)
+        if count < 0:
+            raise ValueError(f"count = {count}: must be >= 0")
+        if not count:
+            return
+        xi = np.moveaxis(self._xi, 1 + axis + 3 - len(self.shape), 0)  # the signals' axis first
+        n = xi.shape[0]
+        xi[:max(n - count, 0)] = xi[count:]
+        xi[max(n - count, 0):] = 0.0
+
     def step(self, x: np.ndarray) -> None:
         """Filter one step in place: ``x`` (the state's shape) becomes the filtered value."""
         if x.shape != self.shape or x.dtype != self.dtype:

@@ -1,4 +1,5 @@
-"""Discretisation error estimates of a PEM result, in the time step and in the frequency grid.
+"""Discretisation error estimates of a PEM result: in the time step, in the frequency grid and,
+on a viaduct, in its moving window.
 
 A PEM result carries two discretisation errors besides the float rounding: the time step's (the
 integrator, :mod:`pem.integrator`) and the frequency grid's (the midpoint rule of the grid,
@@ -33,10 +34,22 @@ The scalars per output are the convergence criteria of docs/convergence.md:
 
 An output is flagged where either exceeds :data:`FLAG_LEVEL` (1 %).
 
+A viaduct's moving window (:mod:`pem.viaduct`, ``bridge.window_spans`` = w) is a third
+discretisation, of the bridge's extent. Its part is the difference to a run whose window has one
+more span on each side (w + 1), with the step and the grid held:
+
+    e_w(t) = sigma_w(t) / sigma_w+1(t) - 1,        e_mu,w(t) = mu_w(t) - mu_w+1(t),
+
+without a Richardson factor: the window's error follows no power law in w (on flexible piers it
+need not even decrease, docs/theory.md, *Long viaducts*), so e_w is what one more span on each
+side changes, an indicator rather than a bound. It enters ``std_error`` as |e_dt + e_N| + |e_w|
+and ``mean_error`` as |e_mu| + |e_mu,w|, and alone as ``std_error_window``.
+
 Cost: the two refined runs are two PEMs of the case, at twice the steps and at twice the grid
 points, and each integrates its mean too (at half the mean's step, and at its step): about five
 times the run they check with its own cost included; :func:`pem.pseudo_excitation.run_pem` makes
-them with ``error_estimate=True`` (the chunks of all three runs in one queue).
+them with ``error_estimate=True`` (the chunks of all three runs in one queue). A viaduct's
+window run is one more, of a window two spans longer.
 """
 
 from __future__ import annotations
@@ -64,17 +77,25 @@ def _richardson(order: int) -> float:
     return 2.0**order / (2.0**order - 1.0)
 
 
-def refined_cases(case: dict) -> dict[str, dict]:
-    """The validated cases of the two refined runs: ``"time"`` at half of ``analysis.dt`` (the
+def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, dict]:
+    """The validated cases of the refined runs: ``"time"`` at half of ``analysis.dt`` (the
     mean's substeps as they are, so the mean's step halves too), ``"grid"`` with twice
-    ``track.n_frequencies``."""
-    out = {}
-    for part, (table, key, value) in {
+    ``track.n_frequencies``, and with ``window_section`` (the case's bridge is a viaduct's
+    moving window, whose span section this is: ``bridge.section``'s keys) ``"window"`` with one
+    more ``bridge.window_spans`` and that section given, so that the two windows differ by
+    their length alone (a window calibrates its section on a bridge of its own length)."""
+    refine = {
         "time": ("analysis", "dt", float(case["analysis"]["dt"]) / 2),
         "grid": ("track", "n_frequencies", 2 * int(case["track"]["n_frequencies"])),
-    }.items():
+    }
+    if window_section is not None:
+        refine["window"] = ("bridge", "window_spans", int(case["bridge"]["window_spans"]) + 1)
+    out = {}
+    for part, (table, key, value) in refine.items():
         c = copy.deepcopy(case)
         c[table][key] = value
+        if part == "window":
+            c["bridge"]["section"] = dict(window_section)
         out[part] = case_mod.validate_case(c)
     return out
 
@@ -86,7 +107,9 @@ class ErrorEstimate:
     Arrays (n_outputs, n_time): ``std_time``, ``std_grid`` (relative errors of sigma(t) from the
     step and from the grid), ``mean_time`` (the mean's error from the step, in the output's
     units). Per output (n_outputs,): ``std_error``, ``std_error_time``, ``std_error_grid``,
-    ``mean_error`` (dimensionless, see the module docstring)."""
+    ``mean_error`` (dimensionless, see the module docstring). On a viaduct's window also
+    ``std_window`` and ``mean_window`` (n_outputs, n_time), and ``std_error_window``
+    (n_outputs,); None elsewhere."""
 
     names: tuple[str, ...]
     std_time: np.ndarray
@@ -96,6 +119,9 @@ class ErrorEstimate:
     std_error_time: np.ndarray
     std_error_grid: np.ndarray
     mean_error: np.ndarray
+    std_window: np.ndarray | None = None
+    mean_window: np.ndarray | None = None
+    std_error_window: np.ndarray | None = None
 
     @property
     def worst(self) -> np.ndarray:
@@ -108,29 +134,35 @@ class ErrorEstimate:
 
     def to_dataframe(self):
         """One row per output: ``output``, ``std_error``, ``std_error_time``, ``std_error_grid``,
-        ``mean_error`` (fractions) and ``flagged`` (above :data:`FLAG_LEVEL`)."""
+        (on a viaduct's window) ``std_error_window``, ``mean_error`` (fractions) and ``flagged``
+        (above :data:`FLAG_LEVEL`)."""
         # a slow import, kept off the command line's start-up and error path
         import pandas as pd
 
+        window = {} if self.std_error_window is None else {"std_error_window": self.std_error_window}
         return pd.DataFrame({"output": list(self.names), "std_error": self.std_error,
                              "std_error_time": self.std_error_time, "std_error_grid": self.std_error_grid,
-                             "mean_error": self.mean_error, "flagged": self.worst > FLAG_LEVEL})
+                             **window, "mean_error": self.mean_error, "flagged": self.worst > FLAG_LEVEL})
 
     # ------------------------------------------------------------------ netCDF
     _SERIES = {"std_time": "estimated relative error of std from the time step",
                "std_grid": "estimated relative error of std from the frequency grid",
-               "mean_time": "estimated error of the mean from the time step (units of the output)"}
-    _SCALARS = {"std_error": "estimated relative error of std (time step and grid), max over time",
+               "mean_time": "estimated error of the mean from the time step (units of the output)",
+               "std_window": "relative change of std with one more window span on each side",
+               "mean_window": "change of the mean with one more window span on each side (units of the output)"}
+    _SCALARS = {"std_error": "estimated relative error of std (time step, grid and window), max over time",
                 "std_error_time": "estimated relative error of std from the time step, max over time",
                 "std_error_grid": "estimated relative error of std from the frequency grid, max over time",
-                "mean_error": "estimated error of the mean relative to max(|mean|, 0.1 max std), max over time"}
+                "mean_error": "estimated error of the mean relative to max(|mean|, 0.1 max std), max over time",
+                "std_error_window": "relative change of std with one more window span on each side, max over time"}
 
     def to_variables(self) -> dict:
-        """The estimate as xarray variables ``error_<field>`` (dims output[, time])."""
+        """The estimate as xarray variables ``error_<field>`` (dims output[, time]; the
+        window's only on a viaduct's window)."""
         out = {f"error_{k}": (("output", "time"), getattr(self, k).astype(np.float32), {"long_name": v})
-               for k, v in self._SERIES.items()}
+               for k, v in self._SERIES.items() if getattr(self, k) is not None}
         out.update({f"error_{k}": (("output",), getattr(self, k), {"long_name": v, "units": "1"})
-                    for k, v in self._SCALARS.items()})
+                    for k, v in self._SCALARS.items() if getattr(self, k) is not None})
         return out
 
     @classmethod
@@ -138,7 +170,7 @@ class ErrorEstimate:
         """The estimate from a dataset of :meth:`to_variables` (None if it holds none)."""
         if "error_std_error" not in ds:
             return None
-        arr = lambda k: np.asarray(ds[f"error_{k}"].values, dtype=float)
+        arr = lambda k: np.asarray(ds[f"error_{k}"].values, dtype=float) if f"error_{k}" in ds else None
         return cls(names=tuple(str(x) for x in ds["output"].values),
                    **{k: arr(k) for k in (*cls._SERIES, *cls._SCALARS)})
 
@@ -160,11 +192,13 @@ def _masked_max(e: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(mask.any(axis=1), np.max(np.where(mask, np.abs(e), 0.0), axis=1), 0.0)
 
 
-def estimate_errors(result, time_refined, grid_refined) -> ErrorEstimate:
-    """The error estimate of ``result`` from its step-refined and grid-refined runs (PEM results
-    of :func:`refined_cases`; module docstring)."""
+def estimate_errors(result, time_refined, grid_refined, window_refined=None) -> ErrorEstimate:
+    """The error estimate of ``result`` from its step-refined and grid-refined runs, and on a
+    viaduct's window from its window-refined run (PEM results of :func:`refined_cases`; module
+    docstring)."""
     n_t = result.std.shape[1]
-    if tuple(time_refined.names) != tuple(result.names) or tuple(grid_refined.names) != tuple(result.names):
+    refined = [r for r in (time_refined, grid_refined, window_refined) if r is not None]
+    if any(tuple(r.names) != tuple(result.names) for r in refined):
         raise ValueError("the refined runs must have the outputs of the result")
     stride = int(round((result.time[1] - result.time[0]) / (time_refined.time[1] - time_refined.time[0]))) \
         if n_t > 1 else 2
@@ -175,9 +209,19 @@ def estimate_errors(result, time_refined, grid_refined) -> ErrorEstimate:
     peak = sigma.max(axis=1, keepdims=True)
     mask = (sigma > SIGMA_FLOOR * peak) & (peak > 0)
     scale = np.maximum(np.abs(mu), MEAN_SCALE * peak)
+    window = {}
+    std_all, mean_all = np.abs(std_time + std_grid), np.abs(mean_time)
+    if window_refined is not None:
+        if window_refined.std.shape != sigma.shape:
+            raise ValueError("the window-refined run must have the steps of the result")
+        std_window = _relative(sigma, window_refined.std)
+        mean_window = mu - window_refined.mean
+        window = {"std_window": std_window, "mean_window": mean_window,
+                  "std_error_window": _masked_max(std_window, mask)}
+        std_all, mean_all = std_all + np.abs(std_window), mean_all + np.abs(mean_window)
     with np.errstate(divide="ignore", invalid="ignore"):
-        mean_rel = np.where(scale > 0, np.abs(mean_time) / scale, 0.0)
+        mean_rel = np.where(scale > 0, mean_all / scale, 0.0)
     return ErrorEstimate(
         names=tuple(result.names), std_time=std_time, std_grid=std_grid, mean_time=mean_time,
-        std_error=_masked_max(std_time + std_grid, mask), std_error_time=_masked_max(std_time, mask),
-        std_error_grid=_masked_max(std_grid, mask), mean_error=mean_rel.max(axis=1))
+        std_error=_masked_max(std_all, mask), std_error_time=_masked_max(std_time, mask),
+        std_error_grid=_masked_max(std_grid, mask), mean_error=mean_rel.max(axis=1), **window)

@@ -82,18 +82,95 @@ class OutputSet:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
+    # the step layout -------------------------------------------------------------------------
+    @property
+    def deck_slots(self) -> int:
+        """The deck rows evaluated at each step: every span's, or on a viaduct (:attr:`window`)
+        those of the window's spans and of the span just behind it (:meth:`deck_first`)."""
+        if self.deck_shapes is None:
+            return 0
+        return len(self.deck_shapes) if self.window is None else self.window.viaduct.n_window + 1
+
+    def deck_first(self, start: int) -> int:
+        """The 0-based span of the first deck row of a step whose window starts at ``start``
+        (-1 at the viaduct's first window: a row of no span, always zero); 0 without a window."""
+        return 0 if self.window is None else int(start) - 1
+
+    @property
+    def n_step(self) -> int:
+        """Outputs of a step in the step layout (:meth:`step_rows`): the named outputs with the
+        deck rows cut to :attr:`deck_slots`."""
+        n_deck = 0 if self.deck_shapes is None else len(self.deck_shapes)
+        return len(self.names) - n_deck + self.deck_slots
+
     @property
     def n_other(self) -> int:
-        """Outputs before the wheel forces (the bridge's and the cars')."""
-        return len(self.names) - 3 * self.n_wheelsets
+        """Outputs of the step layout before the wheel forces (the bridge's and the cars')."""
+        return self.n_step - 3 * self.n_wheelsets
 
     @property
     def n_bridge(self) -> int:
-        """The bridge's outputs (the first rows): six at the section centre, then
-        ``bridge_deck_acc_z`` and the deck row of every span."""
+        """The bridge's outputs of the step layout (its first rows): six at the section centre,
+        then ``bridge_deck_acc_z`` and the :attr:`deck_slots` deck rows."""
         if self.bridge_shapes is None:
             return 0
-        return 6 + (0 if self.deck_shapes is None else 1 + len(self.deck_shapes))
+        return 6 + (0 if self.deck_shapes is None else 1 + self.deck_slots)
+
+    def step_rows(self, start: int = 0) -> np.ndarray:
+        """(n_step,) int: the index in :attr:`names` of each output of the step layout at window
+        start ``start``, -1 for a deck row of no span. Without a window the step layout is the
+        named outputs' (the identity)."""
+        rows = np.arange(self.n_step)
+        if self.window is None or self.deck_shapes is None:
+            return rows
+        n_deck = len(self.deck_shapes)
+        spans = self.deck_first(start) + np.arange(self.deck_slots)
+        rows[7:7 + self.deck_slots] = np.where((spans >= 0) & (spans < n_deck), 7 + spans, -1)
+        rows[7 + self.deck_slots:] += n_deck - self.deck_slots
+        return rows
+
+    def step_index(self, name: str) -> int:
+        """The row of output ``name`` in the step layout; a ValueError for a span's deck row of a
+        viaduct, whose row there moves with the window."""
+        i = self.index(name)
+        if self.window is not None and 7 <= i < 7 + len(self.deck_shapes):
+            raise ValueError(f"{name}: a span's deck row of a viaduct has no fixed row at each step; "
+                             f"bridge_deck_acc_z is that of the reported span (outputs.span)")
+        return int(np.flatnonzero(self.step_rows() == i)[0])
+
+    def named(self, a: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """Statistics ``a`` (n_step, ..., n_t) of the step layout, step i's in the rows of window
+        start ``starts[i]``, in the named outputs' layout (n_outputs, ..., n_t): zero where a
+        span's deck row is not among its step's rows. Without a window, ``a`` itself."""
+        if self.window is None:
+            return a
+        out = np.zeros((len(self.names),) + a.shape[1:], a.dtype)
+        cuts = np.flatnonzero(np.diff(starts)) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(starts)]):
+            rows = self.step_rows(starts[lo])
+            ok = rows >= 0
+            out[rows[ok], ..., lo:hi] = a[ok, ..., lo:hi]
+        return out
+
+    def shift_deck_rows(self, y: np.ndarray, count: int, axis: int) -> None:
+        """Move the deck rows of outputs ``y`` of the step layout (rows along ``axis``) on with a
+        window that moved ``count`` >= 0 spans, in place: row j takes row j + count, the last
+        ``count`` rows (spans the window enters) are zero."""
+        a, n, count = 7, self.deck_slots, int(count)
+        rows = np.moveaxis(y, axis, 0)
+        keep = max(n - count, 0)
+        rows[a:a + keep] = rows[a + count:a + count + keep]
+        rows[a + keep:a + n] = 0.0
+
+    def expand(self, y: np.ndarray, start: int, out: np.ndarray) -> np.ndarray:
+        """Outputs ``y`` of the step layout at window start ``start`` (rows along axis 1) into
+        ``out``, the named outputs' layout: the deck rows of spans outside the step's rows zero."""
+        rows = self.step_rows(start)
+        ok = rows >= 0
+        i = self.n_bridge - self.deck_slots
+        out[:, i:i + len(self.deck_shapes)] = 0.0
+        out[:, rows[ok]] = y[:, ok]
+        return out
 
     def stream(self) -> "OutputStream":
         """An evaluator of these outputs for one integration, step by step (:class:`OutputStream`)."""
@@ -122,14 +199,18 @@ class OutputSet:
     def projection(self, dtype, start: int = 0) -> np.ndarray | None:
         """The bridge rows' shapes for :meth:`pem.columns.StepState.project_q`, in ``dtype``: the
         section-centre shapes (uz, uy, rx), whose displacements and accelerations are outputs,
-        then the spans' deck shapes, whose accelerations are (None without a bridge); on a
-        viaduct those of its window at ``start`` (zero for the spans outside it)."""
+        then the deck shapes of the step layout's spans (:meth:`step_rows`), whose accelerations
+        are (None without a bridge); on a viaduct those of its window at ``start`` (zero for the
+        spans outside it)."""
         if self.bridge_shapes is None:
             return None
         if self.window is not None:
-            via = self.window.viaduct
+            via, x = self.window.viaduct, self.window.deck_x
             sec = via.section_shapes(np.array([self.midspan_x]), start)[[2, 1, 3], 0, :]
-            rows = [sec, via.track_shapes(self.window.deck_x, start)[0]]
+            spans = self.deck_first(start) + np.arange(self.deck_slots)
+            some = (spans >= 0) & (spans < x.size)
+            deck = via.track_shapes(x[np.clip(spans, 0, x.size - 1)], start)[0] * some[:, None]
+            rows = [sec, deck]
         else:
             rows = [self.bridge_shapes] + ([] if self.deck_shapes is None else [self.deck_shapes])
         return np.ascontiguousarray(np.concatenate(rows, axis=0), dtype)
@@ -142,14 +223,22 @@ class OutputStream:
 
     The three methods write the same values in three layouts: :meth:`evaluate` by column (n_outputs,
     n_columns), :meth:`evaluate_slabs` in the slab layout and :meth:`evaluate_by_column` for the
-    PEM's sums over columns.
+    PEM's sums over columns, in the step layout (:meth:`OutputSet.step_rows` at :attr:`start`).
+
+    On a viaduct the deck rows of a step are those of the window's spans and of the span just
+    behind it; when the window moves on, the rows move with it: the span it leaves keeps its
+    row (its input zero, its filtered acceleration decaying) until the window moves again, the
+    span it enters starts at rest. So a span's filtered deck acceleration is that of every
+    span's filters to within the decay of the filter over one span's passage, and zero after.
     """
 
     def __init__(self, outputs: OutputSet):
         self.outputs = outputs
         self._shapes = None  # OutputSet.projection in the columns' precision
-        self._start = 0  # the viaduct window's start they are for
+        #: the viaduct window's start of the last step evaluated (0 on any other bridge)
+        self.start = 0
         self._deck = None
+        self._scratch = None  # a step's outputs in the step layout (on a viaduct)
         self._next = 0  # the step expected next
 
     def evaluate(self, st: StepState) -> np.ndarray:
@@ -170,14 +259,20 @@ class OutputStream:
             out = np.empty(shape)
         elif out.shape != shape:
             raise ValueError(f"out has shape {out.shape}: must be {shape}")
+        step = out
+        if o.window is not None:
+            if self._scratch is None:
+                self._scratch = np.empty((S, o.n_step, W))
+            step = self._scratch
         i = o.n_other
-        self._evaluate(st, out[:, :i], out[:, i:].reshape(S, -1, 3, W), n_units)
-        return out
+        self._evaluate(st, step[:, :i], step[:, i:].reshape(S, -1, 3, W), n_units)
+        return out if step is out else o.expand(step, self.start, out)
 
     def evaluate_by_column(self, st: StepState, T: np.ndarray, Tw: np.ndarray,
                            n_units: int | None = None) -> None:
-        """The outputs by column, for the PEM's sums over columns (:func:`pem.kernels.pem_step_sums`):
-        into T (n_slabs, W, n_other) the bridge's and the cars' outputs, row per output; into
+        """The outputs by column, for the PEM's sums over columns (:func:`pem.kernels.pem_step_sums`),
+        in the step layout: into T (n_slabs, W, n_other) the bridge's and the cars' outputs, row
+        per output; into
         Tw (n_slabs, W, 3, n_wheelsets) the wheel forces [P_L, P_R, Q]. ``n_units`` as for
         :meth:`evaluate_slabs`."""
         self._evaluate(st, T.transpose(0, 2, 1), Tw.transpose(0, 3, 2, 1), n_units)
@@ -195,8 +290,10 @@ class OutputStream:
         i = o.n_bridge
         if i:  # displacements, accelerations and the spans' deck accelerations
             start = o.window_start(st.t)
-            if self._shapes is None or start != self._start:
-                self._shapes, self._start = o.projection(st.aq_slabs.dtype, start), start
+            if self._shapes is None or start != self.start:
+                if self._deck is not None:  # the deck rows move on with the window
+                    self._deck.shift(1, start - self.start)
+                self._shapes, self.start = o.projection(st.aq_slabs.dtype, start), start
             other[:, 0:3], acc = st.project_q(self._shapes, 3)
             other[:, 3:6] = acc[:, :3]
             if o.deck_shapes is not None:
@@ -205,7 +302,8 @@ class OutputStream:
                 if self._deck is None:
                     self._deck = o.deck_filter.state(deck.shape, deck.dtype)
                 self._deck.step(deck)
-                other[:, 6] = deck[:, o.deck_span]
+                slot = o.deck_span - o.deck_first(start)
+                other[:, 6] = deck[:, slot] if 0 <= slot < o.deck_slots else 0.0
         n_u = af.shape[2]
         n = n_u if n_units is None else n_units
         if o.car_dofs.size:

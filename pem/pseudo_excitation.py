@@ -50,7 +50,13 @@ fixed order (:func:`pem.kernels.pem_step_sums`, in double precision: the product
 numbers are exact there), and the sums over the slabs are added exactly
 (:class:`pem.exactsum.BinnedSum`). The slabs are grouped into chunks (joblib tasks on loky or
 dask) and, within a chunk, into blocks advanced in lockstep (``block_columns``); neither the
-grouping nor the number of jobs changes a bit of the result.
+grouping nor the number of jobs changes a bit of the result. A run of one chunk rounds each
+step's exact sums as soon as they are formed: the numbers the sum over chunks would give, in
+half the memory.
+
+On a viaduct (:mod:`pem.viaduct`) a step's sums are those of its window's outputs (the step
+layout, :meth:`pem.outputs.OutputSet.step_rows`); the window's start at each step places them in
+the spans' rows at the end.
 
 Run folder
 ----------
@@ -382,11 +388,12 @@ class _Block:
         self.mirrored = [None, None]  # mirrored_from of the last two steps (None: all advanced)
         self.row_map = None  # output rows -> the rows they mirror at this step
         self._map_of = None
+        self.start = None  # the viaduct window's start of the last step (OutputStream.start)
 
     def _mirror_map(self, m: int) -> np.ndarray:
         """Output row -> itself, or for the rows of units m .. U - 1 the same row of unit m - 1."""
         if self._map_of != m:
-            rows = np.arange(len(self.outs.names))
+            rows = np.arange(self.outs.n_step)
             for b in self.outs.unit_blocks(rows, self.U):  # (rows per unit, U)
                 b[:, m:] = b[:, m - 1:m]
             self.row_map, self._map_of = rows, m
@@ -423,11 +430,17 @@ class _Block:
         they mirror: a pair's |y~|^2 and its differences' products are invariant under the
         phase factor. Their outputs are not evaluated; when a unit starts to be advanced, its
         outputs of the two steps before are written as the mirror image of the unit it mirrored
-        then, so that its difference sums are exact."""
+        then, so that its difference sums are exact. When a viaduct's window moves on, the deck
+        rows of the two steps before move with it (:meth:`pem.outputs.OutputSet.shift_deck_rows`),
+        so that each difference is a span's own."""
         i = st.step
         m = st.mirrored_from
         T0, T1, T2 = (self.ring[(i - lag) % 3] for lag in range(3))
         self.stream.evaluate_by_column(st, *T0, n_units=m)
+        if self.start is not None and self.stream.start != self.start:
+            for T, _ in (T1, T2):
+                self.outs.shift_deck_rows(T, self.stream.start - self.start, axis=2)
+        self.start = self.stream.start
         for Tl, ml, lag in zip((T1, T2), self.mirrored, (1, 2)):
             if ml is not None and i - lag >= 0 and (m is None or m > ml):
                 stop = self.U if m is None else m  # units advanced now that were mirrored then
@@ -465,7 +478,7 @@ class _Block:
 
 
 def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs, psd_every: int,
-                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None) -> dict:
+                 progress: bool = False, block_columns: int = BLOCK_COLUMNS, model=None, whole: bool = False) -> dict:
     """Integrate the slabs ``slabs`` (consecutive) and reduce them to exact partial sums.
 
     The slabs run as blocks of about ``block_columns`` columns advanced in lockstep. Per step
@@ -476,10 +489,13 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     one-sided difference sums of the first and last steps in rows n + 1 and n + 2.
     ``deterministic``: also integrate the mean (double precision; the plan gives it to its last
     chunk, the smallest of a default split). ``model``: the case's built
-    model (the parent's, so that workers do not rebuild the bridge's modes).
+    model (the parent's, so that workers do not rebuild the bridge's modes). The outputs are
+    those of the step layout (:meth:`pem.outputs.OutputSet.step_rows`).
 
     Returns a dict: ``sums_idx``, ``sums_hi``, ``sums_lo`` (a BinnedSum of shape
-    (n_steps + 3, n_sums)),
+    (n_steps + 3, n_sums)), or with ``whole`` (the chunk is every slab of the grid) ``sums_value``,
+    their values (the exact sums of the only chunk, rounded once: the same numbers, in half the
+    memory); ``starts`` (the viaduct window's start at each step, zero on other bridges),
     ``psd`` (float32, the chunk's grid points), ``mean`` (if ``deterministic``), ``wall_s``,
     ``n_columns``.
     """
@@ -488,9 +504,9 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     sys_, outs = model.system, model.outputs
     grid = frequency_grid(case)
     spectra = track_spectra(case)
-    n_out, n_t, n_ax, n = len(outs.names), model.n_steps + 1, sys_.n_axles, model.n_steps
+    n_out, n_t, n_ax, n = outs.n_step, model.n_steps + 1, sys_.n_axles, model.n_steps
     slabs = np.asarray(slabs, dtype=int)
-    psd_idx = np.array([outs.index(p) for p in psd_outputs], dtype=int)
+    psd_idx = np.array([outs.step_index(p) for p in psd_outputs], dtype=int)
     n_real = int(np.count_nonzero(_slab_points(slabs) < len(grid)))
     # results filled a step at a time are allocated with np.full, which touches their pages in
     # order now (cheaper than page faults spread over the steps)
@@ -499,7 +515,16 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
     part = np.zeros((len(_PARTS), len(slabs), n_sums))  # per slab: a step's sums (_PARTS)
     parts = (part[:, :, :n_out * _N_O].reshape(len(_PARTS), len(slabs), n_out, _N_O),
              part[:, :, n_out * _N_O:].reshape(len(_PARTS), len(slabs), n_ax, 2, len(WHEEL_SUMS)))
-    sums = BinnedSum.zeros((n_t + 2, n_sums))  # rows: the steps, then FIRST's and LAST's
+    # rows: the steps, then FIRST's and LAST's; with ``whole`` each row's exact sum is rounded
+    # as soon as it is formed
+    sums = BinnedSum.zeros((1 if whole else n_t + 2, n_sums))
+    values = np.full((n_t + 2, n_sums), 0.0) if whole else None
+    starts = np.full(n_t, 0, np.int64)
+
+    def deposit(row, step_sums):
+        sums.deposit(0 if whole else row, step_sums)
+        if whole:
+            values[row] = sums.value()[0]
     dtype = np.dtype(case["analysis"]["precision"])
     per_block = max(1, int(block_columns) // (6 * SLAB_POINTS))
     blocks = [_Block(model, grid, spectra, slabs[a:a + per_block], slabs[0], parts, psd, psd_idx, psd_every,
@@ -511,30 +536,32 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
                            dtype=dtype, blas_threads=None) for k, b in enumerate(blocks)]
     mean = None
     if deterministic:  # the mean's run, in lockstep: its substeps between two analysis steps
-        mean = np.full((n_out, n_t), 0.0)
+        mean = np.full((len(outs.names), n_t), 0.0)
         runs.append(y for _, y, _ in mean_outputs(model, blas_threads=None))
     with threadpool_limits(1, "blas"):
         for states in zip(*runs):  # one step of every block in turn
             for b, st in zip(blocks, states):
                 b.step(st)
             i = states[0].step
-            sums.deposit(i, part[CENTRAL])
+            starts[i] = blocks[0].start
+            deposit(i, part[CENTRAL])
             if i == 1:
-                sums.deposit(n_t, part[FIRST])
+                deposit(n_t, part[FIRST])
             if i == n and i >= 1:
-                sums.deposit(n_t + 1, part[LAST])
+                deposit(n_t + 1, part[LAST])
             if deterministic:
                 mean[:, i] = states[-1]
-    res = {**{f"sums_{k}": v for k, v in sums.arrays().items()}, "psd": psd, "wall_s": time.perf_counter() - t0,
+    res = {**({"sums_value": values} if whole else {f"sums_{k}": v for k, v in sums.arrays().items()}),
+           "starts": starts, "psd": psd, "wall_s": time.perf_counter() - t0,
            "n_columns": sum(b.C for b in blocks) + int(deterministic)}
     if deterministic:
         res["mean"] = mean
     return res
 
 
-def _statistics(values: np.ndarray, mean: np.ndarray, n_out: int, n_ax: int, dt: float) -> dict:
+def _statistics(values: np.ndarray, n_out: int, n_ax: int, dt: float) -> dict:
     """The PEM statistics from the sums over all slabs (rows 0 .. n: per step, then the
-    one-sided difference sums of the first and last steps) and the mean.
+    one-sided difference sums of the first and last steps), in the step layout.
 
     Rates by central differences inside, one-sided differences at the first and last steps
     (the module docstring)."""
@@ -558,18 +585,24 @@ def _statistics(values: np.ndarray, mean: np.ndarray, n_out: int, n_ax: int, dt:
             var_rate[:, i] = D[:, row] / dt**2
             cov_rate[:, i] = X[:, row] / dt
             pq_rate[..., i] = wr[..., row] / dt ** power[..., 0]
+    var_type = o[:n_t, :, :_N_T].transpose(1, 2, 0)
+    moments = [col["lambda1"], col["lambda2"]]
+    return {"var_type": var_type, "spectral_moments": o[:n_t, :, moments].transpose(1, 2, 0),
+            "var_rate": var_rate, "cov_rate": cov_rate,
+            "pq_cov": w[:n_t, ..., WHEEL_SUMS.index("PQ")].transpose(1, 2, 0),
+            "pq_rate_cov": pq_rate}
+
+
+def _mean_rate(mean: np.ndarray, dt: float) -> np.ndarray:
+    """The mean's rate (n_out, n_t): central differences inside, one-sided at the ends."""
+    n = mean.shape[1] - 1
     mean_rate = np.zeros_like(mean)
     if n >= 2:
         mean_rate[:, 1:n] = (mean[:, 2:] - mean[:, :-2]) / (2 * dt)
     if n >= 1:
         mean_rate[:, 0] = (mean[:, 1] - mean[:, 0]) / dt
         mean_rate[:, n] = (mean[:, n] - mean[:, n - 1]) / dt
-    var_type = o[:n_t, :, :_N_T].transpose(1, 2, 0)
-    moments = [col["lambda1"], col["lambda2"]]
-    return {"var_type": var_type, "spectral_moments": o[:n_t, :, moments].transpose(1, 2, 0),
-            "var_rate": var_rate, "cov_rate": cov_rate,
-            "pq_cov": w[:n_t, ..., WHEEL_SUMS.index("PQ")].transpose(1, 2, 0),
-            "pq_rate_cov": pq_rate, "mean_rate": mean_rate}
+    return mean_rate
 
 
 #: The chunk files' subfolder of a run folder.
@@ -627,7 +660,8 @@ class PEMPlan:
         todo = self.todo
         return [(runfolder.run_stored, (i, self.chunk_path(i), self.keys[i], _chunk_stats, self.case,
                                         self.chunks[i], i == len(self.chunks) - 1, self.psd_outputs, self.psd_every,
-                                        progress and i == todo[0], self.block_columns, self.model))
+                                        progress and i == todo[0], self.block_columns, self.model,
+                                        len(self.chunks) == 1))
                 for i in todo]
 
     def combine(self, results) -> PEMResult:
@@ -639,15 +673,22 @@ class PEMPlan:
         outs, times = self.model.outputs, self.model.times
         sys_ = self.model.system
         mean = parts[-1]["mean"]
-        values = BinnedSum.union_value(_binned(p) for p in parts)
-        st = _statistics(values, mean, len(outs.names), sys_.n_axles, sys_.dt)
+        whole = len(parts) == 1 and "sums_value" in parts[0]
+        values = parts[0]["sums_value"] if whole else BinnedSum.union_value(_binned(p) for p in parts)
+        st = _statistics(values, outs.n_step, sys_.n_axles, sys_.dt)
+        # the step layout's statistics in the named outputs' (on a viaduct each step's in its
+        # window's rows; a rate's at t_i from the sums of step i + 1, one-sided ones at the ends)
+        starts = parts[0]["starts"]
+        rate_starts = starts[np.minimum(np.arange(starts.size) + 1, starts.size - 1)]
+        named = outs.named
         return PEMResult(
             time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
-            mean=mean, std=np.sqrt(st["var_type"].sum(axis=1)), std_by_type=np.sqrt(st["var_type"]),
-            std_rate=np.sqrt(st["var_rate"]), cov_rate=st["cov_rate"], mean_rate=st["mean_rate"],
-            psd_names=self.psd_outputs, psd=np.concatenate([p["psd"] for p in parts], axis=1),
+            mean=mean, std=named(np.sqrt(st["var_type"].sum(axis=1)), starts),
+            std_by_type=named(np.sqrt(st["var_type"]), starts),
+            std_rate=named(np.sqrt(st["var_rate"]), rate_starts), cov_rate=named(st["cov_rate"], rate_starts),
+            mean_rate=_mean_rate(mean, sys_.dt), psd_names=self.psd_outputs, psd=np.concatenate([p["psd"] for p in parts], axis=1),
             psd_time=times[::self.psd_every], pq_cov=st["pq_cov"], pq_rate_cov=st["pq_rate_cov"],
-            spectral_moments=st["spectral_moments"], grid=self.grid, speed=sys_.speed,
+            spectral_moments=named(st["spectral_moments"], starts), grid=self.grid, speed=sys_.speed,
             case=self.case,
             timings={"wall_s": round(time.perf_counter() - self.started, 3),
                      "integration_s": [round(p["wall_s"], 3) for p in parts],
@@ -755,6 +796,8 @@ def plan_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int =
     unknown = [p for p in psd_outputs if p not in outs.names]
     if unknown:
         raise ValueError(f"psd_outputs: unknown output(s) {unknown}; allowed: {list(outs.names)}")
+    for p in psd_outputs:
+        outs.step_index(p)  # a ValueError for a row that moves with a viaduct's window
     chunks = (((np.arange(first),) if first else ())
               + tuple(np.arange(a, min(a + per, NS)) for a in range(first, NS, per)))
     settings = [case_mod.case_hash(case), list(psd_outputs), int(psd_every), __version__]
@@ -815,10 +858,11 @@ def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 
         chunks.
     error_estimate : bool
         Also estimate the discretisation errors (:mod:`pem.discretisation`) from a run at half
-        the step and a run on twice the grid points (their chunks in the same queue, in
-        ``out_dir/error_estimate/{time,grid}`` while they run), into ``result.errors`` and
+        the step and a run on twice the grid points, and on a viaduct a run of a window one span
+        longer at each end (their chunks in the same queue, in
+        ``out_dir/error_estimate/{time,grid,window}`` while they run), into ``result.errors`` and
         ``pem.nc``. The refined runs cost about twice and twice the run itself (more with their
-        means, at half the mean's step and at its step).
+        means, at half the mean's step and at its step), the window's a little more than once.
     """
     serial = runs_here(n_jobs, backend)
     # this process integrates the first chunk meanwhile; not with the error estimate's three runs,
@@ -852,8 +896,11 @@ ERROR_FOLDER = "error_estimate"
 
 def error_plans(plan: PEMPlan, *, n_jobs: int = 1, block_columns: int = BLOCK_COLUMNS,
                 first_share: float | None = None, resume: bool = False) -> list[PEMPlan]:
-    """The plans of the two refined runs of ``plan``'s error estimate (:func:`pem.discretisation.refined_cases`),
-    without PSDs, in ``ERROR_FOLDER/time`` and ``ERROR_FOLDER/grid`` of its run folder (if it has one)."""
+    """The plans of the refined runs of ``plan``'s error estimate (:func:`pem.discretisation.refined_cases`:
+    the step's, the grid's and on a viaduct the window's), without PSDs, in ``ERROR_FOLDER/time``,
+    ``/grid`` and ``/window`` of its run folder (if it has one)."""
+    via = plan.model.system.viaduct
+    section = None if via is None else {k: getattr(via.section, k) for k in ("EI_vertical", "EI_lateral", "GJ")}
     return [plan_pem(c, n_jobs=n_jobs, psd_outputs=(), block_columns=block_columns, first_share=first_share,
                      out_dir=None if plan.folder is None else plan.folder / ERROR_FOLDER / part, resume=resume)
-            for part, c in refined_cases(plan.case).items()]
+            for part, c in refined_cases(plan.case, window_section=section).items()]

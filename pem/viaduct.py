@@ -46,7 +46,12 @@ Outputs
 A named output of span s (its mid-span, :mod:`pem.outputs`) is the window's shape at
 x − k p while span s is in the window (k < s <= k + n_window) and zero outside it: at rest
 before the window reaches it, and its free vibration after the train has left, once the window
-has moved on, is not followed.
+has moved on, is not followed.  A step evaluates the deck rows of the window's spans and of the
+span just behind it, whose low-pass filter (:mod:`pem.deck`) decays freely from its last input
+until the window moves on again; from then on that row is zero, a cut of the filter's free decay
+over one span's passage, ||Φ_f^k|| with k = p / (V dt) steps (1.3e-10 for the paper's filter at
+300 km/h).  The PEM keeps each step's sums in the window's rows and places them in the spans'
+rows at the end, so a step's work and memory do not grow with the viaduct's length.
 
 Accuracy
 --------

@@ -328,8 +328,10 @@ def _error_kinds(errors) -> pd.DataFrame:
     rows = df.loc[df.groupby("kind", sort=False)["worst"].idxmax()]
     out = pd.DataFrame({"output kind": rows["kind"], "worst output": rows["output"]})
     for col, label in (("std_error", "σ [%]"), ("std_error_time", "σ, step [%]"),
-                       ("std_error_grid", "σ, grid [%]"), ("mean_error", "mean [%]")):
-        out[label] = 100 * rows[col].to_numpy()
+                       ("std_error_grid", "σ, grid [%]"), ("std_error_window", "σ, window [%]"),
+                       ("mean_error", "mean [%]")):
+        if col in rows:  # the window's on a viaduct only
+            out[label] = 100 * rows[col].to_numpy()
     out["above 1 %"] = np.where(rows["worst"].to_numpy() > FLAG_LEVEL, "FLAG", "")
     return out
 

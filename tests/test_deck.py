@@ -67,6 +67,30 @@ def test_filter_converges_to_the_analog_filter():
     assert err[0][3] < 1e-3  # 100 Hz at dt = 1 ms
 
 
+def test_shifted_signals_keep_their_own_filters():
+    """Shifting a state's signals by two along an axis (a viaduct's deck rows moving with its
+    window) gives signal j the filter of signal j + 2 and the last two a filter at rest: the same
+    bits as filtering every signal alone, the two new ones zero until the shift."""
+    lp = LowPassFilter.butterworth(4, 30.0, DT)
+    x = np.random.default_rng(2).standard_normal((3, 8, 400))
+    x[:, 6:, :150] = 0.0  # signals 6 and 7 enter at the shift
+    alone = lp.state((3, 8))
+    ref = x.copy()
+    for i in range(x.shape[-1]):
+        alone.step(ref[..., i])
+    shifted = lp.state((3, 6))
+    got = np.empty((3, 6, 400))
+    for i in range(x.shape[-1]):
+        if i == 150:
+            shifted.shift(1, 2)
+        got[..., i] = x[:, :6, i] if i < 150 else x[:, 2:, i]
+        shifted.step(got[..., i])
+    assert np.array_equal(got[..., :150], ref[:, :6, :150])
+    assert np.array_equal(got[..., 150:], ref[:, 2:, 150:])
+    with pytest.raises(ValueError, match="count = -1"):
+        shifted.shift(1, -1)
+
+
 def test_filter_state_is_the_recursion_of_the_discretised_system():
     """Stepped through a random signal (a batch of signals in one state), the state gives scipy's
     simulation of its own first-order-hold system, in float64 to rounding and float32 to its

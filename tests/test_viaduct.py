@@ -14,12 +14,17 @@ import re
 
 import numpy as np
 import pytest
+import xarray as xr
 
+from montecarlo.gates import accuracy_gates
+from montecarlo.runner import run_mc
 from pem import model as model_mod
 from pem.bridge import BridgeModes
 from pem.bridge_fe import build_fe
 from pem.case import CaseError, load_case
-from pem.pseudo_excitation import run_pem
+from pem.discretisation import ErrorEstimate, refined_cases
+from pem.pseudo_excitation import PseudoExcitation, run_pem
+from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 from pem.summary import model_summary
 from pem.viaduct import KINDS, Viaduct, window_size
 from reliability.commands import modes_table, run_bridge_export
@@ -192,3 +197,105 @@ def test_the_commands_read_a_viaduct():
     with pytest.raises(CaseError) as info:
         run_bridge_export(case, "unused")
     assert str(info.value).startswith("bridge.window_spans = 2: a viaduct's moving window is no modal file")
+
+
+@pytest.mark.slow
+def test_pem_on_a_viaduct_is_the_sum_over_its_columns_of_every_spans_rows():
+    """The PEM evaluates, at each step, only the deck rows of the window's spans and of the span
+    behind it, and adds the sums of each step in its window's rows. The reference here keeps a
+    row and a deck filter for every span at every step: the pseudo-excitation columns integrated
+    one by one (double precision), the deck rows projected on every span's shape of the step's
+    window and filtered, then sigma, sigma' and cov(y, y') summed over the columns. They agree
+    to round-off but for the filtered acceleration of a span the window has left twice, which
+    the PEM sets to zero: the filter's free decay over one span's passage (bounded by
+    ||Phi^k||, k the steps of that passage)."""
+    case = load_case("paper", [*TEN, "track.n_frequencies=16", "bridge.window_spans=1",
+                               "analysis.precision=float64", "analysis.duration=3"])
+    res = run_pem(case)
+    model = model_mod.build_model(case)
+    sys_, outs = model.system, model.outputs
+    via = sys_.viaduct
+    grid, spectra = frequency_grid(case), track_spectra(case)
+    amp = np.array([np.sqrt(spectra[r](grid.n) * grid.dn) for r in IRREGULARITY_TYPES])
+    pe = PseudoExcitation(np.tile(grid.n, (3, 1)), amp, [CONTACT_COMPONENT[r] for r in IRREGULARITY_TYPES],
+                          sys_.axle_positions0[0], sys_.speed, deterministic=False)
+    deck = slice(outs.index("span1_deck_acc_z"), outs.index("span1_deck_acc_z") + via.n_spans)
+    assert outs.n_step == len(outs.names) - via.n_spans + via.n_window + 1  # a step's rows: the window's
+    x = np.array([via.midspan(s) for s in range(1, via.n_spans + 1)])
+    stream, filt = outs.stream(), None
+    Y = []
+    for st in sys_.integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe, dtype=np.float64):
+        y = stream.evaluate(st).copy()
+        _, acc = st.project_q(via.track_shapes(x, sys_.window_start(st.t))[0], 0)
+        if filt is None:
+            filt = outs.deck_filter.state(acc.shape)
+        filt.step(acc)
+        y[deck] = acc[0]
+        Y.append(y)
+    Y = np.array(Y)  # (n_t, n_outputs, n_columns)
+    dt = sys_.dt
+    dY = np.empty_like(Y)
+    dY[1:-1] = (Y[2:] - Y[:-2]) / (2 * dt)
+    dY[0], dY[-1] = (Y[1] - Y[0]) / dt, (Y[-1] - Y[-2]) / dt
+    ref = {"std": np.sqrt((Y**2).sum(-1)).T, "std_rate": np.sqrt((dY**2).sum(-1)).T,
+           "cov_rate": (Y * dY).sum(-1).T}
+    k = int(via.pitch / (sys_.speed * dt))
+    decay = np.linalg.norm(np.linalg.matrix_power(outs.deck_filter.phi, k), 2)
+    assert decay < 1e-6
+    for name, r in ref.items():
+        got = np.asarray(getattr(res, name))
+        scale = np.abs(r).max(axis=1)
+        err = np.abs(got - r).max(axis=1) / scale
+        assert err[np.arange(len(err)) < deck.start].max() < 1e-9, name  # bridge, section centre
+        assert err[deck.stop:].max() < 1e-9, name  # cars and wheels
+        assert err[deck].max() < 1e-9 + decay, (name, err[deck].max(), decay)
+
+
+@pytest.mark.slow
+def test_error_estimate_of_a_window_adds_one_span_on_each_side(tmp_path):
+    """On a viaduct's window the error estimate has a third refined run, of one more
+    ``bridge.window_spans`` with the window's section given: its part is sigma_w / sigma_w+1 - 1
+    of that run, computed on its own here, and it enters std_error and the report's table."""
+    case = load_case("paper", [*TEN, "track.n_frequencies=8", "bridge.window_spans=1", "analysis.duration=1.2"])
+    res = run_pem(case, error_estimate=True, out_dir=tmp_path)
+    via = model_mod.case_bridge(case)
+    refined = refined_cases(case, window_section={k: getattr(via.section, k)
+                                                  for k in ("EI_vertical", "EI_lateral", "GJ")})
+    assert refined["window"]["bridge"]["window_spans"] == 2
+    wider = run_pem(refined["window"], psd_outputs=())
+    assert model_mod.case_bridge(refined["window"]).n_window == via.n_window + 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(wider.std > 0, res.std / wider.std - 1, 0.0)
+    e = res.errors
+    np.testing.assert_allclose(e.std_window, rel, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(e.mean_window, res.mean - wider.mean, rtol=0, atol=1e-12 * np.abs(res.mean).max())
+    assert np.all(e.std_error <= e.std_error_time + e.std_error_grid + e.std_error_window + 1e-15)
+    assert e.std_error_window.max() > 1e-3  # one more span does change sigma here
+    assert "std_error_window" in e.to_dataframe().columns
+    back = pem_result_errors(tmp_path / "pem.nc")
+    assert np.array_equal(back.std_error_window, e.std_error_window)
+
+
+def pem_result_errors(path):
+    """The error estimate read back from a ``pem.nc``."""
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        return ErrorEstimate.from_dataset(ds.load())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("piers,bridge_outputs", [(STIFF_PIERS, True), ((), False)],
+                         ids=["stiff-piers-every-output", "paper-piers-vehicle"])
+def test_monte_carlo_on_a_window_passes_the_gates_and_they_have_power(piers, bridge_outputs):
+    """Monte Carlo runs on the same window as the PEM (100 samples, fixed seed): its gates against
+    the PEM pass for every output on piers that barely move, and for the vehicle's outputs on the
+    paper's piers (where the bridge's accelerations carry the window's moves, pem.viaduct,
+    Accuracy); with the PEM sigma 10 % too large or too small, at least half of them fail."""
+    case = load_case("paper", [*TEN, *piers, "bridge.window_spans=2"])
+    pem, mc = run_pem(case, n_jobs=2), run_mc(case, 100, seed=11, n_jobs=2)
+    names = [n for n in mc.history_names if bridge_outputs or not n.startswith(("bridge_", "span"))]
+    assert len(names) >= 6 and any(n.startswith("bridge_") for n in names) == bridge_outputs
+    gates = accuracy_gates(pem, mc, outputs=names)
+    assert all(g.passed for g in gates), [g.as_dict() for g in gates if not g.passed]
+    for scale in (1.1, 0.9):
+        failed = [g.output for g in accuracy_gates(pem, mc, outputs=names, sigma_scale=scale) if not g.passed]
+        assert len(failed) >= len(gates) // 2, (scale, failed)
