@@ -89,7 +89,13 @@ def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, d
         "grid": ("track", "n_frequencies", 2 * int(case["track"]["n_frequencies"])),
     }
     if window_section is not None:
-        refine["window"] = ("bridge", "window_spans", int(case["bridge"]["window_spans"]) + 1)
+        w, most = int(case["bridge"]["window_spans"]), case_mod.SCHEMA["bridge"]["window_spans"].hi
+        if w >= most:
+            raise case_mod.ParameterError(
+                [("bridge.window_spans", str(w)), ("error_estimate", None)],
+                f"the window's error estimate runs a window of one more span on each side, so "
+                f"bridge.window_spans must be at most {most - 1}")
+        refine["window"] = ("bridge", "window_spans", w + 1)
     out = {}
     for part, (table, key, value) in refine.items():
         c = copy.deepcopy(case)

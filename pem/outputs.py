@@ -261,6 +261,9 @@ class OutputStream:
             raise ValueError(f"out has shape {out.shape}: must be {shape}")
         step = out
         if o.window is not None:
+            if n_units is not None:  # expand would copy the mirrored units' stale rows
+                raise ValueError("n_units on a viaduct's window: evaluate_by_column writes the advanced "
+                                 "units' rows alone")
             if self._scratch is None:
                 self._scratch = np.empty((S, o.n_step, W))
             step = self._scratch

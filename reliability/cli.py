@@ -466,7 +466,7 @@ def _os_message(exc: OSError) -> str:
 
 #: The library's parameter names -> this command line's options (:class:`pem.case.ParameterError`).
 OPTION_OF = {"speeds_kmh": "--speeds", "n_samples": "--samples", "resume": "--resume", "backend": "--backend",
-             "length": "--length", "dx": "--dx"}
+             "length": "--length", "dx": "--dx", "error_estimate": "--error-estimate"}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

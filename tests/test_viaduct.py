@@ -21,7 +21,7 @@ from montecarlo.runner import run_mc
 from pem import model as model_mod
 from pem.bridge import BridgeModes
 from pem.bridge_fe import build_fe
-from pem.case import CaseError, load_case
+from pem.case import CaseError, ParameterError, load_case
 from pem.discretisation import ErrorEstimate, refined_cases
 from pem.pseudo_excitation import PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
@@ -299,3 +299,11 @@ def test_monte_carlo_on_a_window_passes_the_gates_and_they_have_power(piers, bri
     for scale in (1.1, 0.9):
         failed = [g.output for g in accuracy_gates(pem, mc, outputs=names, sigma_scale=scale) if not g.passed]
         assert len(failed) >= len(gates) // 2, (scale, failed)
+
+
+def test_the_window_estimate_needs_one_more_window_span_to_be_allowed():
+    """The window's part of the error estimate runs w + 1: at the key's bound that is refused in
+    one line naming the key and the estimate."""
+    case = load_case("paper", ["bridge.n_spans=300", "bridge.window_spans=50"])
+    with pytest.raises(ParameterError, match=r"^bridge\.window_spans = 50, error_estimate: .* at most 49$"):
+        refined_cases(case, window_section={"EI_vertical": 1e11, "EI_lateral": 1e12, "GJ": 1e11})
