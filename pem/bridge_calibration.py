@@ -45,8 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .bridge_fe import (CLASS_NAMES, CLASSES, BridgeModelError, BridgeParameters, FEModel, SpanSection, build_fe,
-                        dense_block,
-                        eigenmodes, first_of_class, plane_partitions, span_closed_form_section,
+                        dense_block, eigenmodes, first_of_class, plane_partitions, span_closed_form_section,
                         strain_energy_fractions)
 
 __all__ = ["calibrate", "calibrate_section", "calibration_report", "clear_cache"]

@@ -188,7 +188,7 @@ class BridgeParameters:
             raise ValueError(f"girders {list(girders)} must be positive and sum to n_spans = {self.n_spans}")
         # every span its own girder is the default, ()
         object.__setattr__(self, "girders", () if set(girders) == {1} else girders)
-        for name in ("EI_vertical", "EI_lateral", "GJ"):
+        for name in SECTION_KEYS:
             value = getattr(self, name)
             if value is not None:
                 if not float(value) > 0:
@@ -272,6 +272,11 @@ class SpanSection:
     m: float
     I_m: float
 
+    def stiffnesses(self) -> dict[str, float]:
+        """The stiffnesses a case can give instead of calibrating them (``bridge.section``'s
+        keys, :data:`pem.closed_forms.SECTION_KEYS`)."""
+        return {k: getattr(self, k) for k in SECTION_KEYS}
+
 
 def span_closed_form_section(p: BridgeParameters) -> SpanSection:
     """Closed-form starting values from the target frequencies (docs/paper_corrections.md,
@@ -310,8 +315,9 @@ class FEModel:
     Full DOF of node n, component d (0..5 = ux, uy, uz, rx, ry, rz): 6n + d.
     ``T`` (sparse, n_full × n_reduced) maps reduced to full DOFs; ``master_dofs[j]`` is the full DOF
     that reduced DOF j is.  ``M``, ``K`` and ``K_components[c]`` (c in :data:`CLASSES`) are reduced
-    and sparse (CSR; :func:`dense_block` takes a dense block of one): K = Σ_c K_components[c].  Element data (global, full DOFs) allow per-element strain
-    energies: ``element_K[e]`` (12×12), ``element_dofs[e]`` (12 full DOF indices).
+    and sparse (CSR; :func:`dense_block` takes a dense block of one): K = Σ_c K_components[c].
+    Element data (global, full DOFs) allow per-element strain energies: ``element_K[e]``
+    (12×12), ``element_dofs[e]`` (12 full DOF indices).
     """
 
     parameters: BridgeParameters

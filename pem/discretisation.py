@@ -84,9 +84,9 @@ def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, d
     moving window, whose span section this is: ``bridge.section``'s keys) ``"window"`` with one
     more ``bridge.window_spans`` and that section given, so that the two windows differ by
     their length alone (a window calibrates its section on a bridge of its own length)."""
-    refine = {
-        "time": ("analysis", "dt", float(case["analysis"]["dt"]) / 2),
-        "grid": ("track", "n_frequencies", 2 * int(case["track"]["n_frequencies"])),
+    refine = {  # part -> (table, key, value) of each change
+        "time": [("analysis", "dt", float(case["analysis"]["dt"]) / 2)],
+        "grid": [("track", "n_frequencies", 2 * int(case["track"]["n_frequencies"]))],
     }
     if window_section is not None:
         w, most = int(case["bridge"]["window_spans"]), case_mod.SCHEMA["bridge"]["window_spans"].hi
@@ -95,13 +95,12 @@ def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, d
                 [("bridge.window_spans", str(w)), ("error_estimate", None)],
                 f"the window's error estimate runs a window of one more span on each side, so "
                 f"bridge.window_spans must be at most {most - 1}")
-        refine["window"] = ("bridge", "window_spans", w + 1)
+        refine["window"] = [("bridge", "window_spans", w + 1), ("bridge", "section", dict(window_section))]
     out = {}
-    for part, (table, key, value) in refine.items():
+    for part, changes in refine.items():
         c = copy.deepcopy(case)
-        c[table][key] = value
-        if part == "window":
-            c["bridge"]["section"] = dict(window_section)
+        for table, key, value in changes:
+            c[table][key] = value
         out[part] = case_mod.validate_case(c)
     return out
 

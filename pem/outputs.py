@@ -38,6 +38,9 @@ _BRIDGE = (
     ("bridge_acc_rx", "rad s-2", "mid-span torsional acceleration"),
 )
 _DECK = ("deck_acc_z", "m s-2", "filtered vertical deck acceleration under the track")
+#: The row of ``bridge_deck_acc_z`` (after the section centre's) and of the first span's deck row.
+_REPORTED_DECK = len(_BRIDGE)
+_FIRST_DECK = _REPORTED_DECK + 1
 _CAR = (
     ("acc_z", "m s-2", "car body vertical acceleration"),
     ("acc_y", "m s-2", "car body lateral acceleration"),
@@ -96,6 +99,12 @@ class OutputSet:
         (-1 at the viaduct's first window: a row of no span, always zero); 0 without a window."""
         return 0 if self.window is None else int(start) - 1
 
+    def _deck_spans(self, start: int) -> tuple[np.ndarray, np.ndarray]:
+        """The 0-based spans of a step's deck rows at window start ``start``, and which of them
+        are spans of the bridge."""
+        spans = self.deck_first(start) + np.arange(self.deck_slots)
+        return spans, (spans >= 0) & (spans < len(self.deck_shapes))
+
     @property
     def n_step(self) -> int:
         """Outputs of a step in the step layout (:meth:`step_rows`): the named outputs with the
@@ -114,7 +123,7 @@ class OutputSet:
         then ``bridge_deck_acc_z`` and the :attr:`deck_slots` deck rows."""
         if self.bridge_shapes is None:
             return 0
-        return 6 + (0 if self.deck_shapes is None else 1 + self.deck_slots)
+        return len(_BRIDGE) + (0 if self.deck_shapes is None else 1 + self.deck_slots)
 
     def step_rows(self, start: int = 0) -> np.ndarray:
         """(n_step,) int: the index in :attr:`names` of each output of the step layout at window
@@ -123,17 +132,17 @@ class OutputSet:
         rows = np.arange(self.n_step)
         if self.window is None or self.deck_shapes is None:
             return rows
-        n_deck = len(self.deck_shapes)
-        spans = self.deck_first(start) + np.arange(self.deck_slots)
-        rows[7:7 + self.deck_slots] = np.where((spans >= 0) & (spans < n_deck), 7 + spans, -1)
-        rows[7 + self.deck_slots:] += n_deck - self.deck_slots
+        spans, some = self._deck_spans(start)
+        a, b = _FIRST_DECK, _FIRST_DECK + self.deck_slots
+        rows[a:b] = np.where(some, a + spans, -1)
+        rows[b:] += len(self.deck_shapes) - self.deck_slots
         return rows
 
     def step_index(self, name: str) -> int:
         """The row of output ``name`` in the step layout; a ValueError for a span's deck row of a
         viaduct, whose row there moves with the window."""
         i = self.index(name)
-        if self.window is not None and 7 <= i < 7 + len(self.deck_shapes):
+        if self.window is not None and _FIRST_DECK <= i < _FIRST_DECK + len(self.deck_shapes):
             raise ValueError(f"{name}: a span's deck row of a viaduct has no fixed row at each step; "
                              f"bridge_deck_acc_z is that of the reported span (outputs.span)")
         return int(np.flatnonzero(self.step_rows() == i)[0])
@@ -156,19 +165,18 @@ class OutputSet:
         """Move the deck rows of outputs ``y`` of the step layout (rows along ``axis``) on with a
         window that moved ``count`` >= 0 spans, in place: row j takes row j + count, the last
         ``count`` rows (spans the window enters) are zero."""
-        a, n, count = 7, self.deck_slots, int(count)
+        a, n, count = _FIRST_DECK, self.deck_slots, int(count)
         rows = np.moveaxis(y, axis, 0)
         keep = max(n - count, 0)
         rows[a:a + keep] = rows[a + count:a + count + keep]
         rows[a + keep:a + n] = 0.0
 
-    def expand(self, y: np.ndarray, start: int, out: np.ndarray) -> np.ndarray:
-        """Outputs ``y`` of the step layout at window start ``start`` (rows along axis 1) into
-        ``out``, the named outputs' layout: the deck rows of spans outside the step's rows zero."""
-        rows = self.step_rows(start)
+    def expand(self, y: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Outputs ``y`` of the step layout whose rows are ``rows`` (:meth:`step_rows`; along
+        axis 1) into ``out``, the named outputs' layout: the deck rows of spans outside the step's
+        rows zero."""
         ok = rows >= 0
-        i = self.n_bridge - self.deck_slots
-        out[:, i:i + len(self.deck_shapes)] = 0.0
+        out[:, _FIRST_DECK:_FIRST_DECK + len(self.deck_shapes)] = 0.0
         out[:, rows[ok]] = y[:, ok]
         return out
 
@@ -207,8 +215,7 @@ class OutputSet:
         if self.window is not None:
             via, x = self.window.viaduct, self.window.deck_x
             sec = via.section_shapes(np.array([self.midspan_x]), start)[[2, 1, 3], 0, :]
-            spans = self.deck_first(start) + np.arange(self.deck_slots)
-            some = (spans >= 0) & (spans < x.size)
+            spans, some = self._deck_spans(start)
             deck = via.track_shapes(x[np.clip(spans, 0, x.size - 1)], start)[0] * some[:, None]
             rows = [sec, deck]
         else:
@@ -235,10 +242,12 @@ class OutputStream:
     def __init__(self, outputs: OutputSet):
         self.outputs = outputs
         self._shapes = None  # OutputSet.projection in the columns' precision
-        #: the viaduct window's start of the last step evaluated (0 on any other bridge)
-        self.start = 0
+        #: the viaduct window's start of the last step evaluated (0 on any other bridge), and the
+        #: spans it moved on at that step
+        self.start, self.moved = 0, 0
         self._deck = None
         self._scratch = None  # a step's outputs in the step layout (on a viaduct)
+        self._rows = None  # OutputSet.step_rows at self.start (on a viaduct)
         self._next = 0  # the step expected next
 
     def evaluate(self, st: StepState) -> np.ndarray:
@@ -269,7 +278,7 @@ class OutputStream:
             step = self._scratch
         i = o.n_other
         self._evaluate(st, step[:, :i], step[:, i:].reshape(S, -1, 3, W), n_units)
-        return out if step is out else o.expand(step, self.start, out)
+        return out if step is out else o.expand(step, self._rows, out)
 
     def evaluate_by_column(self, st: StepState, T: np.ndarray, Tw: np.ndarray,
                            n_units: int | None = None) -> None:
@@ -293,20 +302,22 @@ class OutputStream:
         i = o.n_bridge
         if i:  # displacements, accelerations and the spans' deck accelerations
             start = o.window_start(st.t)
-            if self._shapes is None or start != self.start:
+            self.moved = start - self.start if self._shapes is not None else 0
+            if self._shapes is None or self.moved:
                 if self._deck is not None:  # the deck rows move on with the window
-                    self._deck.shift(1, start - self.start)
+                    self._deck.shift(1, self.moved)
                 self._shapes, self.start = o.projection(st.aq_slabs.dtype, start), start
+                self._rows = o.step_rows(start)
             other[:, 0:3], acc = st.project_q(self._shapes, 3)
             other[:, 3:6] = acc[:, :3]
             if o.deck_shapes is not None:
-                deck = other[:, 7:i]
+                deck = other[:, _FIRST_DECK:i]
                 deck[...] = acc[:, 3:]
                 if self._deck is None:
                     self._deck = o.deck_filter.state(deck.shape, deck.dtype)
                 self._deck.step(deck)
                 slot = o.deck_span - o.deck_first(start)
-                other[:, 6] = deck[:, slot] if 0 <= slot < o.deck_slots else 0.0
+                other[:, _REPORTED_DECK] = deck[:, slot] if 0 <= slot < o.deck_slots else 0.0
         n_u = af.shape[2]
         n = n_u if n_units is None else n_units
         if o.car_dofs.size:

@@ -388,7 +388,6 @@ class _Block:
         self.mirrored = [None, None]  # mirrored_from of the last two steps (None: all advanced)
         self.row_map = None  # output rows -> the rows they mirror at this step
         self._map_of = None
-        self.start = None  # the viaduct window's start of the last step (OutputStream.start)
 
     def _mirror_map(self, m: int) -> np.ndarray:
         """Output row -> itself, or for the rows of units m .. U - 1 the same row of unit m - 1."""
@@ -437,10 +436,9 @@ class _Block:
         m = st.mirrored_from
         T0, T1, T2 = (self.ring[(i - lag) % 3] for lag in range(3))
         self.stream.evaluate_by_column(st, *T0, n_units=m)
-        if self.start is not None and self.stream.start != self.start:
+        if self.stream.moved:
             for T, _ in (T1, T2):
-                self.outs.shift_deck_rows(T, self.stream.start - self.start, axis=2)
-        self.start = self.stream.start
+                self.outs.shift_deck_rows(T, self.stream.moved, axis=2)
         for Tl, ml, lag in zip((T1, T2), self.mirrored, (1, 2)):
             if ml is not None and i - lag >= 0 and (m is None or m > ml):
                 stop = self.U if m is None else m  # units advanced now that were mirrored then
@@ -543,7 +541,7 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
             for b, st in zip(blocks, states):
                 b.step(st)
             i = states[0].step
-            starts[i] = blocks[0].start
+            starts[i] = blocks[0].stream.start
             deposit(i, part[CENTRAL])
             if i == 1:
                 deposit(n_t, part[FIRST])
@@ -900,7 +898,7 @@ def error_plans(plan: PEMPlan, *, n_jobs: int = 1, block_columns: int = BLOCK_CO
     the step's, the grid's and on a viaduct the window's), without PSDs, in ``ERROR_FOLDER/time``,
     ``/grid`` and ``/window`` of its run folder (if it has one)."""
     via = plan.model.system.viaduct
-    section = None if via is None else {k: getattr(via.section, k) for k in ("EI_vertical", "EI_lateral", "GJ")}
+    section = None if via is None else via.section.stiffnesses()
     return [plan_pem(c, n_jobs=n_jobs, psd_outputs=(), block_columns=block_columns, first_share=first_share,
                      out_dir=None if plan.folder is None else plan.folder / ERROR_FOLDER / part, resume=resume)
             for part, c in refined_cases(plan.case, window_section=section).items()]

@@ -359,7 +359,7 @@ def viaduct(parameters: BridgeParameters, train_extent: float, window_spans: int
                          f"viaduct's {p.n_spans} spans: the whole bridge is the model")
     # the section of a bridge of n spans (calibrated, or as given), given to every kind of window
     sec = bridge_modes(dataclasses.replace(p, n_spans=n, span_lengths=())).section
-    given = dict(EI_vertical=sec.EI_vertical, EI_lateral=sec.EI_lateral, GJ=sec.GJ)
+    given = sec.stiffnesses()
     first, middle, last = (bridge_modes(dataclasses.replace(p, n_spans=n, span_lengths=(), end_piers=ends, **given))
                            for ends in ((False, True), (True, True), (True, False)))
     kinds = (first, middle, last)

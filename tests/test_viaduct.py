@@ -259,8 +259,7 @@ def test_error_estimate_of_a_window_adds_one_span_on_each_side(tmp_path):
     case = load_case("paper", [*TEN, "track.n_frequencies=8", "bridge.window_spans=1", "analysis.duration=1.2"])
     res = run_pem(case, error_estimate=True, out_dir=tmp_path)
     via = model_mod.case_bridge(case)
-    refined = refined_cases(case, window_section={k: getattr(via.section, k)
-                                                  for k in ("EI_vertical", "EI_lateral", "GJ")})
+    refined = refined_cases(case, window_section=via.section.stiffnesses())
     assert refined["window"]["bridge"]["window_spans"] == 2
     wider = run_pem(refined["window"], psd_outputs=())
     assert model_mod.case_bridge(refined["window"]).n_window == via.n_window + 2
