@@ -409,6 +409,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "mean_substeps": _count("steps of the deterministic run (the mean) per analysis.dt: the point loads "
                                 "stepping onto each beam end excite the bridge impulsively, which the mean "
                                 "resolves at the finer step (docs/convergence.md)", 1, 16),
+        "window_step": Field("duration", "s", "a viaduct's window (bridge.window_spans) moves on at the multiples "
+                             "of this step, a whole multiple of analysis.dt, or \"auto\": analysis.dt (the error "
+                             "estimate's run at half the step keeps it, so it moves the window at the same instants)",
+                             lo=0.0, hi=0.1, lo_open=True),
         "precision": Field("str", "-", "floating-point precision of the PEM and Monte Carlo columns "
                            "(the deterministic command runs in float64)", choices=("float32", "float64")),
         "duration": Field("duration", "s", 'analysis duration, or "auto": until the last wheelset has left the bridge',
@@ -852,6 +856,12 @@ def _check_consistency(c: dict) -> None:
             f"analysis.dt = {_fmt(an['dt'])}: too coarse; the highest excitation frequency "
             f"V / track.wavelength_min = {f_max:.6g} Hz (at analysis.speed_kmh = {_fmt(an['speed_kmh'])}) "
             f"needs at least {STEPS_PER_PERIOD} steps per period: dt must be <= {_fmt_down(dt_max)} s")
+
+    if an["window_step"] != "auto":
+        ratio = an["window_step"] / an["dt"]
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise CaseError(f"analysis.window_step = {_fmt(an['window_step'])}: must be a whole multiple of "
+                            f"analysis.dt = {_fmt(an['dt'])} s (or \"auto\")")
 
     if an["duration"] != "auto" and not an["duration"] > an["dt"]:
         raise CaseError(f"analysis.duration = {_fmt(an['duration'])}: must be > analysis.dt = "

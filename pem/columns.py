@@ -94,10 +94,15 @@ class StepState:
     and velocities, x = x~ + beta dt^2 a and v = v~ + dt/2 a, are formed when first asked for
     (the vehicle's from its work rows, ``pred_f = (Z, (rows of x~, rows of v~))``).
     The arrays are reused by the next step: copy what you keep.
+
+    ``aq_restart`` (n_slabs, n_modes, slab_width): on a step at whose start a viaduct's window
+    moved on, the modal accelerations at that start in the new window (Eq. (W.4) of
+    :mod:`pem.viaduct`), the right-hand limit of the accelerations there; None on other steps.
     """
 
-    def __init__(self, step, t, af, Q, lam, pred_f, beta_dt2, gamma_dt, mirror=None):
+    def __init__(self, step, t, af, Q, lam, pred_f, beta_dt2, gamma_dt, mirror=None, aq_restart=None):
         self.step, self.t = step, t
+        self.aq_restart = aq_restart
         self._af, self._lam = af, lam
         self._Q = Q  # (n_slabs, 3, n_modes, W): [a_q; x~_q; v~_q]
         self.aq_slabs = Q[:, 0]

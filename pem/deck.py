@@ -37,6 +37,14 @@ In the state xi_n = x_n - g_1 u_n this is the recursion
     y_n = c~^T xi_n + d u_n,   xi_{n+1} = Phi xi_n + e u_n,
     d = c~^T g_1 - (h^2/12) c^T A b,   e = Phi g_1 + g_0 - g_1.                         (D.4)
 
+An input that jumps at a step's instant t_n, from u_n^- (the value the recursion took there)
+to u_n^+ (the right-hand limit, the start of the interpolation to u_{n+1}), leaves the analog
+state x_n as it is and changes the next one by (g_0 - g_1)(u_n^+ - u_n^-), so
+
+    xi_{n+1} <- xi_{n+1} + (g_0 - g_1) (u_n^+ - u_n^-)                                   (D.6)
+
+keeps the filter exact for the piecewise linear input with that jump.
+
 No frequency is warped: the discrete filter is the analog one acting on the interpolated input,
 whose spectrum holds the input's frequency f and its images f + k/dt, each weighted by the
 interpolation kernel's transform sinc^2, and then the output's correction.  Its response to a
@@ -127,7 +135,8 @@ class LowPassFilter:
     for the interpolation's loss: Eqs. (D.2)-(D.4).
 
     ``phi`` (N, N), ``e``, ``c`` (N,) and ``d`` are the recursion's coefficients (D.4); ``g1``
-    (N,) gives its start at rest, xi_0 = -g_1 u_0.
+    (N,) gives its start at rest, xi_0 = -g_1 u_0; ``jump`` (N,), g_0 - g_1, the state's change
+    per unit jump of the input at a step's instant (D.6).
     """
 
     order: int
@@ -138,6 +147,7 @@ class LowPassFilter:
     c: np.ndarray
     d: float
     g1: np.ndarray
+    jump: np.ndarray
 
     @classmethod
     def butterworth(cls, order: int, cutoff: float, dt: float) -> "LowPassFilter":
@@ -166,7 +176,8 @@ class LowPassFilter:
         phi, g0, g1 = E[:N, :N], E[:N, N], E[:N, N + 1]
         k = h * h / 12.0  # the output's correction (1 - dt^2/12 d^2/dt^2), in scaled time
         c_out = c - k * (A @ A).T @ c
-        return cls(order, cutoff, dt, phi, phi @ g1 + g0 - g1, c_out, float(c_out @ g1 - k * (c @ A @ b)), g1)
+        return cls(order, cutoff, dt, phi, phi @ g1 + g0 - g1, c_out, float(c_out @ g1 - k * (c @ A @ b)), g1,
+                   g0 - g1)
 
     def analog_magnitude(self, frequency) -> np.ndarray:
         """|H_a| of the analog filter at ``frequency`` (Hz), Eq. (D.2)."""
@@ -216,6 +227,7 @@ class FilterState:
         self._view = (1,) * (3 - len(self.shape)) + self.shape  # the kernel's three axes
         cast = lambda a: np.ascontiguousarray(a, self.dtype)
         self._phi, self._e, self._c, self._g1 = cast(lowpass.phi), cast(lowpass.e), cast(lowpass.c), cast(lowpass.g1)
+        self._jump = cast(lowpass.jump)
         self._d = self.dtype.type(lowpass.d)
         self._xi = np.zeros((lowpass.order,) + self._view, self.dtype)
         self._started = False
@@ -238,6 +250,15 @@ class FilterState:
         n = xi.shape[0]
         xi[:max(n - count, 0)] = xi[count:]
         xi[max(n - count, 0):] = 0.0
+
+    def input_jump(self, delta: np.ndarray) -> None:
+        """The signals' inputs jump at the instant of the last step filtered, by ``delta`` (the
+        state's shape): from the value filtered then to ``delta`` more, from which the input runs
+        on to the next step's value (Eq. (D.6))."""
+        if not self._started:
+            raise ValueError("input_jump before the first step: the filter starts at rest from its first value")
+        delta = np.asarray(delta, self.dtype).reshape(self._view)
+        self._xi += self._jump.reshape((-1,) + (1,) * 3) * delta
 
     def step(self, x: np.ndarray) -> None:
         """Filter one step in place: ``x`` (the state's shape) becomes the filtered value."""

@@ -79,7 +79,8 @@ def _richardson(order: int) -> float:
 
 def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, dict]:
     """The validated cases of the refined runs: ``"time"`` at half of ``analysis.dt`` (the
-    mean's substeps as they are, so the mean's step halves too), ``"grid"`` with twice
+    mean's substeps as they are, so the mean's step halves too; a viaduct's window moving at the
+    same instants, ``analysis.window_step`` kept), ``"grid"`` with twice
     ``track.n_frequencies``, and with ``window_section`` (the case's bridge is a viaduct's
     moving window, whose span section this is: ``bridge.section``'s keys) ``"window"`` with one
     more ``bridge.window_spans`` and that section given, so that the two windows differ by
@@ -89,6 +90,9 @@ def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, d
         "grid": [("track", "n_frequencies", 2 * int(case["track"]["n_frequencies"]))],
     }
     if window_section is not None:
+        an = case["analysis"]
+        kept = float(an["dt"]) if an["window_step"] == "auto" else float(an["window_step"])
+        refine["time"].append(("analysis", "window_step", kept))
         w, most = int(case["bridge"]["window_spans"]), case_mod.SCHEMA["bridge"]["window_spans"].hi
         if w >= most:
             raise case_mod.ParameterError(

@@ -89,11 +89,13 @@ mirrored units (``StepState.mirrored_from``, :meth:`StepState.advanced`). Exact 
 (tests/test_pem.py); Monte Carlo columns (random irregularity, not a phase) and runs from a given
 initial state advance every unit.
 
-A viaduct's window (:mod:`pem.viaduct`): at a step where the window has moved on (its start a
-function of t alone), the modal predictors of every column are first carried into the new
-window, [x~_q; v~_q] <- P [x~_q; v~_q] (Eq. (W.3)), and d0 follows from them; the step then runs
-on the constants of the new window's kind (its modes' c_i, omega_i^2 and D_i, and its bridge
-solve), and the rail map gives Gamma in the window's coordinates.
+A viaduct's window (:mod:`pem.viaduct`): at a step whose start is an instant where the window
+moves on (its start a function of t alone), the modal state of the step's start in every
+column is carried into the new window and restarted there (Eq. (W.4)): x_q and v_q by P
+(Eq. (W.3)), a_q from the new window's modal equations with the contact forces of that
+instant; the predictors and d0 follow from them. The step then runs on the constants of the
+new window's kind (its modes' c_i, omega_i^2 and D_i, and its bridge solve), and the rail map
+gives Gamma in the window's coordinates.
 
 Column blocks: integrations of several column blocks of one system can run in lockstep (one step
 of each in turn, as :mod:`pem.pseudo_excitation` does to keep a block's working set in cache,
@@ -517,6 +519,7 @@ class ColumnStepper:
         self.modes_flat = [Qk.reshape(S, 3, nm * W) for Qk in self.modes]
         self.wheels = None
         self.window = system.window_start(0.0)  # the viaduct window's start (pem.viaduct)
+        self.restart = None  # a_q at the start of a step where the window moved, in the new window
         # predictors of step 1 (later steps get theirs at the end of the step before)
         kernels.predict_rows(self.work_flat[0], self.work_flat[1], lay.zx, lay.zv, self.dt, self.dt2)
         kernels.bridge_finish(self.modes_flat[0], self.modes_flat[1], *self.modal, self.bridge_rhs.reshape(S, -1),
@@ -525,8 +528,7 @@ class ColumnStepper:
     def step(self, n: int) -> StepState:
         """Advance every column to step n (t = n dt) and return the state there."""
         t = n * self.system.dt
-        if self.system.viaduct is not None:
-            self.move_window(n, t)
+        moved = self.system.viaduct is not None and self.move_window(n, t)
         ops = self.constants.solve.operators(n, self.dtype)
         self.advance_units(ops.rows, n)
         self.locate_wheels(ops)
@@ -540,7 +542,7 @@ class ColumnStepper:
                                                                self.other)
         c = self.constants
         return StepState(n, t, cur[:, :self.system.unit.n_free], self.modes[n % 2], self.contact,
-                         (cur, self.rows_f), c.beta_dt2, c.gamma_dt, fill)
+                         (cur, self.rows_f), c.beta_dt2, c.gamma_dt, fill, self.restart if moved else None)
 
     def advance_units(self, rows: np.ndarray, n: int) -> None:
         """Start to advance the units that the wheels on the bridge (prescribed ``rows``) need
@@ -562,23 +564,74 @@ class ColumnStepper:
         return tuple(np.repeat(a, W).astype(self.dtype) for a in (c.modal_damping, c.modal_stiffness,
                                                                   1.0 / c.modal_diagonal))
 
-    def move_window(self, n: int, t: float) -> None:
-        """When the viaduct's window moves on (:mod:`pem.viaduct`): the modal predictors of
-        step n in the new window, q' = P q (Eq. (W.3)), and their d0 = -(c v~ + w^2 x~) / D."""
-        k = self.system.window_start(t)
+    def move_window(self, n: int, t: float) -> bool:
+        """When the viaduct's window moves on at the start of step n (:mod:`pem.viaduct`): the
+        modal state of t_{n-1} restarted in the new window (Eq. (W.4)), kept in :attr:`restart`;
+        the predictors of step n from it, x~' = P x~ + (1/2 - beta) dt^2 (a' - P a) and v~' =
+        P v~ + dt/2 (a' - P a), and their d0 = -(c v~ + w^2 x~) / D. Returns whether the window
+        moved."""
+        system = self.system
+        k = system.window_start(t)
         if k == self.window:
-            return
-        P = np.ascontiguousarray(self.system.viaduct.shift(self.window, k), self.dtype)
-        Q = self.modes[n % 2]
+            return False
+        dt = float(system.dt)
+        P = np.ascontiguousarray(system.viaduct.shift(self.window, k), self.dtype)
+        Q, a = self.modes[n % 2], self.modes[(n - 1) % 2][:, 0]  # [a; x~; v~] of step n, a of step n - 1
+        old = self.constants
+        hx, hv = 0.5 * dt * dt - old.beta_dt2, old.gamma_dt  # x~ = x + dt v + hx a, v~ = v + hv a (every kind's)
+        v = Q[:, 2] - hv * a
+        x = Q[:, 1] - dt * v - hx * a
         Q[:, 1:] = P @ Q[:, 1:]
-        constants = self.system.window_constants[self.system.viaduct.kind(k)]
+        constants = system.window_constants[system.viaduct.kind(k)]
         if constants is not self.constants:  # another kind of window
             self.constants = constants
             self.modal = self.modal_constants()
-        nm, W = self.system.n_modes, self.shape[2]
+        restart = self.restarted_accelerations(t - dt, k, P, x, v, a)
+        jump = restart - P @ a
+        Q[:, 1] += hx * jump
+        Q[:, 2] += hv * jump
+        self.restart = restart
+        nm, W = system.n_modes, self.shape[2]
         cb, w2, inv_db = (a.reshape(nm, W) for a in self.modal)
         self.d0[...] = -(cb * Q[:, 2] + w2 * Q[:, 1]) * inv_db
         self.window = k
+        return True
+
+    def restarted_accelerations(self, t: float, start: int, P, x, v, a) -> np.ndarray:
+        """a' of Eq. (W.4): the modal accelerations at time t (the last step's) in the viaduct's
+        window that starts at ``start``, for the modal state ``x``, ``v``, ``a`` of the window the
+        last step ran in carried over by ``P``. The rail under the wheels (the prescribed
+        coordinates X_p = Gamma x, V_p = Gamma v, A_p = Gamma a) goes over to Gamma' P x, ...,
+        which changes the contact forces of Eq. (V.3) by K_pp dX_p + C_pp dV_p + M_p dA_p (the
+        vehicle's free coordinates keep their state), so that with lambda the last step's
+
+            (I + Gamma'^T M_p Gamma') a' = -Gamma'^T (lambda + K_pp dX_p + C_pp dV_p - M_p Gamma a)
+                                           - c' P v - w'^2 P x,
+
+        the coupled system's accelerations at t for that state (as the start-up,
+        :func:`initial_state`, would find them). (n_slabs, n_modes, W), in the columns' dtype."""
+        system, new = self.system, self.constants
+        nf = system.unit.n_free
+        x1, v1 = P @ x, P @ v
+        elastic = new.modal_damping[:, None] * v1 + new.modal_stiffness[:, None] * x1
+        G, rows = system.rail_map(t, start)
+        if not rows.size:
+            return (-elastic).astype(self.dtype)
+        G0, rows0 = system.rail_map(t, self.window)
+        solve = new.solve
+
+        def wheels(Gk, rk, q):  # Gamma q at the wheels on the bridge, in the prescribed layout
+            out = np.zeros(self.contact.shape)
+            out[:, solve.p_row[rk], solve.p_unit[rk]] = Gk @ q
+            return out
+
+        m_p = new.masses[nf:, :, None]
+        lam = (self.contact + by_type(system, lambda u: u.K[nf:, nf:], wheels(G, rows, x1) - wheels(G0, rows0, x))
+               + by_type(system, lambda u: u.C[nf:, nf:], wheels(G, rows, v1) - wheels(G0, rows0, v))
+               - m_p * wheels(G0, rows0, a))
+        jr, ur = solve.p_row[rows], solve.p_unit[rows]
+        lhs = np.eye(system.n_modes) + G.T @ (new.masses[nf:][jr, ur][:, None] * G)
+        return np.linalg.solve(lhs, -(G.T @ lam[:, jr, ur]) - elastic).astype(self.dtype)
 
     def locate_wheels(self, ops) -> None:
         """When the set of wheels on the bridge changes: clear the rail rows of wheels that left it

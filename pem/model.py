@@ -43,7 +43,9 @@ class Model:
     ``system`` and ``outputs`` step at ``analysis.dt`` (the PEM's and the Monte Carlo runner's
     columns); ``mean_system`` and ``mean_outputs`` are the same train on the same bridge at
     ``analysis.dt / analysis.mean_substeps``, for the deterministic run (the mean,
-    :func:`mean_outputs`)."""
+    :func:`mean_outputs`). Both move a viaduct's window at the multiples of
+    ``analysis.window_step`` (``window_step`` of :class:`pem.system.TrainBridgeSystem`), so at
+    the same instants."""
 
     case: dict
     system: TrainBridgeSystem
@@ -259,6 +261,7 @@ def build_model(case: dict) -> Model:
     a, o = case["analysis"], case["outputs"]
     speed = case_mod.speed_ms(case)
     dt, substeps = float(a["dt"]), int(a["mean_substeps"])
+    window_step = dt if a["window_step"] == "auto" else float(a["window_step"])
     with threadpool_limits(1, "blas"):
         unit, unit_positions = _train(case)
         bridge = case_bridge(case)
@@ -267,7 +270,7 @@ def build_model(case: dict) -> Model:
             try:
                 system = TrainBridgeSystem(unit, unit_positions, speed, step, bridge,
                                            load_spread=float(case["track"]["load_spread"]),
-                                           scheme=a["integrator"])
+                                           scheme=a["integrator"], window_step=window_step)
             except TimeStepError as exc:
                 raise _time_step_error(case, exc) from None
             return system, build_outputs(system, int(o["span"]), deck_cutoff=case_mod.deck_cutoff(case),

@@ -237,6 +237,8 @@ class OutputStream:
     row (its input zero, its filtered acceleration decaying) until the window moves again, the
     span it enters starts at rest. So a span's filtered deck acceleration is that of every
     span's filters to within the decay of the filter over one span's passage, and zero after.
+    At the move's instant the deck rows' inputs jump to the accelerations the state restarts
+    from in the new window (``StepState.aq_restart``; Eq. (D.6) of :mod:`pem.deck`).
     """
 
     def __init__(self, outputs: OutputSet):
@@ -246,6 +248,7 @@ class OutputStream:
         #: spans it moved on at that step
         self.start, self.moved = 0, 0
         self._deck = None
+        self._deck_input = None  # on a viaduct: the deck rows' inputs of the last step, unfiltered
         self._scratch = None  # a step's outputs in the step layout (on a viaduct)
         self._rows = None  # OutputSet.step_rows at self.start (on a viaduct)
         self._next = 0  # the step expected next
@@ -315,6 +318,9 @@ class OutputStream:
                 deck[...] = acc[:, 3:]
                 if self._deck is None:
                     self._deck = o.deck_filter.state(deck.shape, deck.dtype)
+                if o.window is not None:
+                    self._restart_deck(st)
+                    self._deck_input[...] = deck
                 self._deck.step(deck)
                 slot = o.deck_span - o.deck_first(start)
                 other[:, _REPORTED_DECK] = deck[:, slot] if 0 <= slot < o.deck_slots else 0.0
@@ -327,6 +333,24 @@ class OutputStream:
         # [P_L, P_R, Q] per wheelset (Eqs. (19)-(21)), one pass over the contact forces
         scalar = lam.dtype.type
         wheel_forces(lam, n, scalar(0.5), scalar(1.0 / o.contact_spacing), wheels)
+
+    def _restart_deck(self, st: StepState) -> None:
+        """On a viaduct: where the window moved on at the start of this step, the deck rows'
+        inputs of that instant (the last step's, moved with the rows; the new span's zero) jump
+        to those of the state restarted in the new window."""
+        if self._deck_input is None:
+            self._deck_input = np.zeros(self._deck.shape, self._deck.dtype)
+            return
+        if not self.moved:
+            return
+        if st.aq_restart is None:
+            raise ValueError(f"step {st.step}: the window moved on but the state carries no restarted "
+                             f"accelerations: the outputs and the integration must move the window together")
+        u = self._deck_input
+        m = min(self.moved, u.shape[1])
+        u[:, :u.shape[1] - m] = u[:, m:].copy()
+        u[:, u.shape[1] - m:] = 0.0
+        self._deck.input_jump(self._shapes[3:] @ st.aq_restart - u)
 
 
 def build_outputs(system: TrainBridgeSystem, span: int = 0, deck_cutoff: float = 0.0,

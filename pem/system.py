@@ -41,6 +41,7 @@ column slabs and the mirrored units), :mod:`pem.bridge_solve` (the bridge's Schu
 
 from __future__ import annotations
 
+import math
 from contextlib import nullcontext
 from typing import Iterator, Sequence
 
@@ -99,11 +100,16 @@ class TrainBridgeSystem:
         modes pre-warped (default), or the trapezoidal rule (:mod:`pem.newmark`). Raises
         :class:`pem.newmark.TimeStepError` if ``dt`` is beyond the Fox-Goodwin scheme's step
         limit (:func:`pem.newmark.max_time_step`).
+    window_step : float, optional
+        The instants at which a viaduct's window may move on (:meth:`window_start`) are the
+        multiples of ``window_step`` (s), a whole multiple of ``dt`` (default ``dt``): systems
+        at several steps that share it (the mean's substeps and the analysis step) move the
+        window at the same instants.
     """
 
     def __init__(self, unit: VehicleUnit | Sequence[VehicleUnit], unit_positions, speed: float, dt: float, bridge=None,
                  load_spread: float = 0.0, mirror_units: bool = True, low_rank_limit: float = LOW_RANK_LIMIT,
-                 scheme: str = DEFAULT_SCHEME):
+                 scheme: str = DEFAULT_SCHEME, window_step: float | None = None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme = {scheme!r}: must be one of {', '.join(map(repr, SCHEMES))}")
         self.scheme = scheme
@@ -111,7 +117,7 @@ class TrainBridgeSystem:
         self._low_rank_limit = float(low_rank_limit)
         self._arguments = dict(unit=unit, unit_positions=unit_positions, speed=speed, dt=dt, bridge=bridge,
                                load_spread=load_spread, mirror_units=mirror_units, low_rank_limit=low_rank_limit,
-                               scheme=scheme)
+                               scheme=scheme, window_step=window_step)
         if speed <= 0:
             raise ValueError(f"speed = {speed}: must be > 0 (m/s)")
         if dt <= 0:
@@ -139,6 +145,10 @@ class TrainBridgeSystem:
                                for a, b in zip(starts, stops) if b > a)
         self.speed = float(speed)
         self.dt = float(dt)
+        self.window_step = self.dt if window_step is None else float(window_step)
+        ratio = self.window_step / self.dt
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"window_step = {window_step}: must be a whole multiple of dt = {dt} s")
         self.bridge = bridge
         #: the viaduct whose window moves with the train (:mod:`pem.viaduct`), or None
         self.viaduct = bridge if isinstance(bridge, Viaduct) else None
@@ -200,8 +210,10 @@ class TrainBridgeSystem:
         """x of every wheelset at time t (m), front first."""
         return self.axle_positions0 + self.speed * t
 
-    def rail_map(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Gamma(t) of Eq. (S.1) for the wheelsets on the bridge.
+    def rail_map(self, t: float, start: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Gamma(t) of Eq. (S.1) for the wheelsets on the bridge; on a viaduct in the coordinates
+        of the window that starts at ``start`` (default: the window of the step ending at t,
+        :meth:`window_start`).
 
         Returns ``(G, rows)``: G (3 n_on, n_modes) and the rows of the flattened prescribed
         coordinates (unit-major, axle, component) that G belongs to.
@@ -210,7 +222,7 @@ class TrainBridgeSystem:
             return np.zeros((0, 0)), np.zeros(0, dtype=int)
         x, rail = self.axle_positions(t), self.rail
         if self.viaduct is not None:  # in the window's coordinates
-            k = self.viaduct.start(x)
+            k = self.window_start(t) if start is None else int(start)
             x, rail = x - self.viaduct.offset(k), self.rails[self.viaduct.kind(k)]
         on = np.nonzero(rail.on_track(x))[0]
         if on.size == 0:
@@ -228,9 +240,14 @@ class TrainBridgeSystem:
         return np.asarray(self.windows[1 if self.viaduct is not None else 0].frequencies_hz, float)
 
     def window_start(self, t: float) -> int:
-        """The start of the viaduct's window at time t (:meth:`pem.viaduct.Viaduct.start`; 0 for
-        any other bridge)."""
-        return 0 if self.viaduct is None else self.viaduct.start(self.axle_positions(t))
+        """The start of the viaduct's window over the step that ends at time t (0 for any other
+        bridge): k of Eq. (W.2) (:meth:`pem.viaduct.Viaduct.start`) at the last instant
+        t_m = m ``window_step`` before the step, t_m <= t - dt/2 (t_0 = 0 for t = 0), so the window
+        moves at the start of a step, at a multiple of ``window_step``."""
+        if self.viaduct is None:
+            return 0
+        G = self.window_step
+        return self.viaduct.start(self.axle_positions(max(G * math.floor((t - 0.5 * self.dt) / G), 0.0)))
 
     def constants_at(self, t: float):
         """The step's constants at time t: those of the viaduct's window there (:meth:`window_start`)."""

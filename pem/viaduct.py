@@ -21,13 +21,17 @@ follows the last wheelset, x_rear(t):
     k(t) = min(max(s(x_rear(t) - a) - w, 0), n_spans - n_window),   s(x) = floor(x / p)
     clipped to 0 … n_spans - 1,                                                        (W.2)
 
-a function of t alone (so every column, chunk and process moves the window at the same step),
-never decreasing.  A wheel at x sees the window's rail shapes at x − k p.
+never decreasing.  The window moves at the start of a step, at an instant of a fixed grid:
+the step that ends at t runs on the window k(t_m), t_m the last multiple of the analysis step
+before it (:meth:`pem.system.TrainBridgeSystem.window_start`).  So k is a function of t alone
+(every column, chunk and process moves the window at the same step), and the mean at its
+substeps moves it at the same instants as the columns at the analysis step.  A wheel at x sees
+the window's rail shapes at x − k p.
 
 Moving the window
 -----------------
-When k grows by one, the state (the modal coordinates q of the Newmark predictors x~, v~) is
-carried to the next window by the mass-weighted projection of its displacement field: with Φ
+When k grows by one, the modal state (displacements and velocities) is carried to the next
+window by the mass-weighted projection of its displacement field: with Φ
 the window's modes on its reduced finite-element DOFs (ΦᵀMΦ = I) and E the shift that gives
 each DOF of the next window the value of the DOF one pitch further along in this one (zero for
 the new last span and the new last pier, which the wheels have not disturbed),
@@ -36,7 +40,25 @@ the new last span and the new last pier, which the wheels have not disturbed),
 
 Spans shared by the two windows keep their motion (up to the modes above the cut-off, which
 neither basis holds), and so do the piers between them; the span left behind is dropped, the
-span ahead starts at rest.  P depends only on the kinds of the two windows, since every window
+span ahead starts at rest.  The model changes at that instant t_m: the pier at the window's
+rear loses the dropped span's bearings and the pier at its front gains the new span's, so the
+accelerations jump there.  The integrator restarts the modal state in the new window
+(:meth:`pem.integrator.ColumnStepper.move_window`): with x, v, a the modal displacements,
+velocities and accelerations of t_m in the old window and lambda the contact forces there,
+
+    x' = P x,   v' = P v,   a' = -Gamma'^T lambda' - c' v' - w'^2 x',                   (W.4)
+
+Gamma' the rail map of t_m in the new window, c' and w'^2 its modal damping and stiffness, and
+lambda' the contact forces of the vehicle's state at t_m on the rail Gamma' x', Gamma' v',
+Gamma' a' (Eq. (V.3); solved with a' for the wheelsets' inertia,
+:meth:`pem.integrator.ColumnStepper.restarted_accelerations`): the accelerations that the
+coupled system of the new window has in that state, so Newmark's rule starts its next step
+from their right-hand limit.  The vehicle's free coordinates keep their accelerations, which
+the rail's small change under the wheels (w spans from the window's ends) would change.
+Carrying the predictors alone (Newmark's next step from the old window's accelerations) or
+moving at a step that depends on the step size would each make the jump's response converge at
+first order in the step; with (W.4) on the fixed grid it converges at second order
+(tests/test_viaduct.py).  P depends only on the kinds of the two windows, since every window
 is one of three models displaced by whole pitches.  The kinds differ by an end pier, so by a
 few modes: the integrator carries as many coordinates as the window between two piers has
 modes, and a window with fewer has padding coordinates with no shape (:class:`WindowModes`).
@@ -50,8 +72,10 @@ has moved on, is not followed.  A step evaluates the deck rows of the window's s
 span just behind it, whose low-pass filter (:mod:`pem.deck`) decays freely from its last input
 until the window moves on again; from then on that row is zero, a cut of the filter's free decay
 over one span's passage, ||Φ_f^k|| with k = p / (V dt) steps (1.3e-10 for the paper's filter at
-300 km/h).  The PEM keeps each step's sums in the window's rows and places them in the spans'
-rows at the end, so a step's work and memory do not grow with the viaduct's length.
+300 km/h).  At a move the deck rows' inputs jump to the restarted accelerations (W.4) (the span
+left behind to zero), which the filter takes exactly (Eq. (D.6) of :mod:`pem.deck`).  The PEM
+keeps each step's sums in the window's rows and places them in the spans' rows at the end, so a
+step's work and memory do not grow with the viaduct's length.
 
 Accuracy
 --------
@@ -61,11 +85,9 @@ quantity: the vehicle's response and the vertical deflection of the spans are lo
 lateral and torsional motion of the deck travels along the chain of piers (their sway modes
 form a band in which a lightly damped viaduct passes waves from span to span), so a window of a
 few spans misses part of it.  And the span the window drops still vibrates after the train
-has left it: the pier that carried it loses its reaction at once, an impulse whose response in
-the deck's accelerations, lateral and torsional above all, depends on the time step, so that
-the mean of the deterministic run (at the mean's substeps) and a Monte Carlo mean (at the
-analysis step) disagree there, which the report's PEM-Monte Carlo gates of the bridge's
-outputs show.  tests/test_viaduct.py measures the window against the model of every span; a run
+has left it: the pier that carried it loses its reaction at once, an impulse that the spans
+near the window's ends feel (a model error of the window, which (W.4) integrates at second
+order but does not remove).  tests/test_viaduct.py measures the window against the model of every span; a run
 with one more span on each side estimates a run's window error.
 
 The window's section is calibrated on a bridge of ``n_window`` spans (:func:`pem.bridge.bridge_modes`),

@@ -91,6 +91,35 @@ def test_shifted_signals_keep_their_own_filters():
         shifted.shift(1, -1)
 
 
+def test_an_input_jump_is_the_filter_started_from_the_right_hand_value():
+    """Eq. (D.6): a filter at rest under zero input whose input jumps at step m by delta and runs
+    on linearly from there is the filter started at rest from delta (its first value is the
+    right-hand limit of a jump from rest), to rounding; and, the filter being linear, on top of a
+    history the jump adds that response to the history's own (its input running on from its
+    last value to zero)."""
+    lp = LowPassFilter.butterworth(4, 30.0, DT)
+    rng = np.random.default_rng(3)
+    m, n = 60, 300
+    delta, after = rng.standard_normal((2, 5)), rng.standard_normal((2, 5, n))
+    fresh = lp.state((2, 5))
+    ref = np.concatenate([delta[..., None], after], axis=-1)
+    for i in range(n + 1):
+        fresh.step(ref[..., i])
+    scale = np.abs(ref).max()
+    for before in (np.zeros((2, 5, m + 1)), rng.standard_normal((2, 5, m + 1))):
+        jumped, alone = lp.state((2, 5)), lp.state((2, 5))
+        y = np.concatenate([before, after], axis=-1)
+        z = np.concatenate([before, np.zeros_like(after)], axis=-1)
+        for i in range(m + n + 1):
+            if i == m + 1:
+                jumped.input_jump(delta)
+            jumped.step(y[..., i])
+            alone.step(z[..., i])
+        np.testing.assert_allclose(y[..., m + 1:] - z[..., m + 1:], ref[..., 1:], rtol=0, atol=1e-12 * scale)
+    with pytest.raises(ValueError, match="before the first step"):
+        lp.state((2, 5)).input_jump(delta)
+
+
 def test_filter_state_is_the_recursion_of_the_discretised_system():
     """Stepped through a random signal (a batch of signals in one state), the state gives scipy's
     simulation of its own first-order-hold system, in float64 to rounding and float32 to its

@@ -10,6 +10,7 @@ scale max_t sqrt(mean^2 + sigma^2), both within the 0.5 % the window is asked to
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import numpy as np
@@ -23,6 +24,7 @@ from pem.bridge import BridgeModes
 from pem.bridge_fe import build_fe
 from pem.case import CaseError, ParameterError, load_case
 from pem.discretisation import ErrorEstimate, refined_cases
+from pem.outputs import build_outputs
 from pem.pseudo_excitation import PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 from pem.summary import model_summary
@@ -138,6 +140,9 @@ def test_a_window_as_long_as_the_bridge_is_the_model_of_every_span():
     (["bridge.span_lengths=[30, 31, 30, 31, 30, 31, 30, 31, 30, 31, 30, 31]", "bridge.n_spans=12",
       "bridge.window_spans=2"], "bridge.window_spans = 2: a viaduct's window cannot be used with "
                                 "bridge.span_lengths = [30.0, 31.0"),
+    (["analysis.window_step=0.0015"], "analysis.window_step = 0.0015: must be a whole multiple of analysis.dt = "
+                                      "0.001 s"),
+    (["analysis.window_step=0.0005"], "analysis.window_step = 0.0005: must be a whole multiple"),
 ])
 def test_window_keys_are_one_line_errors(sets, message):
     with pytest.raises(CaseError) as info:
@@ -200,12 +205,90 @@ def test_the_commands_read_a_viaduct():
 
 
 @pytest.mark.slow
+def test_a_move_restarts_the_state_as_the_coupled_system_starts_from_it():
+    """Eq. (W.4): at a move the modal accelerations the integrator restarts from are those the
+    start-up's coupled solve (the dense mass, damping and stiffness of the train on the new
+    window) finds for the carried state: the train placed where it is at the move's instant, the
+    vehicle's state as it is, the bridge's modal displacements and velocities carried by P. To
+    rounding, for every move of a crossing; and they differ from the carried accelerations P a,
+    which is what the restart corrects."""
+    case = load_case("paper", [*TEN, "bridge.window_spans=1", "analysis.precision=float64"])
+    model = model_mod.build_model(case)
+    system, via = model.system, model.system.viaduct
+    U, nf = system.n_units, system.unit.n_free
+    moves, last = 0, None
+    for st in system.integrate(model.n_steps):
+        if st.aq_restart is not None:
+            t_m, k0, k1 = last["t"], system.window_start(last["t"]), system.window_start(st.t)
+            P = via.shift(k0, k1)
+            x0, v0 = (np.concatenate([f.transpose(1, 0, 2).reshape(U * nf, 1), P @ q])
+                      for f, q in ((last["xf"], last["xq"]), (last["vf"], last["vq"])))
+            placed = system.replaced(unit_positions=system.unit_positions + system.speed * t_m)
+            assert placed.window_start(0.0) == k1
+            start = next(iter(placed.integrate(0, x0=x0, v0=v0)))
+            ref, carried = start.aq[:, 0], P @ last["aq"]
+            got = st.aq_restart[0, :, 0]
+            scale = np.abs(ref).max()
+            assert np.abs(got - ref).max() < 1e-9 * scale, (t_m, np.abs(got - ref).max() / scale)
+            assert np.abs(carried - ref).max() > 1e-3 * scale
+            moves += 1
+        last = {"t": st.t, "xf": st.xf.copy(), "vf": st.vf.copy(), "xq": st.xq.copy(), "vq": st.vq.copy(),
+                "aq": st.aq[:, 0].copy()}
+    assert moves == via.last_start
+
+
+#: The outputs that the window's moves dominate in the mean's step error (the bridge's vertical
+#: outputs' is dominated by the wheel loads entering each span, as in the model of every span).
+MOVE_DOMINATED = ("bridge_disp_y", "bridge_rot_x", "bridge_acc_y", "bridge_acc_rx", "bridge_deck_acc_z",
+                  "ws1_force_y", "ws4_force_y", "ws8_force_y")
+
+
+def step_ratios(case: dict, own_grid: bool = False) -> dict[str, tuple[float, float]]:
+    """Per output of MOVE_DOMINATED, (e_1, e_1 / e_2): e_k the largest difference of the mean
+    at k and at 4 substeps, relative to its peak. With ``own_grid`` each substep system moves
+    the window at its own steps instead of the analysis steps."""
+    runs = {}
+    for k in (1, 2, 4):
+        model = model_mod.build_model(load_case("paper", [*case, f"analysis.mean_substeps={k}"]))
+        if own_grid:
+            system = model.mean_system.replaced(window_step=None)
+            outs = model.mean_outputs
+            model = dataclasses.replace(model, mean_system=system, mean_outputs=build_outputs(
+                system, int(model.case["outputs"]["span"]), outs.deck_filter.cutoff, outs.deck_filter.order))
+        runs[k] = model_mod.run_deterministic(model)
+    out = {}
+    for name in MOVE_DOMINATED:
+        y = {k: r.column(name) for k, r in runs.items()}
+        peak = np.abs(y[4]).max()
+        e1, e2 = (np.abs(y[k] - y[4]).max() / peak for k in (1, 2))
+        out[name] = (e1, e1 / e2)
+    return out
+
+
+@pytest.mark.slow
+def test_the_window_moves_at_second_order_in_the_step():
+    """Eq. (W.4) on the grid of analysis steps: where the window's moves dominate the mean's
+    error in the step, it converges at second order, e_1 / e_2 = 2^p + 1 >= 4.25 (p >= 1.7; 5
+    for p = 2, 3 for p = 1), with e_1 below 2 % of the output's peak. A rail load spread makes the
+    wheel loads enter each span smoothly, so that the moves are the only jumps. Power check: the
+    same run moving the window at each system's own steps (so the mean at its substeps moves it
+    earlier than the analysis step does) fails for every one of those outputs."""
+    case = [*TEN, "bridge.window_spans=1", "track.load_spread=0.5", "analysis.duration=3"]
+    passes = lambda e1, ratio: e1 < 0.02 and ratio > 4.25
+    for name, (e1, ratio) in step_ratios(case).items():
+        assert passes(e1, ratio), (name, e1, ratio)
+    own = step_ratios(case, own_grid=True)
+    assert not any(passes(*r) for r in own.values()), own
+
+
+@pytest.mark.slow
 def test_pem_on_a_viaduct_is_the_sum_over_its_columns_of_every_spans_rows():
     """The PEM evaluates, at each step, only the deck rows of the window's spans and of the span
     behind it, and adds the sums of each step in its window's rows. The reference here keeps a
     row and a deck filter for every span at every step: the pseudo-excitation columns integrated
     one by one (double precision), the deck rows projected on every span's shape of the step's
-    window and filtered, then sigma, sigma' and cov(y, y') summed over the columns. They agree
+    window and filtered (at a move their inputs jump to the accelerations restarted in the new
+    window, Eq. (D.6) of pem.deck), then sigma, sigma' and cov(y, y') summed over the columns. They agree
     to round-off but for the filtered acceleration of a span the window has left twice, which
     the PEM sets to zero: the filter's free decay over one span's passage (bounded by
     ||Phi^k||, k the steps of that passage)."""
@@ -223,12 +306,18 @@ def test_pem_on_a_viaduct_is_the_sum_over_its_columns_of_every_spans_rows():
     assert outs.n_step == len(outs.names) - via.n_spans + via.n_window + 1  # a step's rows: the window's
     x = np.array([via.midspan(s) for s in range(1, via.n_spans + 1)])
     stream, filt = outs.stream(), None
-    Y = []
+    Y, last = [], None  # the deck rows' inputs of the last step
+    moves = 0
     for st in sys_.integrate(model.n_steps, n_columns=pe.n_columns, excitation=pe, dtype=np.float64):
         y = stream.evaluate(st).copy()
-        _, acc = st.project_q(via.track_shapes(x, sys_.window_start(st.t))[0], 0)
+        shapes = via.track_shapes(x, sys_.window_start(st.t))[0]
+        _, acc = st.project_q(shapes, 0)
         if filt is None:
             filt = outs.deck_filter.state(acc.shape)
+        elif st.aq_restart is not None:
+            filt.input_jump(shapes @ st.aq_restart - last)
+            moves += 1
+        last = acc.copy()
         filt.step(acc)
         y[deck] = acc[0]
         Y.append(y)
@@ -249,6 +338,7 @@ def test_pem_on_a_viaduct_is_the_sum_over_its_columns_of_every_spans_rows():
         assert err[np.arange(len(err)) < deck.start].max() < 1e-9, name  # bridge, section centre
         assert err[deck.stop:].max() < 1e-9, name  # cars and wheels
         assert err[deck].max() < 1e-9 + decay, (name, err[deck].max(), decay)
+    assert moves == len(set(sys_.window_start(t) for t in model.times)) - 1 > 0
 
 
 @pytest.mark.slow
@@ -261,6 +351,9 @@ def test_error_estimate_of_a_window_adds_one_span_on_each_side(tmp_path):
     via = model_mod.case_bridge(case)
     refined = refined_cases(case, window_section=via.section.stiffnesses())
     assert refined["window"]["bridge"]["window_spans"] == 2
+    time = refined["time"]["analysis"]  # at half the step, moving the window at the same instants
+    assert time["dt"] == case["analysis"]["dt"] / 2 and time["window_step"] == case["analysis"]["dt"]
+    assert model_mod.build_model(refined["time"]).system.window_step == model_mod.build_model(case).system.window_step
     wider = run_pem(refined["window"], psd_outputs=())
     assert model_mod.case_bridge(refined["window"]).n_window == via.n_window + 2
     with np.errstate(divide="ignore", invalid="ignore"):
