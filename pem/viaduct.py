@@ -33,14 +33,17 @@ Moving the window
 When k grows by one, the modal state (displacements and velocities) is carried to the next
 window by the mass-weighted projection of its displacement field: with Φ
 the window's modes on its reduced finite-element DOFs (ΦᵀMΦ = I) and E the shift that gives
-each DOF of the next window the value of the DOF one pitch further along in this one (zero for
-the new last span and the new last pier, which the wheels have not disturbed),
+each DOF of the next window the value of the DOF one pitch further along in this one, and to
+the new last span and the new last pier (which the wheels have not reached) their static
+extension, the deflection they take without load when the shared DOFs are held,
+u_n = -K_nn^-1 K_ns u_s (:func:`carried_shapes`),
 
     q' = Φᵀ M E Φ q = P q.                                                             (W.3)
 
 Spans shared by the two windows keep their motion (up to the modes above the cut-off, which
-neither basis holds), and so do the piers between them; the span left behind is dropped, the
-span ahead starts at rest.  The model changes at that instant t_m: the pier at the window's
+neither basis holds), and so do the piers between them; the span left behind is dropped, and
+the span ahead and its pier follow the shared pier's displacement and velocity
+quasi-statically, so the move does not stretch the new span's bearings.  The model changes at that instant t_m: the pier at the window's
 rear loses the dropped span's bearings and the pier at its front gains the new span's, so the
 accelerations jump there.  The integrator restarts the modal state in the new window
 (:meth:`pem.integrator.ColumnStepper.move_window`): with x, v, a the modal displacements,
@@ -101,11 +104,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse.linalg as spla
 
 from .bridge import BridgeModes, bridge_modes
 from .bridge_fe import BridgeParameters
 
-__all__ = ["Viaduct", "WindowModes", "KINDS", "viaduct", "window_size", "shift_operator"]
+__all__ = ["Viaduct", "WindowModes", "KINDS", "viaduct", "window_size", "shift_operator", "carried_shapes"]
 
 
 def window_size(train_extent: float, pitch: float, window_spans: int, load_spread: float = 0.0) -> int:
@@ -122,6 +126,15 @@ def shift_operator(source: BridgeModes, target: BridgeModes, pitch: float) -> np
     """P of Eq. (W.3): the coordinates in the window ``target``, one span further along, of the
     motion whose coordinates in the window ``source`` are q, q' = P q; (target modes, source
     modes)."""
+    return target.shapes_full[target.fe.master_dofs].T @ (target.fe.M @ carried_shapes(source, target, pitch))
+
+
+def carried_shapes(source: BridgeModes, target: BridgeModes, pitch: float) -> np.ndarray:
+    """E Φ of Eq. (W.3): the source window's modes on the reduced DOFs of the window ``target``
+    one span further along, (target reduced DOFs, source modes). A DOF the two windows share
+    takes the source's value one pitch along; the DOFs of the span ahead and of its pier, which
+    the source does not hold, take the static extension of the shared ones (no load on them:
+    K_nn u_n = -K_ns u_s, K the target's stiffness)."""
     if source.fe is None or target.fe is None:
         raise ValueError("shift_operator needs the windows' finite-element models (bridge_modes(parameters))")
     src, tgt = source.fe, target.fe
@@ -134,9 +147,12 @@ def shift_operator(source: BridgeModes, target: BridgeModes, pitch: float) -> np
     n, d = np.divmod(tgt.master_dofs, 6)
     source_dof = np.where(found[n] >= 0, reduced_of[6 * found[n] + d], -1)
     kept = source_dof >= 0
-    phi_t = target.shapes_full[tgt.master_dofs]
     phi_s = source.shapes_full[src.master_dofs]
-    return phi_t.T @ (tgt.M[:, kept] @ phi_s[source_dof[kept]])
+    field = np.zeros((tgt.master_dofs.size, phi_s.shape[1]))
+    field[kept] = phi_s[source_dof[kept]]
+    K, new = tgt.K.tocsc(), ~kept
+    field[new] = -spla.spsolve(K[new][:, new].tocsc(), (K[new][:, kept] @ field[kept])).reshape(new.sum(), -1)
+    return field
 
 
 #: Node positions of two windows match to this (m).

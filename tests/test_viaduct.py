@@ -28,7 +28,7 @@ from pem.outputs import build_outputs
 from pem.pseudo_excitation import PseudoExcitation, run_pem
 from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, track_spectra
 from pem.summary import model_summary
-from pem.viaduct import KINDS, Viaduct, window_size
+from pem.viaduct import KINDS, Viaduct, carried_shapes, window_size
 from reliability.commands import modes_table, run_bridge_export
 from reliability.sweep import first_vertical_frequency
 
@@ -124,6 +124,32 @@ def test_a_window_is_a_piece_of_the_viaduct():
         inside = (full.nodes[:, 0] >= x0 - 1e-6) & (full.nodes[:, 0] <= x1 + 1e-6)
         assert key(fe.nodes + [via.offset(start), 0, 0]) == key(full.nodes[inside])
         assert len(fe.elements) == np.count_nonzero(inside[full.elements].all(axis=1))
+
+
+def test_a_move_carries_the_shared_spans_and_extends_them_statically():
+    """E Phi of Eq. (W.3) for each pair of kinds the window moves between: on the DOFs the two
+    windows share, the source's modes one pitch along (exactly); on the span ahead and its pier,
+    no load, K_nn u_n + K_ns u_s = 0 (to rounding), and not at rest."""
+    case = load_case("paper", [*TEN, "bridge.window_spans=1"])
+    via = model_mod.case_bridge(case)
+    for a, b in ((0, 1), (1, 1), (1, 2)):
+        src, tgt = via.windows[a].modes, via.windows[b].modes
+        F = carried_shapes(src, tgt, via.pitch)
+        s_fe, t_fe = src.fe, tgt.fe
+        where = {tuple(k): n for n, k in enumerate(np.round(s_fe.nodes / 1e-6).astype(np.int64))}
+        reduced = {dof: j for j, dof in enumerate(s_fe.master_dofs)}
+        phi_s = src.shapes_full[s_fe.master_dofs]
+        shared = np.zeros(t_fe.master_dofs.size, bool)
+        for j, dof in enumerate(t_fe.master_dofs):
+            node, d = divmod(int(dof), 6)
+            n = where.get(tuple(np.round((t_fe.nodes[node] + [via.pitch, 0, 0]) / 1e-6).astype(np.int64)))
+            if n is not None and 6 * n + d in reduced:
+                shared[j] = True
+                assert np.array_equal(F[j], phi_s[reduced[6 * n + d]])
+        assert 0 < np.count_nonzero(~shared) < shared.size
+        load = (t_fe.K @ F)[~shared]
+        assert np.abs(load).max() < 1e-9 * np.abs(t_fe.K).max() * np.abs(F).max()
+        assert np.abs(F[~shared]).max() > 1e-3 * np.abs(F).max()  # the span ahead moves with its pier
 
 
 def test_a_window_as_long_as_the_bridge_is_the_model_of_every_span():
@@ -270,13 +296,17 @@ def test_the_window_moves_at_second_order_in_the_step():
     """Eq. (W.4) on the grid of analysis steps: where the window's moves dominate the mean's
     error in the step, it converges at second order, e_1 / e_2 = 2^p + 1 >= 4.25 (p >= 1.7; 5
     for p = 2, 3 for p = 1), with e_1 below 2 % of the output's peak. A rail load spread makes the
-    wheel loads enter each span smoothly, so that the moves are the only jumps. Power check: the
-    same run moving the window at each system's own steps (so the mean at its substeps moves it
-    earlier than the analysis step does) fails for every one of those outputs."""
+    wheel loads enter each span smoothly, so that the moves are the only jumps; below 1e-4 of its
+    peak an output's step error is the model's own (the model of every span has 1e-5 to 1e-3
+    here) and its order is not the moves'. Power check: the same run moving the window at each
+    system's own steps (so the mean at its substeps moves it earlier than the analysis step
+    does) fails for every one of those outputs."""
     case = [*TEN, "bridge.window_spans=1", "track.load_spread=0.5", "analysis.duration=3"]
-    passes = lambda e1, ratio: e1 < 0.02 and ratio > 4.25
-    for name, (e1, ratio) in step_ratios(case).items():
+    passes = lambda e1, ratio: e1 < 0.02 and (ratio > 4.25 or e1 < 1e-4)
+    gridded = step_ratios(case)
+    for name, (e1, ratio) in gridded.items():
         assert passes(e1, ratio), (name, e1, ratio)
+    assert sum(e1 >= 1e-4 for e1, _ in gridded.values()) >= len(gridded) // 2
     own = step_ratios(case, own_grid=True)
     assert not any(passes(*r) for r in own.values()), own
 
