@@ -152,6 +152,7 @@ __all__ = [
     "span_layout",
     "span_frequencies_of",
     "duration_s",
+    "window_step_s",
     "n_steps",
     "excitation_band_hz",
     "case_summary",
@@ -1354,6 +1355,13 @@ def bridge_length(case: Mapping) -> float:
     if b["rigid"]:
         return 0.0
     return span_layout(case).deck_length
+
+
+def window_step_s(case: Mapping) -> float:
+    """The step of a viaduct window's moves, s: ``analysis.window_step``, or ``analysis.dt``
+    for ``"auto"``."""
+    an = case["analysis"]
+    return float(an["dt"] if an["window_step"] == "auto" else an["window_step"])
 
 
 def duration_s(case: Mapping) -> float:

@@ -90,9 +90,7 @@ def refined_cases(case: dict, window_section: dict | None = None) -> dict[str, d
         "grid": [("track", "n_frequencies", 2 * int(case["track"]["n_frequencies"]))],
     }
     if window_section is not None:
-        an = case["analysis"]
-        kept = float(an["dt"]) if an["window_step"] == "auto" else float(an["window_step"])
-        refine["time"].append(("analysis", "window_step", kept))
+        refine["time"].append(("analysis", "window_step", case_mod.window_step_s(case)))
         w, most = int(case["bridge"]["window_spans"]), case_mod.SCHEMA["bridge"]["window_spans"].hi
         if w >= most:
             raise case_mod.ParameterError(

@@ -261,7 +261,7 @@ def build_model(case: dict) -> Model:
     a, o = case["analysis"], case["outputs"]
     speed = case_mod.speed_ms(case)
     dt, substeps = float(a["dt"]), int(a["mean_substeps"])
-    window_step = dt if a["window_step"] == "auto" else float(a["window_step"])
+    window_step = case_mod.window_step_s(case)
     with threadpool_limits(1, "blas"):
         unit, unit_positions = _train(case)
         bridge = case_bridge(case)

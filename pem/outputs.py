@@ -235,8 +235,9 @@ class OutputStream:
     On a viaduct the deck rows of a step are those of the window's spans and of the span just
     behind it; when the window moves on, the rows move with it: the span it leaves keeps its
     row (its input zero, its filtered acceleration decaying) until the window moves again, the
-    span it enters starts with its filter at rest. So a span's filtered deck acceleration is that of every
-    span's filters to within the decay of the filter over one span's passage, and zero after.
+    span it enters starts with its filter at rest. So a span's filtered deck acceleration is
+    that of every span's filters to within the decay of the filter over one span's passage, and
+    zero after.
     At the move's instant the deck rows' inputs jump to the accelerations the state restarts
     from in the new window (``StepState.aq_restart``; Eq. (D.6) of :mod:`pem.deck`).
     """

@@ -22,8 +22,9 @@ follows the last wheelset, x_rear(t):
     clipped to 0 … n_spans - 1,                                                        (W.2)
 
 never decreasing.  The window moves at the start of a step, at an instant of a fixed grid:
-the step that ends at t runs on the window k(t_m), t_m the last multiple of the analysis step
-before it (:meth:`pem.system.TrainBridgeSystem.window_start`).  So k is a function of t alone
+the step that ends at t runs on the window k(t_m), t_m the last multiple of
+``analysis.window_step`` (by default the analysis step) before it
+(:meth:`pem.system.TrainBridgeSystem.window_start`).  So k is a function of t alone
 (every column, chunk and process moves the window at the same step), and the mean at its
 substeps moves it at the same instants as the columns at the analysis step.  A wheel at x sees
 the window's rail shapes at x − k p.
@@ -43,10 +44,10 @@ u_n = -K_nn^-1 K_ns u_s (:func:`carried_shapes`),
 Spans shared by the two windows keep their motion (up to the modes above the cut-off, which
 neither basis holds), and so do the piers between them; the span left behind is dropped, and
 the span ahead and its pier follow the shared pier's displacement and velocity
-quasi-statically, so the move does not stretch the new span's bearings.  The model changes at that instant t_m: the pier at the window's
-rear loses the dropped span's bearings and the pier at its front gains the new span's, so the
-accelerations jump there.  The integrator restarts the modal state in the new window
-(:meth:`pem.integrator.ColumnStepper.move_window`): with x, v, a the modal displacements,
+quasi-statically, so the move does not stretch the new span's bearings.  The model changes at
+that instant t_m: the pier at the window's rear loses the dropped span's bearings and the pier
+at its front gains the new span's, so the accelerations jump there.  The integrator restarts
+the modal state in the new window (:meth:`pem.integrator.ColumnStepper.move_window`): with x, v, a the modal displacements,
 velocities and accelerations of t_m in the old window and lambda the contact forces there,
 
     x' = P x,   v' = P v,   a' = -Gamma'^T lambda' - c' v' - w'^2 x',                   (W.4)
@@ -90,8 +91,8 @@ form a band in which a lightly damped viaduct passes waves from span to span), s
 few spans misses part of it.  And the span the window drops still vibrates after the train
 has left it: the pier that carried it loses its reaction at once, an impulse that the spans
 near the window's ends feel (a model error of the window, which (W.4) integrates at second
-order but does not remove).  tests/test_viaduct.py measures the window against the model of every span; a run
-with one more span on each side estimates a run's window error.
+order but does not remove).  tests/test_viaduct.py measures the window against the model of
+every span; a run with one more span on each side estimates a run's window error.
 
 The window's section is calibrated on a bridge of ``n_window`` spans (:func:`pem.bridge.bridge_modes`),
 or given (``BridgeParameters.EI_vertical`` …), and is every kind of window's.
@@ -136,7 +137,7 @@ def carried_shapes(source: BridgeModes, target: BridgeModes, pitch: float) -> np
     the source does not hold, take the static extension of the shared ones (no load on them:
     K_nn u_n = -K_ns u_s, K the target's stiffness)."""
     if source.fe is None or target.fe is None:
-        raise ValueError("shift_operator needs the windows' finite-element models (bridge_modes(parameters))")
+        raise ValueError("the window's shift needs the windows' finite-element models (bridge_modes(parameters))")
     src, tgt = source.fe, target.fe
     # the reduced DOF of the source one pitch along from each reduced DOF of the target (-1: none)
     node_at = {tuple(k): n for n, k in enumerate(np.round(src.nodes / _TOL).astype(np.int64))}
