@@ -125,17 +125,20 @@ class MCResult(Result):
                    histories=arr("history"), timings={"loaded": True}, case=case_of(ds))
 
 
-def _combine(blocks):
-    """Chan's combination of (n, mean, M2) blocks, in order."""
-    n, mean, m2 = blocks[0]
-    mean, m2 = mean.copy(), m2.copy()
-    for nb, mb, m2b in blocks[1:]:
+def _fold(state, blocks):
+    """Chan's combination of (n, mean, M2) blocks, in order, into ``state`` (the (n, mean, M2)
+    of the blocks before them, updated in place; None before the first block, which is copied)."""
+    for nb, mb, m2b in blocks:
+        if state is None:
+            state = (nb, mb.copy(), m2b.copy())
+            continue
+        n, mean, m2 = state
         tot = n + nb
         delta = mb - mean
         mean += delta * (nb / tot)
         m2 += m2b + delta**2 * (n * nb / tot)
-        n = tot
-    return n, mean, m2
+        state = (tot, mean, m2)
+    return state
 
 
 def _run_batch(case: dict, seed: int, first: int, count: int, history_outputs, random_offsets: bool,
@@ -216,19 +219,35 @@ class MCPlan:
                 for b, first, count, path in self.todo]
 
     def combine(self, results) -> MCResult:
-        """The statistics over every sample; ``results``: the (batch, result) pairs of the tasks."""
-        ordered = runfolder.in_order(self.loaded, results, len(self.starts), "Monte Carlo batches")
-        blocks = [(int(n), p["block_mean"][i], p["block_m2"][i])
-                  for p in ordered for i, n in enumerate(p["block_n"])]
-        n, mean, m2 = _combine(blocks)
+        """The statistics over every sample; ``results``: the (batch, result) pairs of the tasks,
+        any iterable, taken one at a time. The batches are folded in in their order as they come
+        (a batch that comes before those ahead of it waits for them), and each one's per-block
+        moments are let go once folded, so that the combination holds the running moments and
+        the batches not yet folded; the batches read back are left as they are."""
+        pending = {b: dict(p) for b, p in self.loaded.items()}
+        results = iter(results)
+        state, parts = None, []
+        for b in range(len(self.starts)):
+            while b not in pending:
+                got = next(results, None)
+                if got is None:
+                    missing = [k for k in range(b, len(self.starts)) if k not in pending]
+                    raise ValueError(f"Monte Carlo batches {missing} have no result")
+                pending[got[0]] = got[1]
+            p = pending.pop(b)
+            means, m2s = p.pop("block_mean"), p.pop("block_m2")
+            state = _fold(state, [(int(n), means[i], m2s[i]) for i, n in enumerate(p["block_n"])])
+            del means, m2s
+            parts.append(p)
+        n, mean, m2 = state
         std = np.sqrt(m2 / (n - 1)) if n > 1 else np.zeros_like(mean)
         outs = self.model.outputs
         return MCResult(
             time=self.model.times, names=outs.names, units=outs.units, n_samples=self.n_samples,
             seed=self.seed, mean=mean, std=std,
-            extremes=np.concatenate([p["extremes"] for p in ordered]),
+            extremes=np.concatenate([p["extremes"] for p in parts]),
             history_names=self.history_outputs,
-            histories=np.concatenate([p["histories"] for p in ordered]),
+            histories=np.concatenate([p["histories"] for p in parts]),
             timings={"wall_s": round(time.perf_counter() - self.started, 3), "batches": len(self.starts),
                      "computed": len(self.todo)},
             case=self.case,

@@ -195,26 +195,18 @@ class BinnedSum:
         _merge(*self._flat(), *other._flat(), *out._flat())
         return out
 
+    def merge_into(self, other: "BinnedSum") -> "BinnedSum":
+        """:meth:`merge` in place: these sums become those of the unions; returns them. (The
+        merge is elementwise, so each element is read before it is written.)"""
+        _merge(*self._flat(), *other._flat(), *self._flat())
+        return self
+
     def value(self) -> np.ndarray:
         """The sums in double precision: hi 2^(46 i) + lo 2^(46 (i - 1)), each term and the sum
         rounded (exact digits, so the same number for any grouping of the sets; within one unit
         in the last place of the exact sum of the digits kept while |hi| < 2^53)."""
         out = np.empty(self.idx.shape)
         _value(*self._flat(), _SCALE, out.reshape(-1))
-        return out
-
-    @staticmethod
-    def union_value(sums) -> np.ndarray:
-        """The value of the union of several sums' sets (:meth:`merge` then :meth:`value`),
-        without an array of merged sums for the last two."""
-        sums = list(sums)
-        acc = sums[0]
-        for other in sums[1:-1]:
-            acc = acc.merge(other)
-        if len(sums) == 1:
-            return acc.value()
-        out = np.empty(acc.idx.shape)
-        _merged_value(*acc._flat(), *sums[-1]._flat(), _SCALE, out.reshape(-1))
         return out
 
     def arrays(self) -> dict:

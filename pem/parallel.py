@@ -86,7 +86,7 @@ def run_tasks(tasks: Iterable[tuple[Callable, tuple]], n_jobs: int = 1, backend:
 def _here_and_on_workers(tasks, n_workers: int) -> Iterator:
     """The first task here, the others on a pool of ``n_workers`` loky processes of its own (not
     joblib's shared one, whose size and settings joblib manages; one BLAS thread each, as joblib
-    sets for its workers), results in task order."""
+    sets for its workers), results in task order; a result is let go here once it is taken."""
     # a slow import, kept off the command line's start-up and error path
     from joblib.externals.loky import ProcessPoolExecutor
 
@@ -96,11 +96,13 @@ def _here_and_on_workers(tasks, n_workers: int) -> Iterator:
     try:
         fn, args = tasks[0]
         yield fn(*args)
-        for f in futures:
+        for k in range(len(futures)):
+            f, futures[k] = futures[k], None
             yield f.result()
     finally:
         for f in futures:
-            f.cancel()
+            if f is not None:
+                f.cancel()
         executor.shutdown(wait=False)
 
 

@@ -77,6 +77,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -559,7 +560,8 @@ def _chunk_stats(case: dict, slabs: np.ndarray, deterministic: bool, psd_outputs
 
 def _statistics(values: np.ndarray, n_out: int, n_ax: int, dt: float) -> dict:
     """The PEM statistics from the sums over all slabs (rows 0 .. n: per step, then the
-    one-sided difference sums of the first and last steps), in the step layout.
+    one-sided difference sums of the first and last steps), in the step layout; arrays of their
+    own (none is a view of ``values``, which the caller may then let go).
 
     Rates by central differences inside, one-sided differences at the first and last steps
     (the module docstring)."""
@@ -583,11 +585,11 @@ def _statistics(values: np.ndarray, n_out: int, n_ax: int, dt: float) -> dict:
             var_rate[:, i] = D[:, row] / dt**2
             cov_rate[:, i] = X[:, row] / dt
             pq_rate[..., i] = wr[..., row] / dt ** power[..., 0]
-    var_type = o[:n_t, :, :_N_T].transpose(1, 2, 0)
+    var_type = o[:n_t, :, :_N_T].transpose(1, 2, 0).copy()
     moments = [col["lambda1"], col["lambda2"]]
     return {"var_type": var_type, "spectral_moments": o[:n_t, :, moments].transpose(1, 2, 0),
             "var_rate": var_rate, "cov_rate": cov_rate,
-            "pq_cov": w[:n_t, ..., WHEEL_SUMS.index("PQ")].transpose(1, 2, 0),
+            "pq_cov": w[:n_t, ..., WHEEL_SUMS.index("PQ")].transpose(1, 2, 0).copy(),
             "pq_rate_cov": pq_rate}
 
 
@@ -605,11 +607,6 @@ def _mean_rate(mean: np.ndarray, dt: float) -> np.ndarray:
 
 #: The chunk files' subfolder of a run folder.
 CHUNK_FOLDER = "pem_chunks"
-
-
-def _binned(part: dict) -> BinnedSum:
-    """The exact partial sums of a chunk result (:func:`_chunk_stats`)."""
-    return BinnedSum(part["sums_idx"], part["sums_hi"], part["sums_lo"])
 
 
 @dataclass(frozen=True)
@@ -664,29 +661,51 @@ class PEMPlan:
 
     def combine(self, results) -> PEMResult:
         """The PEM result: the one read back, or the chunks' exact partial sums added
-        (``results``: the (chunk, partial sums) pairs of the tasks)."""
+        (``results``: the (chunk, partial sums) pairs of the tasks, any iterable, taken one at
+        a time). Each chunk's sums are merged into one running sum as it comes (after the
+        chunks read back) and taken out of its result, so that the combination holds at most
+        two chunks' sums whatever their number; the chunks read back are left as they are."""
         if self.result is not None:
             return self.result
-        parts = runfolder.in_order(self.loaded, results, len(self.chunks), "PEM chunks")
+        total, values, kept = None, None, {}
+        loaded = ((i, dict(part), False) for i, part in self.loaded.items())
+        for i, part, own in itertools.chain(loaded, ((i, part, True) for i, part in results)):
+            if "sums_value" in part:  # the only chunk's sums, already rounded
+                values = part.pop("sums_value")
+            else:
+                sums = BinnedSum(*(part.pop(f"sums_{k}") for k in ("idx", "hi", "lo")))
+                if total is None:  # the running sum starts as the first chunk's (a copy of one read back)
+                    total = sums if own else BinnedSum(*(a.copy() for a in sums.arrays().values()))
+                else:
+                    total.merge_into(sums)
+                del sums
+            kept[i] = part
+        parts = runfolder.in_order({}, kept.items(), len(self.chunks), "PEM chunks")
+        if values is None:
+            values, total = total.value(), None
         outs, times = self.model.outputs, self.model.times
         sys_ = self.model.system
         mean = parts[-1]["mean"]
-        whole = len(parts) == 1 and "sums_value" in parts[0]
-        values = parts[0]["sums_value"] if whole else BinnedSum.union_value(_binned(p) for p in parts)
         st = _statistics(values, outs.n_step, sys_.n_axles, sys_.dt)
+        del values  # the statistics own their arrays
         # the step layout's statistics in the named outputs' (on a viaduct each step's in its
         # window's rows; a rate's at t_i from the sums of step i + 1, one-sided ones at the ends)
         starts = parts[0]["starts"]
         rate_starts = starts[np.minimum(np.arange(starts.size) + 1, starts.size - 1)]
         named = outs.named
+        var_type = st.pop("var_type")  # each statistic is let go once it is placed
+        std = named(np.sqrt(var_type.sum(axis=1)), starts)
+        std_by_type = named(np.sqrt(var_type), starts)
+        del var_type
+        std_rate = named(np.sqrt(st.pop("var_rate")), rate_starts)
+        cov_rate = named(st.pop("cov_rate"), rate_starts)
+        moments = named(st.pop("spectral_moments"), starts)
         return PEMResult(
             time=times, names=outs.names, units=outs.units, long_names=outs.long_names,
-            mean=mean, std=named(np.sqrt(st["var_type"].sum(axis=1)), starts),
-            std_by_type=named(np.sqrt(st["var_type"]), starts),
-            std_rate=named(np.sqrt(st["var_rate"]), rate_starts), cov_rate=named(st["cov_rate"], rate_starts),
+            mean=mean, std=std, std_by_type=std_by_type, std_rate=std_rate, cov_rate=cov_rate,
             mean_rate=_mean_rate(mean, sys_.dt), psd_names=self.psd_outputs, psd=np.concatenate([p["psd"] for p in parts], axis=1),
             psd_time=times[::self.psd_every], pq_cov=st["pq_cov"], pq_rate_cov=st["pq_rate_cov"],
-            spectral_moments=named(st["spectral_moments"], starts), grid=self.grid, speed=sys_.speed,
+            spectral_moments=moments, grid=self.grid, speed=sys_.speed,
             case=self.case,
             timings={"wall_s": round(time.perf_counter() - self.started, 3),
                      "integration_s": [round(p["wall_s"], 3) for p in parts],
@@ -877,7 +896,7 @@ def run_pem(case: dict | Model, *, chunk_size: int | None = None, n_jobs: int = 
     tasks = [t for p in plans for t in p.tasks(progress=progress and serial)]
     parts = run_tasks(tasks, n_jobs, backend, progress=progress and not serial, desc="PEM chunks",
                       unit="chunk", here_first=here)
-    results = [p.combine([next(parts) for _ in p.todo]) for p in plans]
+    results = [p.combine(itertools.islice(parts, len(p.todo))) for p in plans]
     res = results[0]
     if error_estimate:
         res = replace(res, errors=estimate_errors(*results))

@@ -38,6 +38,7 @@ figures. Results do not depend on the order (each task is deterministic).
 from __future__ import annotations
 
 import html
+import itertools
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -172,16 +173,16 @@ def _run_report(case, cases, speeds_kmh, out: Path, *, n_samples, seed, n_jobs, 
     for run in runs:
         t0 = time.perf_counter()
         plan = run.pem_plan
-        pem = plan.combine([next(results) for _ in plan.todo])
+        pem = plan.combine(itertools.islice(results, len(plan.todo)))
         if run.error_plans:
-            refined = [p.combine([next(results) for _ in p.todo]) for p in run.error_plans]
+            refined = [p.combine(itertools.islice(results, len(p.todo))) for p in run.error_plans]
             pem = replace(pem, errors=estimate_errors(pem, *refined))
         if plan.result is None or run.error_plans:
             plan.save(pem)
         for p in run.error_plans:
             p.discard()
         t1 = time.perf_counter()
-        mc = run.mc_plan.combine([next(results) for _ in run.mc_plan.todo])
+        mc = run.mc_plan.combine(itertools.islice(results, len(run.mc_plan.todo)))
         save_mc(mc, run.folder)
         t2 = time.perf_counter()
         a = analyse(run.case, pem, mc)

@@ -63,8 +63,12 @@ def test_more_values_than_one_group_of_digits():
     exact = np.array([math.fsum(v[:, j]) for j in range(v.shape[1])])
     assert np.all(np.abs(one - exact) <= len(v) * 2.0**-BIN_BITS * np.abs(v).max(axis=0) + np.abs(exact) * 2.0**-51)
     parts = [_binned(v[a:a + 70]) for a in range(0, 300, 70)]
-    assert np.array_equal(BinnedSum.union_value(parts)[0], one)
-    assert np.array_equal(BinnedSum.union_value(parts[::-1])[0], one)
+    for order in (parts, parts[::-1]):
+        acc = BinnedSum(*(a.copy() for a in order[0].arrays().values()))
+        for p in order[1:]:
+            assert acc.merge_into(p) is acc
+        assert np.array_equal(acc.value()[0], one)
+    assert np.array_equal(parts[0].merge(parts[1]).value(), _binned(v[:140]).value())
 
 
 def test_non_finite_values_give_nan_and_stay_nan_through_merges(values):

@@ -35,6 +35,33 @@ def test_identical_for_jobs_and_batch_sizes(small):
     assert not np.array_equal(a.std, run_mc(small, 40, seed=4, batch_size=16).std)
 
 
+def test_combine_folds_each_batch_in_order_as_it_comes(small):
+    """combine takes the batches one at a time and folds each in, in batch order, once those
+    before it are in: a batch that comes early waits, and a folded batch's per-block moments
+    are let go. In any order of arrival the result is the one-batch run's, bit for bit; a
+    missing batch is named."""
+    one = run_mc(small, 48, seed=5, batch_size=48)
+    for order in ((0, 1, 2), (2, 0, 1)):
+        plan = runner.plan_mc(small, 48, seed=5, batch_size=16)
+        tasks = plan.tasks()
+        assert len(tasks) == 3
+        taken = {}
+
+        def arriving():
+            for b in order:
+                folded = [k for k in taken if all(j in taken for j in range(k + 1))]
+                assert all("block_mean" not in taken[k] for k in folded), (order, b)
+                fn, args = tasks[b]
+                got = fn(*args)
+                taken[got[0]] = got[1]
+                yield got
+
+        assert _same(plan.combine(arriving()), one)
+    plan = runner.plan_mc(small, 48, seed=5, batch_size=16)
+    with pytest.raises(ValueError, match=r"^Monte Carlo batches \[1, 2\] have no result$"):
+        plan.combine(fn(*args) for fn, args in plan.tasks()[:1])
+
+
 def test_interrupted_run_resumes_to_identical_files(small, tmp_path, monkeypatch):
     full = run_mc(small, 48, seed=5, batch_size=16, out_dir=tmp_path / "full")
     calls = {"n": 0}

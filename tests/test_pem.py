@@ -201,6 +201,44 @@ def test_mean_is_the_deterministic_run():
     assert np.array_equal(res.mean, det.values)
 
 
+def _memory_root(a: np.ndarray) -> np.ndarray:
+    """The array whose memory ``a`` keeps alive (the end of its chain of bases)."""
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a
+
+
+def test_combine_merges_each_chunk_as_it_comes_and_keeps_no_sums():
+    """combine takes the chunks one at a time: when it asks for a chunk, every chunk before it
+    has already been merged and its sums taken out of its result (so the combination holds two
+    chunks' sums whatever their number); the result is the one-pass run's, bit for bit, and
+    each of its arrays keeps only its own memory (none is a view of the sums)."""
+    case = load_case("paper", SMALL[:-1] + ["track.n_frequencies=30", "analysis.duration=0.5"])
+    plan = plan_pem(case, chunk_size=8)
+    assert len(plan.tasks()) == 4
+    taken = []
+
+    def one_at_a_time():
+        for fn, args in plan.tasks():
+            assert all(not any(k.startswith("sums_") for k in part) for part in taken)
+            i, part = fn(*args)
+            taken.append(part)
+            yield i, part
+
+    res = plan.combine(one_at_a_time())
+    one = run_pem(case)
+    # two chunks as if read back: combined twice with the others, they are left as they were
+    loaded = dataclasses.replace(plan, loaded=dict(fn(*args) for fn, args in plan.tasks()[:2]))
+    assert len(loaded.tasks()) == 2
+    again = [loaded.combine(fn(*args) for fn, args in loaded.tasks()) for _ in range(2)]
+    for f in dataclasses.fields(PEMResult):
+        a = getattr(res, f.name)
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, getattr(one, f.name)), f.name
+            assert all(np.array_equal(getattr(r, f.name), a) for r in again), f.name
+            assert _memory_root(a).nbytes == a.nbytes, f.name
+
+
 def _where(i):
     import os
 
