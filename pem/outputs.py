@@ -85,6 +85,16 @@ class OutputSet:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
+    def span_of(self, name: str) -> int | None:
+        """The span (1-based) whose motion output ``name`` is: a span's deck row its own, the
+        other bridge outputs the reported span's, None for the vehicle's outputs (and on a rigid
+        bridge). On a viaduct an output is its span's while the span is in the window
+        (:meth:`pem.viaduct.Viaduct.in_window`)."""
+        i = self.index(name)
+        if self.bridge_shapes is None or i >= _FIRST_DECK + len(self.deck_shapes):
+            return None
+        return i - _FIRST_DECK + 1 if i >= _FIRST_DECK else self.deck_span + 1
+
     # the step layout -------------------------------------------------------------------------
     @property
     def deck_slots(self) -> int:

@@ -54,6 +54,17 @@ def test_viaduct_table_is_the_committed_benchmark_result():
     assert between((DOCS / "performance.md").read_text(encoding="utf-8"), "viaduct") == table
 
 
+def test_window_table_is_the_committed_study_result(monkeypatch):
+    """docs/error_estimate.md shows the window table that benchmarks/study_window.py renders from
+    its committed result, as its replace_block writes it."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    study = bench_module("study_window")
+    block = study.markdown(bench_module("_results").load("window"))
+    page = (DOCS / "error_estimate.md").read_text(encoding="utf-8")
+    assert between(page, "window") == block.strip()
+    assert study.replace_block(page, block) == page
+
+
 def test_against_the_paper_page_is_the_committed_study_result(monkeypatch):
     """docs/against_the_paper.md shows the tables that benchmarks/study_paper_findings.py renders
     from its committed result."""

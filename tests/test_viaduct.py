@@ -11,7 +11,6 @@ scale max_t sqrt(mean^2 + sigma^2), both within the 0.5 % the window is asked to
 from __future__ import annotations
 
 import dataclasses
-import re
 
 import numpy as np
 import pytest
@@ -48,14 +47,6 @@ def windowed_and_full(*extra: str, window_spans: int = 2):
     return windowed, load_case("paper", [*TEN, *extra, given])
 
 
-def span_of(name: str, reported: int) -> int | None:
-    """The span an output belongs to (None: the vehicle's)."""
-    m = re.match(r"span(\d+)_", name)
-    if m:
-        return int(m.group(1))
-    return reported if name.startswith("bridge_") else None
-
-
 def window_errors(windowed: dict, full: dict) -> dict[str, tuple[float, float]]:
     """Per output, (sigma error, mean error) of the windowed PEM against the full one while the
     output's span is in the window (module docstring)."""
@@ -63,15 +54,30 @@ def window_errors(windowed: dict, full: dict) -> dict[str, tuple[float, float]]:
     model = model_mod.build_model(windowed)
     via = model.system.viaduct
     starts = np.array([model.system.window_start(t) for t in model.times])
-    reported = (via.n_spans + 1) // 2
     out = {}
     for i, name in enumerate(rf.names):
         sw, sf, mw, mf = (np.asarray(a)[i] for a in (rw.std, rf.std, rw.mean, rf.mean))
-        span = span_of(name, reported)
+        span = model.outputs.span_of(name)
         inside = np.ones(starts.size, bool) if span is None else np.array([via.in_window(span, k) for k in starts])
         scale = np.sqrt(mf**2 + sf**2).max()
         out[name] = (np.abs(sw - sf)[inside].max() / sf.max(), np.abs(mw - mf)[inside].max() / scale)
     return out
+
+
+@pytest.mark.parametrize("rigid", [False, True])
+def test_an_output_names_the_span_whose_motion_it_is(rigid):
+    """A span's deck row is its own span's, the other bridge outputs the reported span's
+    (outputs.span), the vehicle's outputs no span's; on a rigid bridge none is a span's."""
+    case = load_case("paper", ["bridge.n_spans=3", "train.n_cars=1", "analysis.approach_length=5", "outputs.span=3",
+                               f"bridge.rigid={str(rigid).lower()}"])
+    outs = model_mod.build_model(case).outputs
+    spans = {n: outs.span_of(n) for n in outs.names}
+    if rigid:
+        assert set(spans.values()) == {None}
+        return
+    assert [spans[f"span{s}_deck_acc_z"] for s in (1, 2, 3)] == [1, 2, 3]
+    assert {spans[n] for n in outs.names if n.startswith("bridge_")} == {3}
+    assert {spans[n] for n in outs.names if n.startswith(("car", "ws"))} == {None}
 
 
 def test_window_size_is_the_most_spans_a_train_can_load():
