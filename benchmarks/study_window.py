@@ -19,7 +19,7 @@ w + 1 (where w + 1 is in the study): what the error estimate's window part
 wall time is serial in this process, as a ratio to the model of every span's.
 
 Usage: python benchmarks/study_window.py [--spans 20] [--window-spans 1 2 3 4 6 8]
-[--markdown docs/theory.md]. Writes benchmarks/results/window.json and, with ``--markdown``,
+[--markdown docs/error_estimate.md]. Writes benchmarks/results/window.json and, with ``--markdown``,
 the table between the page's ``<!-- window:begin -->`` and ``<!-- window:end -->``.
 """
 
@@ -124,8 +124,8 @@ def _pct(value: float) -> str:
 
 def markdown(data: dict) -> str:
     """The window table of the documentation from the saved study: per window and group, the
-    sigma, mean and peak errors against the model of every span, and what one more span on
-    each side sees of the sigma error; with the machine."""
+    sigma, mean, peak and envelope errors against the model of every span, and what one more
+    span on each side sees of the sigma error; with the machine."""
     m, r = data["machine"], data["results"]
     head = ("| w | window | cost | output | σ(t) | mean | peak σ | envelope | σ(t), w against w + 1 |\n"
             "|---|---|---|---|---|---|---|---|---|")
@@ -138,8 +138,8 @@ def markdown(data: dict) -> str:
                      if k == 0 else "| | | ")
             lines.append(first + f"| {title} | {_pct(e['sigma'][0])} | {_pct(e['mean'][0])} | {_pct(e['peak'][0])} "
                          f"| {_pct(e['envelope'][0])} | {_pct(ind['sigma'][0]) if ind else '–'} |")
-    lines += ["", f"Each value is the group's largest (tests/test_viaduct.py's measures; "
-              f"`benchmarks/study_window.py`). {r['n_spans']} spans of the paper's piers, {r['n_cars']} cars "
+    lines += ["", f"Each value is the group's largest (σ(t) and the mean as tests/test_viaduct.py "
+              f"measures them; `benchmarks/study_window.py`). {r['n_spans']} spans of the paper's piers, {r['n_cars']} cars "
               f"after a 5 m approach, {r['n_frequencies']} grid points; cost: the windowed run's serial wall "
               f"time over the model of every span's ({r['full_wall_s']:.0f} s). Machine: {m['cpu']}, "
               f"{m['cores']} cores. Commit {m['commit'][:10]}{' (work tree modified)' if m['work_tree_modified'] else ''}, "

@@ -139,14 +139,6 @@ def _merge(ia, ha, la, ib, hb, lb, idx, hi, lo):  # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True)
-def _merged_value(ia, ha, la, ib, hb, lb, scale, out):  # pragma: no cover (compiled)
-    """The values of the elementwise merge of two binned sums (flat arrays), into out."""
-    for j in range(ia.shape[0]):
-        i, h, l = _merge_one(ia[j], ha[j], la[j], ib[j], hb[j], lb[j])
-        out[j] = _value_one(i, h, l, scale)
-
-
-@njit(cache=True, nogil=True)
 def _value(idx, hi, lo, scale, out):  # pragma: no cover (compiled)
     """The values of a binned sum (flat arrays), into out."""
     for j in range(idx.shape[0]):

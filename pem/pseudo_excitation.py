@@ -670,6 +670,8 @@ class PEMPlan:
         total, values, kept = None, None, {}
         loaded = ((i, dict(part), False) for i, part in self.loaded.items())
         for i, part, own in itertools.chain(loaded, ((i, part, True) for i, part in results)):
+            if i in kept:
+                raise ValueError(f"PEM chunk {i} came twice")
             if "sums_value" in part:  # the only chunk's sums, already rounded
                 values = part.pop("sums_value")
             else:

@@ -231,6 +231,9 @@ def test_combine_merges_each_chunk_as_it_comes_and_keeps_no_sums():
     loaded = dataclasses.replace(plan, loaded=dict(fn(*args) for fn, args in plan.tasks()[:2]))
     assert len(loaded.tasks()) == 2
     again = [loaded.combine(fn(*args) for fn, args in loaded.tasks()) for _ in range(2)]
+    fn, args = plan.tasks()[0]
+    with pytest.raises(ValueError, match="^PEM chunk 0 came twice$"):
+        plan.combine([fn(*args), fn(*args)])
     for f in dataclasses.fields(PEMResult):
         a = getattr(res, f.name)
         if isinstance(a, np.ndarray):
