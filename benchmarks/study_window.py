@@ -97,9 +97,7 @@ def main(argv=None) -> None:
         model = model_mod.build_model(case)
         via = model.system.viaduct
         starts = np.array([model.system.window_start(t) for t in model.times])
-        span = {n: model.outputs.span_of(n) for n in ref["names"]}
-        inside = {n: (np.ones(starts.size, bool) if span[n] is None
-                      else np.array([via.in_window(span[n], k) for k in starts])) for n in ref["names"]}
+        inside = {n: model.outputs.in_window(n, starts) for n in ref["names"]}
         runs[w] = (res, inside)
         rows.append({"window_spans": w, "n_window": via.n_window, "wall_s": wall, "cost_ratio": wall / ref_s,
                      "errors": worst(errors(res, ref, inside))})

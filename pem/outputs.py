@@ -95,6 +95,15 @@ class OutputSet:
             return None
         return i - _FIRST_DECK + 1 if i >= _FIRST_DECK else self.deck_span + 1
 
+    def in_window(self, name: str, starts) -> np.ndarray:
+        """Over steps whose window starts are ``starts`` (:meth:`window_start` of each), where
+        output ``name`` is its span's (:meth:`span_of`): every step for the vehicle's outputs and
+        without a window, else the steps whose window holds the span."""
+        span, starts = self.span_of(name), np.asarray(starts)
+        if self.window is None or span is None:
+            return np.ones(starts.shape, bool)
+        return self.window.viaduct.in_window(span, starts)
+
     # the step layout -------------------------------------------------------------------------
     @property
     def deck_slots(self) -> int:

@@ -342,9 +342,11 @@ class Viaduct:
         """x of the window's first beam end when it starts at ``start``, m."""
         return int(start) * self.pitch
 
-    def in_window(self, span: int, start: int) -> bool:
-        """Whether ``span`` (1-based) is in the window that starts at ``start``."""
-        return int(start) < int(span) <= int(start) + self.n_window
+    def in_window(self, span: int, start):
+        """Whether ``span`` (1-based) is in the window that starts at ``start`` (an int, or an
+        array of starts: a boolean array)."""
+        start = np.asarray(start)
+        return (start < int(span)) & (int(span) <= start + self.n_window)
 
     def _start_at(self, x, start: int | None) -> int:
         """``start``, or the start of the window centred on the span of the first of ``x``."""

@@ -52,13 +52,11 @@ def window_errors(windowed: dict, full: dict) -> dict[str, tuple[float, float]]:
     output's span is in the window (module docstring)."""
     rw, rf = run_pem(windowed), run_pem(full)
     model = model_mod.build_model(windowed)
-    via = model.system.viaduct
     starts = np.array([model.system.window_start(t) for t in model.times])
     out = {}
     for i, name in enumerate(rf.names):
         sw, sf, mw, mf = (np.asarray(a)[i] for a in (rw.std, rf.std, rw.mean, rf.mean))
-        span = model.outputs.span_of(name)
-        inside = np.ones(starts.size, bool) if span is None else np.array([via.in_window(span, k) for k in starts])
+        inside = model.outputs.in_window(name, starts)
         scale = np.sqrt(mf**2 + sf**2).max()
         out[name] = (np.abs(sw - sf)[inside].max() / sf.max(), np.abs(mw - mf)[inside].max() / scale)
     return out
