@@ -13,7 +13,9 @@ the window (outside it a windowed output is zero by definition):
   largest value.
 
 The outputs are grouped (:data:`GROUPS`) and each group's largest value is reported with the
-output it belongs to. Beside each window, the same measures of the run at w against the run at
+output it belongs to, beside the share r(w) of the least attenuated wave of the viaduct's chain of
+piers in the group's plane that the window's ends return (:mod:`pem.chain_waves`, Eq. (C.5);
+the wheel forces and the car bodies read the deck through the rail alone and have none). Beside each window, the same measures of the run at w against the run at
 w + 1 (where w + 1 is in the study): what the error estimate's window part
 (:mod:`pem.discretisation`, one more span on each side) sees of the window's error. Each run's
 wall time is serial in this process, as a ratio to the model of every span's.
@@ -34,16 +36,19 @@ import numpy as np
 from _results import load, machine, save
 from pem import model as model_mod
 from pem.case import load_case
+from pem.chain_waves import PLANES, chain_waves
 from pem.pseudo_excitation import run_pem
 
-#: The output groups of the table: (title, a test on the output's name).
+#: The output groups of the table: (title, a test on the output's name, the plane of the chain's
+#: waves that carry it or None; a deck acceleration under the track takes the torsion through the
+#: track's eccentricity, and the out-of-plane waves travel further).
 GROUPS = (
-    ("wheel-rail forces", lambda n: n.startswith("ws")),
-    ("car bodies", lambda n: n.startswith("car")),
-    ("bridge, vertical", lambda n: n in ("bridge_disp_z", "bridge_acc_z")),
+    ("wheel-rail forces", lambda n: n.startswith("ws"), None),
+    ("car bodies", lambda n: n.startswith("car"), None),
+    ("bridge, vertical", lambda n: n in ("bridge_disp_z", "bridge_acc_z"), "in-plane"),
     ("bridge, lateral and torsional", lambda n: n in ("bridge_disp_y", "bridge_rot_x", "bridge_acc_y",
-                                                       "bridge_acc_rx")),
-    ("deck accelerations", lambda n: n.endswith("deck_acc_z")),
+                                                       "bridge_acc_rx"), "out-of-plane"),
+    ("deck accelerations", lambda n: n.endswith("deck_acc_z"), "out-of-plane"),
 )
 MEASURES = ("sigma", "mean", "peak", "envelope")
 
@@ -66,7 +71,7 @@ def errors(run, ref, inside) -> dict:
 def worst(per_output: dict) -> dict:
     """Per group and measure, the largest value and its output."""
     out = {}
-    for title, member in GROUPS:
+    for title, member, _ in GROUPS:
         names = [n for n in per_output if member(n)]
         out[title] = {k: max(((per_output[n][k], n) for n in names), default=(0.0, "")) for k in MEASURES}
     return out
@@ -86,7 +91,9 @@ def main(argv=None) -> None:
     ap.add_argument("--markdown", type=Path)
     args = ap.parse_args(argv)
     base = [f"bridge.n_spans={args.spans}", "train.n_cars=2", "analysis.approach_length=5", "track.n_frequencies=32"]
-    sec = model_mod.case_bridge(load_case("paper", base)).section
+    bridge = model_mod.case_bridge(load_case("paper", base))
+    sec = bridge.section
+    waves = chain_waves(bridge.parameters, sec)
     given = f"bridge.section={{EI_vertical={sec.EI_vertical!r}, EI_lateral={sec.EI_lateral!r}, GJ={sec.GJ!r}}}"
     info = machine()
     ref, ref_s = run(load_case("paper", [*base, given]))
@@ -107,7 +114,12 @@ def main(argv=None) -> None:
         if w + 1 in runs:
             res, inside = runs[w]
             row["indicator"] = worst(errors(res, runs[w + 1][0], inside))
-    result = {"n_spans": args.spans, "n_cars": 2, "n_frequencies": 32, "full_wall_s": ref_s, "rows": rows}
+    for row in rows:
+        row["returned"] = {plane: float(waves.returned(plane, row["window_spans"])) for plane in PLANES}
+    chain = {plane: {"attenuation_per_span": waves.least[plane][0], "frequency_hz": waves.least[plane][1]}
+             for plane in PLANES}
+    result = {"n_spans": args.spans, "n_cars": 2, "n_frequencies": 32, "full_wall_s": ref_s, "rows": rows,
+              "chain": chain}
     save("window", result, info)
     if args.markdown:
         page = args.markdown.read_text(encoding="utf-8")
@@ -125,21 +137,26 @@ def markdown(data: dict) -> str:
     sigma, mean, peak and envelope errors against the model of every span, and what one more
     span on each side sees of the sigma error; with the machine."""
     m, r = data["machine"], data["results"]
-    head = ("| w | window | cost | output | σ(t) | mean | peak σ | envelope | σ(t), w against w + 1 |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+    head = ("| w | window | cost | output | σ(t) | mean | peak σ | envelope | σ(t), w against w + 1 | r(w) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for row in r["rows"]:
-        for k, (title, _) in enumerate(GROUPS):
+        for k, (title, _, plane) in enumerate(GROUPS):
             e = row["errors"][title]
             ind = row.get("indicator", {}).get(title)
             first = (f"| {row['window_spans']} | {row['n_window']} spans | {row['cost_ratio']:.2f} "
                      if k == 0 else "| | | ")
             lines.append(first + f"| {title} | {_pct(e['sigma'][0])} | {_pct(e['mean'][0])} | {_pct(e['peak'][0])} "
-                         f"| {_pct(e['envelope'][0])} | {_pct(ind['sigma'][0]) if ind else '–'} |")
+                         f"| {_pct(e['envelope'][0])} | {_pct(ind['sigma'][0]) if ind else '–'} "
+                         f"| {_pct(row['returned'][plane]) if plane else '–'} |")
+    chain = "; ".join(f"{plane} {c['attenuation_per_span']:.3g} Np per span at {c['frequency_hz']:.3g} Hz "
+                      f"(reach {1 / c['attenuation_per_span']:.3g} spans)" for plane, c in r["chain"].items())
     lines += ["", f"Each value is the group's largest (σ(t) and the mean as tests/test_viaduct.py "
               f"measures them; `benchmarks/study_window.py`). {r['n_spans']} spans of the paper's piers, {r['n_cars']} cars "
               f"after a 5 m approach, {r['n_frequencies']} grid points; cost: the windowed run's serial wall "
-              f"time over the model of every span's ({r['full_wall_s']:.0f} s). Machine: {m['cpu']}, "
+              f"time over the model of every span's ({r['full_wall_s']:.0f} s); r(w): the share of the least "
+              f"attenuated wave of the chain of piers in the group's plane that the window's ends return, "
+              f"exp(−2 α w), α of `pem.chain_waves` ({chain}). Machine: {m['cpu']}, "
               f"{m['cores']} cores. Commit {m['commit'][:10]}{' (work tree modified)' if m['work_tree_modified'] else ''}, "
               f"{m['date'][:10]}."]
     return "\n".join(lines) + "\n"

@@ -6,6 +6,7 @@ modes, the user's PSD tables), so that ``case check`` reports such a failure as 
 
 from __future__ import annotations
 
+from .chain_waves import PLANES, chain_waves
 from .model import case_bridge, case_car, case_vehicle_units, check_case_time_step
 from .spectra import TabulatedSpectrum, track_spectra
 from .vehicle import vehicle_modes
@@ -57,6 +58,11 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
                                         f"(bridge.window_spans = {bm.window_spans}); {bm.n_modes} modal coordinates"))
         lines.append(("window FE DOFs", f"{fe.n_reduced} between two piers (after bearing constraints; "
                                         f"{fe.n_full} nodal)"))
+        waves = chain_waves(bm.parameters, bm.section)
+        lines.append(("chain of piers", "; ".join(
+            f"{plane} waves fall by e over {waves.reach(plane):.3g} spans (at {waves.least[plane][1]:.3g} Hz), "
+            f"the window's ends return {100 * float(waves.returned(plane, bm.window_spans)):.2g} %"
+            for plane in PLANES) + " (pem.chain_waves)"))
     else:
         fe = bm.fe
         lines.append(("bridge FE DOFs", f"{fe.n_reduced} (after bearing constraints; {fe.n_full} nodal)"))

@@ -59,7 +59,7 @@ from pem import case as case_mod
 from pem.model import axle_positions0, case_bridge, case_vehicle_units
 from pem.vehicle import vehicle_modes
 
-__all__ = ["Statement", "STATEMENTS", "READINGS", "MODE_TOLERANCE", "CARRIES", "SECTION_COMPONENT", "bridge_mode", "statement_bands", "span_window", "excitation_spectrum",
+__all__ = ["Statement", "STATEMENTS", "READINGS", "MODE_TOLERANCE", "CARRIES", "SECTION_COMPONENT", "bridge_mode", "statement_bands", "span_window", "require_span_window", "excitation_spectrum",
            "response_spectrum", "dominant_frequency", "dominant_frequencies", "normality", "normality_power",
            "cosine_sum_sample", "GAUSSIAN_OUTSIDE"]
 
@@ -152,6 +152,23 @@ def span_window(case: dict, time: np.ndarray) -> np.ndarray:
     return np.any((x >= start) & (x <= end), axis=0)
 
 
+def require_span_window(case: dict, time: np.ndarray) -> np.ndarray:
+    """:func:`span_window`, which must hold two steps at least: the findings read the response
+    while the train is on the reported span. Else a :class:`pem.case.CaseError` naming
+    ``analysis.duration`` and ``outputs.span``, and when the first wheelset reaches the span."""
+    window = span_window(case, time)
+    if np.count_nonzero(window) >= 2:
+        return window
+    span = case_mod.reported_span(case)
+    start = case_mod.span_layout(case).span_extent(span)[0]
+    arrival = (start - float(axle_positions0(case).max())) / case_mod.speed_ms(case)
+    raise case_mod.CaseError(
+        f"analysis.duration = {case['analysis']['duration']}, outputs.span = {case['outputs']['span']}: the "
+        f"findings read the response while the train is on the reported span {span}, which the first wheelset "
+        f"reaches at {arrival:.3g} s, and the run ends at {float(np.max(time)):.3g} s; give a longer "
+        f"analysis.duration or an earlier outputs.span")
+
+
 def excitation_spectrum(pem, output: str, window: np.ndarray):
     """(f, S_e) of Eq. (A.1): the excitation frequencies f_k = V n_k (Hz) and the PEM's PSD
     averaged over the window (per Hz, SI units squared)."""
@@ -232,7 +249,7 @@ def dominant_frequencies(case: dict, pem, mc=None, *, statements=STATEMENTS) -> 
     mean gives the mean reading); ``mc``: a :class:`montecarlo.MCResult` with their histories
     (the random and total readings; None leaves them out). Frequencies in Hz, SI throughout."""
     bands = statement_bands(case)
-    window = span_window(case, pem.time)
+    window = require_span_window(case, pem.time)
     f_lo, f_hi = case_mod.excitation_band_hz(case)
     T = float(np.ptp(np.asarray(pem.time)[window]))
     rows = []

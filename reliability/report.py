@@ -14,7 +14,8 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
   ``first_passage.csv`` (first passage over the crossing and 99.85 % extreme values),
   ``agreement.csv``, ``gates.csv``, ``verdict.csv`` and ``findings.csv`` (the dominant frequency
   of each output a statement of the paper is about, in every reading, :mod:`reliability.findings`),
-  SI units (speed in m/s; the page's tables
+  on a viaduct's moving window ``chain.csv`` (:func:`chain_table`: how far its piers carry the
+  spans' motion, and what share of it the window's ends return), SI units (speed in m/s; the page's tables
   show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h, each named in its header
   or, where the rows differ, in a column ``unit``);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
@@ -51,11 +52,14 @@ from montecarlo.runner import plan_mc, save_mc
 from pem import __version__
 from pem import case as case_mod
 from pem import runfolder
+from pem.chain_waves import PLANES, chain_waves
 from pem.discretisation import FLAG_LEVEL, estimate_errors
+from pem.model import case_bridge
 from pem.io import atomic_write_text, ensure_dir
 from pem.parallel import run_tasks, runs_here
 from pem.pseudo_excitation import DEFAULT_PSD_OUTPUTS, error_plans, plan_pem
 from pem.spectra import frequency_grid
+from pem.viaduct import Viaduct
 
 from . import plots
 from .comparison import SpeedAnalysis, analyse, history_outputs_for
@@ -141,6 +145,8 @@ def run_report(case: dict, speeds_kmh, out_dir, *, n_samples: int = 100, seed: i
         raise case_mod.ParameterError([("n_samples", f"{n_samples}")],
                                       "must be >= 2 (standard deviations across samples)")
     cases = [case_at_speed(case, v) for v in speeds_kmh]
+    for cv in cases:  # before anything runs
+        findings.require_span_window(cv, np.arange(case_mod.n_steps(cv) + 1) * cv["analysis"]["dt"])
     with runfolder.locked(out_dir, "report") as out:
         return _run_report(case, cases, speeds_kmh, out, n_samples=n_samples, seed=seed, n_jobs=n_jobs,
                            backend=backend, resume=resume, progress=progress, case_name=case_name,
@@ -289,6 +295,9 @@ def _write_tables(analyses, out: Path) -> dict:
     }
     tables["findings"] = pd.concat([_with_speed(findings.dominant_frequencies(a.case, a.pem, a.mc), a)
                                     for a in analyses], ignore_index=True)
+    chain = chain_table(analyses[0].case)
+    if chain is not None:
+        tables["chain"] = chain
     estimated = [a for a in analyses if a.pem.errors is not None]
     if estimated:
         tables["errors"] = pd.concat([_with_speed(a.pem.errors.to_dataframe(), a) for a in estimated],
@@ -318,6 +327,42 @@ def _findings_side_by_side(rows: pd.DataFrame) -> pd.DataFrame:
                                                            if mode else "")})
         seen.add(key)
     return pd.DataFrame(out)
+
+
+def chain_table(case) -> pd.DataFrame | None:
+    """On a viaduct's moving window (:mod:`pem.viaduct`), per plane the least attenuated wave of
+    its chain of piers (:func:`pem.chain_waves.chain_waves`): its attenuation (nepers per span),
+    frequency (Hz) and reach (spans), the window's ``window_spans`` w, the share r(w) its ends
+    return (Eq. (C.5)) and the least w that returns at most :data:`FLAG_LEVEL`; None on any other
+    bridge."""
+    bridge = case_bridge(case)
+    if not isinstance(bridge, Viaduct):
+        return None
+    waves, w = chain_waves(bridge.parameters, bridge.section), bridge.window_spans
+    return pd.DataFrame([{"plane": plane, "attenuation_per_span": waves.least[plane][0],
+                          "frequency_hz": waves.least[plane][1], "reach_spans": waves.reach(plane),
+                          "window_spans": w, "returned": float(waves.returned(plane, w)),
+                          "window_spans_for_flag_level": waves.window_spans_for(plane, FLAG_LEVEL)}
+                         for plane in PLANES])
+
+
+def _chain_section(chain: pd.DataFrame) -> str:
+    """The page's paragraph and table of the viaduct's chain of piers (:func:`chain_table`)."""
+    shown_rows = pd.DataFrame({
+        "waves": chain["plane"], "attenuation [Np/span]": chain["attenuation_per_span"],
+        "at [Hz]": chain["frequency_hz"], "reach [spans]": chain["reach_spans"],
+        "returned by the window, r(w) [%]": 100 * chain["returned"],
+        f"w for r(w) ≤ {100 * FLAG_LEVEL:g} %": chain["window_spans_for_flag_level"]})
+    w = int(chain["window_spans"].iloc[0])
+    return ("<h3>The window and the viaduct's chain of piers</h3><p>The piers carry the spans' motion "
+            "along the viaduct as waves (<code>pem.chain_waves</code>). Per plane, the least attenuated "
+            "of them falls by e over its reach, and the window, "
+            f"<code>bridge.window_spans</code> = {w} spans beside the loaded ones, returns at most the share "
+            "r(w) = exp(−2 w / reach) of it from its ends. Where r(w) is not small, the outputs such waves "
+            "carry (out of plane: the deck's lateral and torsional motion and, through the track's "
+            "eccentricity, its vertical acceleration under the track; in plane: its vertical motion) have "
+            "a window error of which a window one span longer shows only part. In <code>chain.csv</code>.</p>"
+            + html_table(shown_rows))
 
 
 def _error_kinds(errors) -> pd.DataFrame:
@@ -582,6 +627,8 @@ def _write_html(rep: Report, figures, case, case_name, n_samples, seed, n_jobs) 
                 f"{len(flagged)} outputs above {100 * FLAG_LEVEL:g} %: " + html.escape(", ".join(flagged))
                 if flagged else f"no output above {100 * FLAG_LEVEL:g} %") + ".</p>")
             parts.append(html_table(_error_kinds(a.pem.errors)).replace(">FLAG<", " class='fail'>FLAG<"))
+    if "chain" in rep.tables:
+        parts.append(_chain_section(rep.tables["chain"]))
     # agreement
     parts.append("<h2>PEM against Monte Carlo</h2><p>The largest PEM and Monte Carlo σ over the run, in the "
                  "row's unit; over the steps where the PEM σ exceeds 5 % of its maximum: "

@@ -83,6 +83,11 @@ def test_span_window_is_the_time_a_wheel_is_on_the_reported_span(small_case):
     w = findings.span_window(case, time)
     assert time[w].min() == pytest.approx(t_on, abs=DT)
     assert time[w].max() == pytest.approx(t_off, abs=DT)
+    assert np.array_equal(findings.require_span_window(case, time), w)
+    short = time[time <= 0.9 * t_on]
+    with pytest.raises(case_mod.CaseError, match=rf"the run ends at {short.max():.3g} s") as info:
+        findings.require_span_window(case, short)
+    assert f"reaches at {t_on:.3g} s" in str(info.value) and "outputs.span" in str(info.value)
 
 
 def test_statement_bands_name_the_model_frequencies():

@@ -260,6 +260,9 @@ def test_psd_map_cells_are_the_grid_cells(spacing):
     pytest.param(["--speeds", "500"], "analysis.dt", marks=pytest.mark.slow),
     pytest.param(["--samples", "1"], "--samples 1", marks=pytest.mark.slow),
     pytest.param(["--speeds", "300", "300"], "distinct", marks=pytest.mark.slow),
+    (["--speeds", "300", "--set", "outputs.span=2", "--set", "analysis.duration=0.3"],
+     "analysis.duration = 0.3, outputs.span = 2: the findings read the response while the train is on the "
+     "reported span 2, which the first wheelset reaches at 0.452 s, and the run ends at 0.3 s"),
 ])
 def test_report_bad_input(tmp_path, args, needle):
     r = subprocess.run([sys.executable, "-m", "reliability.cli", "report", *SETS, *args, "--out", str(tmp_path / "x")],

@@ -11,16 +11,20 @@ scale max_t sqrt(mean^2 + sigma^2), both within the 0.5 % the window is asked to
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import xarray as xr
 
+import reliability
 from montecarlo.gates import accuracy_gates
 from montecarlo.runner import run_mc
 from pem import model as model_mod
 from pem.bridge import BridgeModes
 from pem.bridge_fe import build_fe
+from pem.chain_waves import PLANES, chain_waves
 from pem.case import CaseError, ParameterError, load_case
 from pem.discretisation import ErrorEstimate, refined_cases
 from pem.outputs import build_outputs
@@ -29,6 +33,8 @@ from pem.spectra import CONTACT_COMPONENT, IRREGULARITY_TYPES, frequency_grid, t
 from pem.summary import model_summary
 from pem.viaduct import KINDS, Viaduct, carried_shapes, window_size
 from reliability.commands import modes_table, run_bridge_export
+from reliability.comparison import history_outputs_for
+from reliability.report import chain_table
 from reliability.sweep import first_vertical_frequency
 
 #: Two cars on ten spans after a 5 m approach, on a coarse grid.
@@ -220,13 +226,18 @@ def test_window_on_the_papers_piers_keeps_the_wheel_forces():
 
 
 def test_the_commands_read_a_viaduct():
-    """``case check``'s summary names the window, ``modes`` lists the window's modes, the sweep
+    """``case check``'s summary names the window and how far its piers carry waves (pem.chain_waves),
+    ``modes`` lists the window's modes, the sweep
     finds the first vertical span mode, and ``bridge export`` refuses the window in one line."""
     case = load_case("paper", [*TEN, "bridge.n_spans=30", "bridge.window_spans=2"])
     lines = dict(model_summary(case))
     assert lines["viaduct window"].startswith("7 of 30 spans")
-    f, d = modes_table(case)
     via = model_mod.case_bridge(case)
+    waves = chain_waves(via.parameters, via.section)
+    assert (f"out-of-plane waves fall by e over {waves.reach('out-of-plane'):.3g} spans"
+            f" (at {waves.least['out-of-plane'][1]:.3g} Hz), the window's ends return "
+            f"{100 * float(waves.returned('out-of-plane', 2)):.2g} %") in lines["chain of piers"]
+    f, d = modes_table(case)
     assert len(f) == len(d) and via.n_modes == len(via.frequencies_hz) <= len(f)
     assert 6.5 < first_vertical_frequency(case) < 7.5
     with pytest.raises(CaseError) as info:
@@ -433,3 +444,27 @@ def test_the_window_estimate_needs_one_more_window_span_to_be_allowed():
     case = load_case("paper", ["bridge.n_spans=300", "bridge.window_spans=50"])
     with pytest.raises(ParameterError, match=r"^bridge\.window_spans = 50, error_estimate: .* at most 49$"):
         refined_cases(case, window_section={"EI_vertical": 1e11, "EI_lateral": 1e12, "GJ": 1e11})
+
+
+@pytest.mark.slow
+def test_a_viaducts_report_says_how_far_its_piers_carry_motion(tmp_path):
+    """On a viaduct's window the report writes chain.csv and a table of it on the page: per
+    plane the least attenuated wave of the viaduct's chain of piers (pem.chain_waves), and the
+    share r(w) = exp(-2 alpha w) the window's ends return; on the paper's piers most of an
+    out-of-plane wave comes back from w = 2. A bridge of every span has no such table."""
+    case = load_case("paper", [*TEN, "bridge.window_spans=2", "analysis.duration=1.2", "outputs.span=1"])
+    mc = run_mc(case, 8, seed=3, history_outputs=history_outputs_for(case))
+    reliability.write_report([reliability.analyse(case, run_pem(case, n_jobs=2), mc)], tmp_path / "r")
+    chain = pd.read_csv(tmp_path / "r" / "chain.csv").set_index("plane")
+    via = model_mod.case_bridge(case)
+    waves = chain_waves(via.parameters, via.section)
+    for plane in PLANES:
+        row = chain.loc[plane]
+        assert row["attenuation_per_span"] == pytest.approx(waves.least[plane][0], rel=1e-9)
+        assert row["returned"] == pytest.approx(math.exp(-2 * 2 * waves.least[plane][0]), rel=1e-9)
+        assert row["window_spans"] == 2
+        assert row["window_spans_for_flag_level"] == waves.window_spans_for(plane, 0.01)
+    assert chain.loc["out-of-plane", "returned"] > 0.8
+    text = (tmp_path / "r" / "index.html").read_text()
+    assert "<h3>The window and the viaduct's chain of piers</h3>" in text and "chain.csv" in text
+    assert chain_table(load_case("paper", list(TEN))) is None
