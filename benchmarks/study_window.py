@@ -13,9 +13,10 @@ the window (outside it a windowed output is zero by definition):
   largest value.
 
 The outputs are grouped (:data:`GROUPS`) and each group's largest value is reported with the
-output it belongs to, beside the share r(w) of the least attenuated wave of the viaduct's chain of
-piers in the group's plane that the window's ends return (:mod:`pem.chain_waves`, Eq. (C.5);
-the wheel forces and the car bodies read the deck through the rail alone and have none). Beside each window, the same measures of the run at w against the run at
+output it belongs to, beside the factor r(w) by which the least attenuated wave of the
+viaduct's chain of piers in the group's plane comes back from the window's ends
+(:mod:`pem.chain_waves`, Eq. (C.5); the wheel forces and the car bodies, which read the deck
+through the rail, are given none). Beside each window, the same measures of the run at w against the run at
 w + 1 (where w + 1 is in the study): what the error estimate's window part
 (:mod:`pem.discretisation`, one more span on each side) sees of the window's error. Each run's
 wall time is serial in this process, as a ratio to the model of every span's.
@@ -154,8 +155,8 @@ def markdown(data: dict) -> str:
     lines += ["", f"Each value is the group's largest (σ(t) and the mean as tests/test_viaduct.py "
               f"measures them; `benchmarks/study_window.py`). {r['n_spans']} spans of the paper's piers, {r['n_cars']} cars "
               f"after a 5 m approach, {r['n_frequencies']} grid points; cost: the windowed run's serial wall "
-              f"time over the model of every span's ({r['full_wall_s']:.0f} s); r(w): the share of the least "
-              f"attenuated wave of the chain of piers in the group's plane that the window's ends return, "
+              f"time over the model of every span's ({r['full_wall_s']:.0f} s); r(w): the factor by which the least "
+              f"attenuated wave of the chain of piers in the group's plane comes back from the window's ends, "
               f"exp(−2 α w), α of `pem.chain_waves` ({chain}). Machine: {m['cpu']}, "
               f"{m['cores']} cores. Commit {m['commit'][:10]}{' (work tree modified)' if m['work_tree_modified'] else ''}, "
               f"{m['date'][:10]}."]

@@ -127,6 +127,14 @@ class BridgeSolve:
         self._cache = OrderedDict()  # the recent steps' operators
         self._rows = {}  # per set of wheels on the bridge (wheel_rows)
 
+    def __getstate__(self):
+        """Pickled without the operators and rows it keeps: a worker process computes its own,
+        and a task that holds this solve may be pickled for a worker (by the pool's feeder
+        thread) while this process integrates on it and fills them."""
+        state = dict(self.__dict__)
+        state["_cache"], state["_rows"] = OrderedDict(), {}
+        return state
+
     def operators(self, n: int, dtype) -> StepOperators:
         """The operators of step n (t = n dt) in ``dtype``.
 

@@ -43,9 +43,8 @@ more span on each side (w + 1), with the step and the grid held:
 without a Richardson factor: the window's error follows no power law in w (on flexible piers it
 need not even decrease, docs/theory.md, *Long viaducts*), so e_w is what one more span on each
 side changes, an indicator rather than a bound.  Where the piers carry waves far along the
-viaduct, one more span on each side changes the share of a wave that the window's ends return
-by the factor r(1) of :mod:`pem.chain_waves`, Eq. (C.5), alone (about 0.93 out of plane on the
-paper's piers), and e_w can be a small part of the error. It enters ``std_error`` as |e_dt + e_N| + |e_w|
+viaduct (:mod:`pem.chain_waves`: the factor r(w) of Eq. (C.5) by which they come back from the
+window's ends is near 1), e_w can be a fraction of the error (docs/error_estimate.md). It enters ``std_error`` as |e_dt + e_N| + |e_w|
 and ``mean_error`` as |e_mu| + |e_mu,w|, and alone as ``std_error_window``.
 
 Cost: the two refined runs are two PEMs of the case, at twice the steps and at twice the grid

@@ -61,7 +61,7 @@ def model_summary(case: dict) -> list[tuple[str, str]]:
         waves = chain_waves(bm.parameters, bm.section)
         lines.append(("chain of piers", "; ".join(
             f"{plane} waves fall by e over {waves.reach(plane):.3g} spans (at {waves.least[plane][1]:.3g} Hz), "
-            f"the window's ends return {100 * float(waves.returned(plane, bm.window_spans)):.2g} %"
+            f"back from the window's ends at r(w) = {100 * float(waves.returned(plane, bm.window_spans)):.2g} %"
             for plane in PLANES) + " (pem.chain_waves)"))
     else:
         fe = bm.fe

@@ -90,8 +90,8 @@ lateral and torsional motion of the deck travels along the chain of piers (their
 form a band in which a lightly damped viaduct passes waves from span to span), so a window of a
 few spans misses part of it.  :func:`pem.chain_waves.chain_waves` of the viaduct's
 ``parameters`` and ``section`` says how far: the attenuation of the chain's waves per span, and
-the share r(w) = exp(−2 α_min w) of the least attenuated one that comes back from the window's
-ends.  And the span the window drops still vibrates after the train
+the factor r(w) = exp(−2 α_min w) by which the least attenuated one comes back from the
+window's ends.  And the span the window drops still vibrates after the train
 has left it: the pier that carried it loses its reaction at once, an impulse that the spans
 near the window's ends feel (a model error of the window, which (W.4) integrates at second
 order but does not remove).  tests/test_viaduct.py measures the window against the model of

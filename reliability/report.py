@@ -15,8 +15,8 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
   ``agreement.csv``, ``gates.csv``, ``verdict.csv`` and ``findings.csv`` (the dominant frequency
   of each output a statement of the paper is about, in every reading, :mod:`reliability.findings`),
   on a viaduct's moving window ``chain.csv`` (:func:`chain_table`: how far its piers carry the
-  spans' motion, and what share of it the window's ends return), SI units (speed in m/s; the page's tables
-  show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h, each named in its header
+  spans' motion, and by what factor it comes back from the window's ends), SI units (speed in
+  m/s; the page's tables show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h, each named in its header
   or, where the rows differ, in a column ``unit``);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
 * ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
@@ -54,8 +54,8 @@ from pem import case as case_mod
 from pem import runfolder
 from pem.chain_waves import PLANES, chain_waves
 from pem.discretisation import FLAG_LEVEL, estimate_errors
-from pem.model import case_bridge
 from pem.io import atomic_write_text, ensure_dir
+from pem.model import case_bridge
 from pem.parallel import run_tasks, runs_here
 from pem.pseudo_excitation import DEFAULT_PSD_OUTPUTS, error_plans, plan_pem
 from pem.spectra import frequency_grid
@@ -329,20 +329,26 @@ def _findings_side_by_side(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+#: The share r(w) of a wave that the chain table's last column asks the window's ends to return.
+CHAIN_SHARE = 0.01
+
+
 def chain_table(case) -> pd.DataFrame | None:
     """On a viaduct's moving window (:mod:`pem.viaduct`), per plane the least attenuated wave of
-    its chain of piers (:func:`pem.chain_waves.chain_waves`): its attenuation (nepers per span),
-    frequency (Hz) and reach (spans), the window's ``window_spans`` w, the share r(w) its ends
-    return (Eq. (C.5)) and the least w that returns at most :data:`FLAG_LEVEL`; None on any other
-    bridge."""
+    its chain of piers (:func:`pem.chain_waves.chain_waves`): its attenuation per span (nepers;
+    per metre, divided by the span pitch ``pitch_m``), frequency (Hz) and reach (spans), the
+    window's ``window_spans`` w, the factor r(w) by which the wave comes back from the window's
+    ends (Eq. (C.5)) and the least w for which that is at most :data:`CHAIN_SHARE`; None on any
+    other bridge."""
     bridge = case_bridge(case)
     if not isinstance(bridge, Viaduct):
         return None
     waves, w = chain_waves(bridge.parameters, bridge.section), bridge.window_spans
     return pd.DataFrame([{"plane": plane, "attenuation_per_span": waves.least[plane][0],
-                          "frequency_hz": waves.least[plane][1], "reach_spans": waves.reach(plane),
-                          "window_spans": w, "returned": float(waves.returned(plane, w)),
-                          "window_spans_for_flag_level": waves.window_spans_for(plane, FLAG_LEVEL)}
+                          "pitch_m": bridge.pitch, "frequency_hz": waves.least[plane][1],
+                          "reach_spans": waves.reach(plane), "window_spans": w,
+                          "returned": float(waves.returned(plane, w)),
+                          "window_spans_for_1_percent": waves.window_spans_for(plane, CHAIN_SHARE)}
                          for plane in PLANES])
 
 
@@ -351,17 +357,17 @@ def _chain_section(chain: pd.DataFrame) -> str:
     shown_rows = pd.DataFrame({
         "waves": chain["plane"], "attenuation [Np/span]": chain["attenuation_per_span"],
         "at [Hz]": chain["frequency_hz"], "reach [spans]": chain["reach_spans"],
-        "returned by the window, r(w) [%]": 100 * chain["returned"],
-        f"w for r(w) ≤ {100 * FLAG_LEVEL:g} %": chain["window_spans_for_flag_level"]})
+        "returned by the window's ends, r(w) [%]": 100 * chain["returned"],
+        f"w for r(w) ≤ {100 * CHAIN_SHARE:g} %": chain["window_spans_for_1_percent"]})
     w = int(chain["window_spans"].iloc[0])
     return ("<h3>The window and the viaduct's chain of piers</h3><p>The piers carry the spans' motion "
             "along the viaduct as waves (<code>pem.chain_waves</code>). Per plane, the least attenuated "
-            "of them falls by e over its reach, and the window, "
-            f"<code>bridge.window_spans</code> = {w} spans beside the loaded ones, returns at most the share "
-            "r(w) = exp(−2 w / reach) of it from its ends. Where r(w) is not small, the outputs such waves "
-            "carry (out of plane: the deck's lateral and torsional motion and, through the track's "
-            "eccentricity, its vertical acceleration under the track; in plane: its vertical motion) have "
-            "a window error of which a window one span longer shows only part. In <code>chain.csv</code>.</p>"
+            "of them falls by e over its reach, and it comes back from the ends of the window, "
+            f"<code>bridge.window_spans</code> = {w} spans beside the loaded ones, diminished by "
+            "r(w) = exp(−2 w / reach). Where r(w) is not small, the outputs such waves carry (out of plane: "
+            "the deck's lateral and torsional motion and, through the track's eccentricity, its vertical "
+            "acceleration under the track; in plane: its vertical motion) have a window error, which the "
+            "estimate's window one span longer may show only in part. In <code>chain.csv</code>.</p>"
             + html_table(shown_rows))
 
 

@@ -69,6 +69,18 @@ def test_a_forced_chain_falls_from_pier_to_pier_as_its_least_attenuated_wave(pap
         assert np.abs(shape - phi / phi[0]).max() < bound * np.abs(phi / phi[0]).max(), (k, shape)
 
 
+@pytest.mark.parametrize("piers", [(), STIFF_PIERS], ids=["paper", "stiff"])
+def test_each_plane_has_as_many_waves_as_its_bearings_tie_dofs(piers):
+    """In plane a pier top reaches its neighbours through the bearings' vertical DOF alone (the
+    spans slide on one pier each), out of plane through their lateral and torsional DOFs: one
+    wave each way in plane and two out of plane at every frequency, the third infinite."""
+    b = model_mod.case_bridge(load_case("paper", list(piers)))
+    waves = chain_waves(b.parameters, b.section, frequencies_hz=[0.5, 3.0, 7.0, 15.0, 40.0, 140.0])
+    finite = np.isfinite(waves.attenuation).sum(axis=2)
+    assert np.all(finite[:, PLANES.index("in-plane")] == 1), waves.attenuation
+    assert np.all(finite[:, PLANES.index("out-of-plane")] == 2), waves.attenuation
+
+
 @pytest.mark.parametrize("f_hz", [0.5, 3.0, 7.0, 15.0, 40.0])
 def test_waves_come_in_reciprocal_pairs(paper, f_hz):
     """Each wave has its counterpart going the other way: λ and 1/λ (the model is reciprocal).
@@ -147,16 +159,16 @@ def test_stiff_piers_return_nothing_and_the_papers_return_most_of_a_lateral_wave
     assert 2.4 < f < 6.6 or 14 < f < 16, f  # in the sway band or the spans' torsional one
 
 
-def test_the_least_attenuation_is_the_grids_least_refined(paper):
-    """``least`` is no larger than any grid point's attenuation and lies between the grid's
-    neighbours of the grid's least; window_spans_for inverts returned."""
+def test_the_least_attenuation_is_the_least_of_a_fine_scan_around_it(paper):
+    """``least`` is no larger than any grid point's attenuation, and no scan of 401 points
+    over 2 % on each side of it finds less (to the minimiser's tolerance in frequency, 1e-6,
+    which moves a smooth least by far less than 1e-9); window_spans_for inverts returned."""
     waves = chain_waves(*paper)
     for j, plane in enumerate(PLANES):
         alpha, f = waves.least[plane]
-        grid = waves.attenuation[:, j, 0]
-        k = int(np.argmin(grid))
-        assert alpha <= grid.min()
-        assert waves.frequencies_hz[max(k - 1, 0)] <= f <= waves.frequencies_hz[min(k + 1, len(grid) - 1)]
+        assert alpha <= waves.attenuation[:, j, 0].min()
+        fine = chain_waves(*paper, frequencies_hz=np.linspace(0.98 * f, 1.02 * f, 401))
+        assert alpha <= fine.attenuation[:, j, 0].min() * (1 + 1e-9), (plane, alpha, fine.least[plane])
         assert waves.reach(plane) == pytest.approx(1 / alpha)
         for share in (0.5, 0.01, 1e-4):
             w = waves.window_spans_for(plane, share)
@@ -172,7 +184,9 @@ def test_bad_arguments_are_refused(paper):
         ChainWaves(np.ones(1), np.ones((1, 2, 3)), np.ones((1, 2, 3)), {}).reach("vertical")
     with pytest.raises(ValueError, match="share = 1.5"):
         chain_waves(p, section, frequencies_hz=[4.0]).window_spans_for("in-plane", 1.5)
-    with pytest.raises(ValueError, match="positive"):
+    with pytest.raises(ValueError, match="positive and increasing"):
         chain_waves(p, section, frequencies_hz=[0.0])
+    with pytest.raises(ValueError, match="positive and increasing"):
+        chain_waves(p, section, frequencies_hz=[4.0, 3.0])
     with pytest.raises(ValueError, match="equal simply supported"):
         chain_waves(dataclasses.replace(p, span_lengths=(30.0, 31.5)), section)

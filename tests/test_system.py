@@ -5,6 +5,7 @@ The bridge here is the exact modal model of a simply supported span
 """
 
 import functools
+import pickle
 
 import numpy as np
 import pytest
@@ -132,6 +133,27 @@ def test_structured_solver_equals_dense_newmark(low_rank_limit, bridge, scheme):
                     for st in sys_.integrate(n_steps, n_columns=C, excitation=exc, gravity_weights=gw)])
     scale = np.abs(ref).max(axis=(0, 1))
     np.testing.assert_allclose(got / scale, ref / scale, atol=1e-9)
+
+
+def test_a_pickled_system_leaves_its_solves_kept_operators_behind():
+    """A task sent to a worker holds the system, and the pool's feeder thread pickles it while
+    this process may integrate on the same system, filling the operators and wheel rows its
+    bridge solve keeps: they are not pickled (the pickle of a system that has run is the
+    pickle of a fresh one, byte for byte), and the system read back integrates to the same
+    bits."""
+    V = 60.0
+    unit = car_unit(VehicleParameters(), V)
+    sys_ = TrainBridgeSystem(unit, unit_positions=[5.0, -20.0], speed=V, dt=1.5e-3, bridge=_beam(8, 0.02))
+    exc = MovingSine(V, [0.5, 1.3], [0, 1])
+
+    def run(system):
+        return np.array([st.xq.copy() for st in system.integrate(40, n_columns=2, excitation=exc)])
+
+    fresh = pickle.dumps(sys_)
+    ref = run(sys_)
+    used = pickle.dumps(sys_)
+    assert used == fresh
+    assert np.array_equal(run(pickle.loads(used)), ref)
 
 
 def test_columns_are_independent():

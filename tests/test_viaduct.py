@@ -235,7 +235,7 @@ def test_the_commands_read_a_viaduct():
     via = model_mod.case_bridge(case)
     waves = chain_waves(via.parameters, via.section)
     assert (f"out-of-plane waves fall by e over {waves.reach('out-of-plane'):.3g} spans"
-            f" (at {waves.least['out-of-plane'][1]:.3g} Hz), the window's ends return "
+            f" (at {waves.least['out-of-plane'][1]:.3g} Hz), back from the window's ends at r(w) = "
             f"{100 * float(waves.returned('out-of-plane', 2)):.2g} %") in lines["chain of piers"]
     f, d = modes_table(case)
     assert len(f) == len(d) and via.n_modes == len(via.frequencies_hz) <= len(f)
@@ -450,8 +450,9 @@ def test_the_window_estimate_needs_one_more_window_span_to_be_allowed():
 def test_a_viaducts_report_says_how_far_its_piers_carry_motion(tmp_path):
     """On a viaduct's window the report writes chain.csv and a table of it on the page: per
     plane the least attenuated wave of the viaduct's chain of piers (pem.chain_waves), and the
-    share r(w) = exp(-2 alpha w) the window's ends return; on the paper's piers most of an
-    out-of-plane wave comes back from w = 2. A bridge of every span has no such table."""
+    factor r(w) = exp(-2 alpha w) by which it comes back from the window's ends; on the paper's
+    piers most of an out-of-plane wave comes back from w = 2. A bridge of every span has no such
+    table."""
     case = load_case("paper", [*TEN, "bridge.window_spans=2", "analysis.duration=1.2", "outputs.span=1"])
     mc = run_mc(case, 8, seed=3, history_outputs=history_outputs_for(case))
     reliability.write_report([reliability.analyse(case, run_pem(case, n_jobs=2), mc)], tmp_path / "r")
@@ -463,7 +464,8 @@ def test_a_viaducts_report_says_how_far_its_piers_carry_motion(tmp_path):
         assert row["attenuation_per_span"] == pytest.approx(waves.least[plane][0], rel=1e-9)
         assert row["returned"] == pytest.approx(math.exp(-2 * 2 * waves.least[plane][0]), rel=1e-9)
         assert row["window_spans"] == 2
-        assert row["window_spans_for_flag_level"] == waves.window_spans_for(plane, 0.01)
+        assert row["window_spans_for_1_percent"] == waves.window_spans_for(plane, 0.01)
+        assert row["pitch_m"] == pytest.approx(via.pitch)
     assert chain.loc["out-of-plane", "returned"] > 0.8
     text = (tmp_path / "r" / "index.html").read_text()
     assert "<h3>The window and the viaduct's chain of piers</h3>" in text and "chain.csv" in text
