@@ -223,7 +223,8 @@ class MCPlan:
         any iterable, taken one at a time. The batches are folded in in their order as they come
         (a batch that comes before those ahead of it waits for them), and each one's per-block
         moments are let go once folded, so that the combination holds the running moments and
-        the batches not yet folded; the batches read back are left as they are."""
+        the batches not yet folded; the batches read back are left as they are. A batch that
+        comes twice is refused (ValueError)."""
         pending = {b: dict(p) for b, p in self.loaded.items()}
         results = iter(results)
         state, parts = None, []
@@ -233,6 +234,8 @@ class MCPlan:
                 if got is None:
                     missing = [k for k in range(b, len(self.starts)) if k not in pending]
                     raise ValueError(f"Monte Carlo batches {missing} have no result")
+                if got[0] < b or got[0] in pending:
+                    raise ValueError(f"Monte Carlo batch {got[0]} came twice")
                 pending[got[0]] = got[1]
             p = pending.pop(b)
             means, m2s = p.pop("block_mean"), p.pop("block_m2")

@@ -39,7 +39,8 @@ def test_combine_folds_each_batch_in_order_as_it_comes(small):
     """combine takes the batches one at a time and folds each in, in batch order, once those
     before it are in: a batch that comes early waits, and a folded batch's per-block moments
     are let go. In any order of arrival the result is the one-batch run's, bit for bit; a
-    missing batch is named."""
+    missing batch is named, and a batch that comes twice refused, whether it was folded or
+    waits."""
     one = run_mc(small, 48, seed=5, batch_size=48)
     for order in ((0, 1, 2), (2, 0, 1)):
         plan = runner.plan_mc(small, 48, seed=5, batch_size=16)
@@ -60,6 +61,10 @@ def test_combine_folds_each_batch_in_order_as_it_comes(small):
     plan = runner.plan_mc(small, 48, seed=5, batch_size=16)
     with pytest.raises(ValueError, match=r"^Monte Carlo batches \[1, 2\] have no result$"):
         plan.combine(fn(*args) for fn, args in plan.tasks()[:1])
+    tasks = plan.tasks()
+    for order, twice in (((0, 0, 1, 2), 0), ((1, 1, 0, 2), 1), ((0, 1, 0, 2), 0)):  # folded, waiting, folded
+        with pytest.raises(ValueError, match=rf"^Monte Carlo batch {twice} came twice$"):
+            plan.combine(tasks[b][0](*tasks[b][1]) for b in order)
 
 
 def test_interrupted_run_resumes_to_identical_files(small, tmp_path, monkeypatch):
