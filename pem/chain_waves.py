@@ -54,7 +54,9 @@ from the spans under the train, diminished on the way by the factor
     r(w) = exp(−2 α_min w),                                                        (C.5)
 
 α_min the least attenuation of a plane's waves over the frequencies the model holds (up to
-``mode_cutoff``), and by what the end reflects.  A window whose r(w) is not small reads those
+``mode_cutoff``), and by what the end reflects (under a harmonic load at a pier, the error of a
+chain cut w spans on each side falls by r(1) for each span added on each side,
+tests/test_chain_waves.py).  A window whose r(w) is not small reads those
 waves otherwise than the viaduct; where r(w) is negligible, no wave of that plane returns.  r(w)
 says where a window can be trusted, not by how much it errs: that depends on the share of an
 output the waves carry and on the end's reflection (docs/error_estimate.md measures both

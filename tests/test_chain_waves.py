@@ -69,6 +69,42 @@ def test_a_forced_chain_falls_from_pier_to_pier_as_its_least_attenuated_wave(pap
         assert np.abs(shape - phi / phi[0]).max() < bound * np.abs(phi / phi[0]).max(), (k, shape)
 
 
+def pier_response(p, section, n_spans: int, pier: int, f_hz: float) -> complex:
+    """The lateral displacement of pier top ``pier`` (0-based, by x) of a chain of ``n_spans``
+    spans between end piers under a unit lateral force there at ``f_hz`` (direct solve of (C.1))."""
+    p = dataclasses.replace(p, n_spans=n_spans, end_piers=(True, True))
+    fe = build_fe(p, section)
+    a0, a1 = rayleigh_coefficients(p.damping_ratio, *p.rayleigh_frequencies)
+    w = 2 * math.pi * f_hz
+    D = ((1 + 1j * w * a1) * fe.K - (w * w - 1j * w * a0) * fe.M).tocsc()
+    reduced = -np.ones(fe.n_full, int)
+    reduced[fe.master_dofs] = np.arange(fe.master_dofs.size)
+    top = sorted((int(nodes[-1]) for nodes in fe.pier_nodes), key=lambda t: fe.nodes[t, 0])[pier]
+    force = np.zeros(fe.n_reduced, complex)
+    force[reduced[6 * top + 1]] = 1.0
+    return complex(spla.splu(D).solve(force)[reduced[6 * top + 1]])
+
+
+@pytest.mark.slow
+def test_a_truncated_chains_error_falls_by_r1_per_span_on_each_side(paper):
+    """Eq. (C.5) on a harmonic load: a chain cut w spans on each side of a pier driven laterally
+    at 4 Hz (ζ = 0.05) differs there from an 80-span chain by the waves its ends send back,
+    diminished by r(w): from w = 4 to w = 11 the difference falls by r(1)^7 = exp(-14 α). The
+    two ends' reflections interfere with a phase that turns by 2θ per span, which moves the
+    ratio of one span to the next between 0.67 and 0.74 about r(1) = 0.705, so each end of the
+    range may be 10 % off: 15 % on the ratio over the range (an α 10 % off moves exp(-14 α) by
+    28 %)."""
+    p, section = paper
+    p = dataclasses.replace(p, damping_ratio=0.05)
+    f = 4.0
+    alpha = least_wave(ChainCell(p, section, True), "out-of-plane", f)[0]
+    alpha = -math.log(abs(alpha))
+    ref = pier_response(p, section, 80, 40, f)
+    error = {w: abs(pier_response(p, section, 2 * w, w, f) - ref) / abs(ref) for w in (4, 11)}
+    assert error[4] > 0.3  # the ends' waves are most of the response at w = 4
+    assert error[11] / error[4] == pytest.approx(math.exp(-14 * alpha), rel=0.15), (error, alpha)
+
+
 @pytest.mark.parametrize("piers", [(), STIFF_PIERS], ids=["paper", "stiff"])
 def test_each_plane_has_as_many_waves_as_its_bearings_tie_dofs(piers):
     """In plane a pier top reaches its neighbours through the bearings' vertical DOF alone (the
