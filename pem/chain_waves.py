@@ -24,8 +24,7 @@ model is reciprocal).  A pier top reaches its neighbours only through the DOFs t
 bearings tie, so C has the rank of that coupling and only as many pairs are waves; the other
 eigenvalues are λ = 0 and ∞ (as near as the rounding comes), no wave at all.  Written
 λ = exp(−α − i θ), α is the wave's attenuation (nepers per span: its amplitude falls by the
-factor e^(−α) from one pier to the next) and θ its phase per span.
-Without damping a chain passes waves unattenuated (α = 0, λ on the unit circle) in its pass bands
+factor e^(−α) from one pier to the next) and θ its phase per span.  Without damping a chain passes waves unattenuated (α = 0, λ on the unit circle) in its pass bands
 and attenuates every wave in its stop bands.  Damping gives a pass band's wave, at first order,
 
     α = c(ω) / (2 v_g),   c(ω) = a0 + a1 ω²,   v_g = dω/dθ,                        (C.4)
@@ -56,8 +55,8 @@ from the spans under the train, diminished on the way by the factor
 α_min the least attenuation of a plane's waves over the frequencies the model holds (up to
 ``mode_cutoff``), and by what the end reflects (under a harmonic load at a pier, the error of a
 chain cut w spans on each side falls by r(1) for each span added on each side,
-tests/test_chain_waves.py).  A window whose r(w) is not small reads those
-waves otherwise than the viaduct; where r(w) is negligible, no wave of that plane returns.  r(w)
+tests/test_chain_waves.py).  A window whose r(w) is not small reads those waves otherwise than
+the viaduct; where r(w) is negligible, no wave of that plane returns.  r(w)
 says where a window can be trusted, not by how much it errs: that depends on the share of an
 output the waves carry and on the end's reflection (docs/error_estimate.md measures both
 together).  The reach 1/α_min is the number of spans over which the least attenuated wave falls
@@ -83,7 +82,6 @@ __all__ = ["ChainCell", "ChainWaves", "PLANES", "chain_waves"]
 #: The planes of the waves: in-plane (ux, uz, ry) and out-of-plane (uy, rx, rz).
 PLANES = ("in-plane", "out-of-plane")
 _PARTITION = {"in-plane": "in", "out-of-plane": "out"}
-_IN_PLANE, _OUT_OF_PLANE = (0, 2, 4), (1, 3, 5)
 
 #: The attenuations of a wave's pair λ, 1/λ agree to this (relative, or absolute below 1 Np):
 #: the eigensolver resolves the pairs of the paper's and of stiff piers to 2e-6 or better (up to
@@ -104,8 +102,8 @@ class ChainWaves:
     """The free waves of a viaduct's chain of piers (module docstring), per frequency and plane.
 
     ``attenuation[k, j]`` holds the three attenuations α (nepers per span, ascending; inf where
-    the plane has fewer waves, module docstring) of plane ``PLANES[j]`` at ``frequencies_hz[k]``, and ``phase``
-    the phases per span |θ| (rad) of the same waves.  ``least[plane]`` is (α_min, f): the least
+    the plane has fewer waves, module docstring) of plane ``PLANES[j]`` at ``frequencies_hz[k]``,
+    and ``phase`` the phases per span |θ| (rad) of the same waves.  ``least[plane]`` is (α_min, f): the least
     attenuation of the plane over the frequencies, refined between the grid's points, and where it
     is (Hz).  ``damped`` says whether the model's Rayleigh damping is in (C.1)."""
 
@@ -121,8 +119,9 @@ class ChainWaves:
         return math.inf if alpha == 0 else 1.0 / alpha
 
     def returned(self, plane: str, window_spans) -> np.ndarray:
-        """r(w) of Eq. (C.5): the largest share of a wave of the plane that comes back from a
-        window's end ``window_spans`` spans beyond the spans under the train."""
+        """r(w) of Eq. (C.5): the factor by which the plane's least attenuated wave is diminished
+        on its way to a window's end ``window_spans`` spans beyond the spans under the train and
+        back."""
         return np.exp(-2.0 * self.least[_plane(plane)][0] * np.asarray(window_spans, dtype=float))
 
     def window_spans_for(self, plane: str, share: float) -> int | float:
@@ -167,6 +166,7 @@ class ChainCell:
         reduced = -np.ones(fe.n_full, dtype=int)
         reduced[fe.master_dofs] = np.arange(fe.master_dofs.size)
         tops = sorted((int(nodes[-1]) for nodes in fe.pier_nodes), key=lambda n: fe.nodes[n, 0])
+        every_top = np.array([reduced[6 * t + d] for t in tops for d in range(6)])  # pier-major
         partitions = plane_partitions(fe)
 
         def block(A, rows, cols):
@@ -174,10 +174,10 @@ class ChainCell:
 
         self.planes = {}
         for plane in PLANES:
-            comps = _IN_PLANE if plane == "in-plane" else _OUT_OF_PLANE
-            top = np.array([reduced[6 * t + d] for t in tops for d in comps])  # 3 piers x 3 DOFs
+            dofs = partitions[_PARTITION[plane]]
+            top = every_top[np.isin(every_top, dofs)]  # the plane's 3 DOFs of each of the 3 piers
             mid = top[3:6]
-            interior = np.setdiff1d(partitions[_PARTITION[plane]], top)
+            interior = np.setdiff1d(dofs, top)
             omega2, psi = sla.eigh(block(fe.K, interior, interior), block(fe.M, interior, interior))
             self.planes[plane] = dict(
                 Ktt=block(fe.K, mid, top), Mtt=block(fe.M, mid, top), omega2=omega2,

@@ -44,8 +44,9 @@ without a Richardson factor: the window's error follows no power law in w (on fl
 need not even decrease, docs/theory.md, *Long viaducts*), so e_w is what one more span on each
 side changes, an indicator rather than a bound.  Where the piers carry waves far along the
 viaduct (:mod:`pem.chain_waves`: the factor r(w) of Eq. (C.5) by which they come back from the
-window's ends is near 1), e_w can be a fraction of the error (docs/error_estimate.md). It enters ``std_error`` as |e_dt + e_N| + |e_w|
-and ``mean_error`` as |e_mu| + |e_mu,w|, and alone as ``std_error_window``.
+window's ends is near 1), e_w can be a fraction of the error (docs/error_estimate.md).  It
+enters ``std_error`` as |e_dt + e_N| + |e_w| and ``mean_error`` as |e_mu| + |e_mu,w|, and alone as
+``std_error_window``.
 
 Cost: the two refined runs are two PEMs of the case, at twice the steps and at twice the grid
 points, and each integrates its mean too (at half the mean's step, and at its step): about five

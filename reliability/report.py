@@ -16,8 +16,8 @@ and the Monte Carlo runner (:func:`montecarlo.runner.run_mc`), compares them
   of each output a statement of the paper is about, in every reading, :mod:`reliability.findings`),
   on a viaduct's moving window ``chain.csv`` (:func:`chain_table`: how far its piers carry the
   spans' motion, and by what factor it comes back from the window's ends), SI units (speed in
-  m/s; the page's tables show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h, each named in its header
-  or, where the rows differ, in a column ``unit``);
+  m/s; the page's tables show engineering units, :mod:`reliability.units`: kN, mm, m/s², km/h,
+  each named in its header or, where the rows differ, in a column ``unit``);
 * ``provenance.json`` (version, case hashes, seed, grid, limits, timings);
 * ``figures/*.png`` and, per speed, ``v<kmh>/pem.nc``, ``pem_stats.csv``, ``mc.nc``,
   ``mc_stats.csv`` and the Monte Carlo batch folder ``v<kmh>/mc/``.

@@ -37,6 +37,24 @@ def least_wave(cell: ChainCell, plane: str, f_hz: float):
     return lam[order[0]], phi[:, order[0]], float(np.sort(alpha)[1])
 
 
+def pier_tops_response(p, section, n_spans: int, pier: int, f_hz: float) -> np.ndarray:
+    """(uy, rx, rz) of every pier top (by x) of a chain of ``n_spans`` spans between end piers
+    under a unit lateral force at pier top ``pier`` (0-based) at ``f_hz`` (direct solve of
+    (C.1)), (n_piers, 3)."""
+    p = dataclasses.replace(p, n_spans=n_spans, end_piers=(True, True))
+    fe = build_fe(p, section)
+    a0, a1 = rayleigh_coefficients(p.damping_ratio, *p.rayleigh_frequencies)
+    w = 2 * math.pi * f_hz
+    D = ((1 + 1j * w * a1) * fe.K - (w * w - 1j * w * a0) * fe.M).tocsc()
+    reduced = -np.ones(fe.n_full, int)
+    reduced[fe.master_dofs] = np.arange(fe.master_dofs.size)
+    tops = sorted((int(nodes[-1]) for nodes in fe.pier_nodes), key=lambda t: fe.nodes[t, 0])
+    force = np.zeros(fe.n_reduced, complex)
+    force[reduced[6 * tops[pier] + 1]] = 1.0
+    u = spla.splu(D).solve(force)
+    return np.array([[u[reduced[6 * t + d]] for d in (1, 3, 5)] for t in tops])
+
+
 def test_a_forced_chain_falls_from_pier_to_pier_as_its_least_attenuated_wave(paper):
     """A viaduct of 80 spans driven laterally at its middle pier at 4 Hz (direct solve of the
     finite-element model, Eq. (C.1)): from pier to pier ahead of the force its pier tops' motion
@@ -46,19 +64,9 @@ def test_a_forced_chain_falls_from_pier_to_pier_as_its_least_attenuated_wave(pap
     for their amplitudes at the source and the end), and the solve's rounding."""
     p, section = paper
     zeta, f, n = 0.05, 4.0, 80  # the damping shortens the reflection: any damping obeys (C.3)
-    p = dataclasses.replace(p, n_spans=n, damping_ratio=zeta, end_piers=(True, True))
-    fe = build_fe(p, section)
-    a0, a1 = rayleigh_coefficients(zeta, *p.rayleigh_frequencies)
-    w = 2 * math.pi * f
-    D = ((1 + 1j * w * a1) * fe.K - (w * w - 1j * w * a0) * fe.M).tocsc()
-    reduced = -np.ones(fe.n_full, int)
-    reduced[fe.master_dofs] = np.arange(fe.master_dofs.size)
-    tops = sorted((int(nodes[-1]) for nodes in fe.pier_nodes), key=lambda t: fe.nodes[t, 0])
+    p = dataclasses.replace(p, damping_ratio=zeta)
     source = n // 2
-    force = np.zeros(fe.n_reduced, complex)
-    force[reduced[6 * tops[source] + 1]] = 1.0
-    u = spla.splu(D).solve(force)
-    U = np.array([[u[reduced[6 * t + d]] for d in (1, 3, 5)] for t in tops])  # uy, rx, rz
+    U = pier_tops_response(p, section, n, source, f)
     lam, phi, alpha2 = least_wave(ChainCell(p, section, True), "out-of-plane", f)
     alpha1 = -math.log(abs(lam))
     for k in range(4, 13):
@@ -67,22 +75,6 @@ def test_a_forced_chain_falls_from_pier_to_pier_as_its_least_attenuated_wave(pap
         assert np.abs(ratio / lam - 1).max() < bound, (k, ratio, lam, bound)
         shape = U[source + k] / U[source + k, 0]
         assert np.abs(shape - phi / phi[0]).max() < bound * np.abs(phi / phi[0]).max(), (k, shape)
-
-
-def pier_response(p, section, n_spans: int, pier: int, f_hz: float) -> complex:
-    """The lateral displacement of pier top ``pier`` (0-based, by x) of a chain of ``n_spans``
-    spans between end piers under a unit lateral force there at ``f_hz`` (direct solve of (C.1))."""
-    p = dataclasses.replace(p, n_spans=n_spans, end_piers=(True, True))
-    fe = build_fe(p, section)
-    a0, a1 = rayleigh_coefficients(p.damping_ratio, *p.rayleigh_frequencies)
-    w = 2 * math.pi * f_hz
-    D = ((1 + 1j * w * a1) * fe.K - (w * w - 1j * w * a0) * fe.M).tocsc()
-    reduced = -np.ones(fe.n_full, int)
-    reduced[fe.master_dofs] = np.arange(fe.master_dofs.size)
-    top = sorted((int(nodes[-1]) for nodes in fe.pier_nodes), key=lambda t: fe.nodes[t, 0])[pier]
-    force = np.zeros(fe.n_reduced, complex)
-    force[reduced[6 * top + 1]] = 1.0
-    return complex(spla.splu(D).solve(force)[reduced[6 * top + 1]])
 
 
 @pytest.mark.slow
@@ -99,8 +91,8 @@ def test_a_truncated_chains_error_falls_by_r1_per_span_on_each_side(paper):
     f = 4.0
     alpha = least_wave(ChainCell(p, section, True), "out-of-plane", f)[0]
     alpha = -math.log(abs(alpha))
-    ref = pier_response(p, section, 80, 40, f)
-    error = {w: abs(pier_response(p, section, 2 * w, w, f) - ref) / abs(ref) for w in (4, 11)}
+    ref = pier_tops_response(p, section, 80, 40, f)[40, 0]
+    error = {w: abs(pier_tops_response(p, section, 2 * w, w, f)[w, 0] - ref) / abs(ref) for w in (4, 11)}
     assert error[4] > 0.3  # the ends' waves are most of the response at w = 4
     assert error[11] / error[4] == pytest.approx(math.exp(-14 * alpha), rel=0.15), (error, alpha)
 
